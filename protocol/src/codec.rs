@@ -1,0 +1,161 @@
+//! The one encode/decode pair. Call sites never name the codec, so bincode can be
+//! swapped here alone.
+//!
+//! Wire format: a little-endian `u16` protocol version, then the bincode (standard
+//! configuration) encoding of the message. Decoding rejects another version, a
+//! message larger than [`MAX_MESSAGE_BYTES`], and trailing bytes.
+
+use serde::{de::DeserializeOwned, Serialize};
+
+/// Version of the wire format; bump it on any change of a message type.
+pub const PROTOCOL_VERSION: u16 = 1;
+
+/// Upper bound on a decoded message, so hostile input cannot make us allocate much.
+pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<MAX_MESSAGE_BYTES>()
+}
+
+/// Why bytes could not be turned into a message.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum DecodeError {
+    /// Fewer than the two version bytes.
+    #[error("message too short to hold a version ({0} bytes)")]
+    TooShort(usize),
+    /// Another protocol version.
+    #[error("protocol version {found}, expected {expected}")]
+    Version {
+        /// Version in the message.
+        found: u16,
+        /// Version this build speaks.
+        expected: u16,
+    },
+    /// The body is not a valid encoding of the expected type.
+    #[error("malformed message: {0}")]
+    Malformed(String),
+    /// The body decoded but bytes were left over.
+    #[error("{0} trailing bytes after the message")]
+    TrailingBytes(usize),
+}
+
+/// Encodes a message with the version header.
+pub fn encode<T: Serialize>(message: &T) -> Vec<u8> {
+    let mut out = PROTOCOL_VERSION.to_le_bytes().to_vec();
+    let body = bincode::serde::encode_to_vec(message, config())
+        .expect("protocol messages are plain data and always encode");
+    out.extend_from_slice(&body);
+    out
+}
+
+/// Decodes a message, checking version, size and trailing bytes.
+pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
+    if bytes.len() < 2 {
+        return Err(DecodeError::TooShort(bytes.len()));
+    }
+    let found = u16::from_le_bytes([bytes[0], bytes[1]]);
+    if found != PROTOCOL_VERSION {
+        return Err(DecodeError::Version {
+            found,
+            expected: PROTOCOL_VERSION,
+        });
+    }
+    let body = &bytes[2..];
+    let (message, used) = bincode::serde::decode_from_slice(body, config())
+        .map_err(|e| DecodeError::Malformed(e.to_string()))?;
+    if used != body.len() {
+        return Err(DecodeError::TrailingBytes(body.len() - used));
+    }
+    Ok(message)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::*;
+    use proptest::prelude::*;
+
+    fn finite() -> impl Strategy<Value = f64> {
+        prop::num::f64::ANY
+    }
+
+    fn vec24() -> impl Strategy<Value = Vec<f64>> {
+        prop::collection::vec(finite(), 0..30)
+    }
+
+    fn round_trips<T>(m: T)
+    where
+        T: Serialize + DeserializeOwned + std::fmt::Debug + PartialEq,
+    {
+        let bytes = encode(&m);
+        let back: T = decode(&bytes).expect("decodes");
+        // Compare the re-encoding: NaN != NaN, but bytes are equal.
+        assert_eq!(encode(&back), bytes);
+    }
+
+    proptest! {
+        #[test]
+        fn observations_round_trip(tick: u64, robot: u16, r in prop::array::uniform9(finite())) {
+            round_trips(Observation { tick, robot, readings: r });
+        }
+
+        #[test]
+        fn commands_round_trip(tick: u64, robot: u16, left in finite(), right in finite(),
+                               place in prop::option::of((any::<u32>(), any::<u32>()))) {
+            round_trips(Command { tick, robot, left, right,
+                place: place.map(|(iteration, slot)| SlotId { iteration, slot }) });
+        }
+
+        #[test]
+        fn bests_round_trip(iteration: u32, particle: u32, position in vec24(),
+                            fitness in finite(), evaluations: u32) {
+            round_trips(ParticleBest { iteration, particle, position, fitness, evaluations });
+        }
+
+        #[test]
+        fn states_round_trip(iteration: u32, particle: u32, position in vec24(), velocity in vec24(),
+                             best_position in vec24(), best_fitness in finite(), best_evaluations: u32) {
+            round_trips(ParticleState { iteration, particle, position, velocity, best_position,
+                                        best_fitness, best_evaluations });
+        }
+
+        #[test]
+        fn reports_round_trip(robot: u16, iteration: u32, evaluations: u64,
+                              ps in prop::collection::vec((any::<u32>(), finite(), any::<u32>()), 0..10)) {
+            round_trips(IterationReport { robot, iteration, evaluations,
+                particles: ps.into_iter().map(|(particle, best_fitness, best_evaluations)|
+                    ParticleSummary { particle, best_fitness, best_evaluations }).collect() });
+        }
+
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..200)) {
+            let _ = decode::<ParticleState>(&bytes);
+            let _ = decode::<Observation>(&bytes);
+            let _ = decode::<Command>(&bytes);
+        }
+    }
+
+    #[test]
+    fn wrong_version_is_rejected() {
+        let mut bytes = encode(&Observation { tick: 1, robot: 0, readings: [0.0; 9] });
+        bytes[0] ^= 0xff;
+        assert!(matches!(decode::<Observation>(&bytes), Err(DecodeError::Version { .. })));
+    }
+
+    #[test]
+    fn trailing_bytes_are_rejected() {
+        let mut bytes = encode(&Observation { tick: 1, robot: 0, readings: [0.0; 9] });
+        bytes.push(0);
+        assert_eq!(decode::<Observation>(&bytes), Err(DecodeError::TrailingBytes(1)));
+    }
+
+    #[test]
+    fn truncated_bytes_are_rejected() {
+        let bytes = encode(&Observation { tick: 1, robot: 0, readings: [1.0; 9] });
+        assert!(matches!(
+            decode::<Observation>(&bytes[..bytes.len() - 3]),
+            Err(DecodeError::Malformed(_))
+        ));
+        assert_eq!(decode::<Observation>(&bytes[..1]), Err(DecodeError::TooShort(1)));
+    }
+}

@@ -1,0 +1,35 @@
+//! Messages, ids, key expressions and the one codec shared by every process of the swarm.
+//!
+//! Modules:
+//! - [`ids`]: robot, particle and evaluation-slot identifiers.
+//! - [`world_to_agent`], [`agent_to_world`], [`agent_to_agent`], [`agent_to_coordinator`]:
+//!   the message types, grouped by direction.
+//! - [`keys`]: one documented function per zenoh key expression.
+//! - [`codec`]: the one `encode` / `decode` pair (versioned, rejects trailing bytes).
+//! - [`validate`]: checks every decoded message against the run's limits.
+//! - [`seed`]: how every random stream is derived from the run seed and a stable name.
+//!
+//! This crate depends on no async runtime, so the robot binary and the pure
+//! libraries can share it.
+#![warn(missing_docs)]
+
+pub mod agent_to_agent;
+pub mod agent_to_coordinator;
+pub mod agent_to_world;
+pub mod codec;
+pub mod ids;
+pub mod keys;
+pub mod seed;
+pub mod validate;
+pub mod world_to_agent;
+
+pub use agent_to_agent::{ParticleBest, ParticleState};
+pub use agent_to_coordinator::{IterationReport, ParticleSummary};
+pub use agent_to_world::Command;
+pub use codec::{decode, encode, DecodeError, PROTOCOL_VERSION};
+pub use ids::{ParticleId, RobotId, SlotId};
+pub use validate::{Invalid, Limits, Validate};
+pub use world_to_agent::Observation;
+
+/// Number of infrared proximity sensors on a Khepera III (SPEC §1).
+pub const NUM_SENSORS: usize = 9;

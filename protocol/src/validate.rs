@@ -1,0 +1,228 @@
+//! Validation of decoded messages against the limits of a run (ARCHITECTURE.md,
+//! Faults). A message that fails is dropped and counted by the receiver; it never
+//! enters the swarm.
+
+use crate::{Command, IterationReport, Observation, ParticleBest, ParticleState};
+
+/// The limits of one run that every message must respect.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Number of robots: robot ids are below it.
+    pub robots: u16,
+    /// Population: particle ids are below it.
+    pub population: u32,
+    /// Dimension of positions and velocities.
+    pub dim: usize,
+    /// Iterations of the run: iteration numbers are in 1..=iterations
+    /// (observations and commands may also carry the final-test iteration, one more).
+    pub iterations: u32,
+}
+
+/// Why a message was rejected; the variant names the kind for counting.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Invalid {
+    /// A robot id outside 0..robots.
+    #[error("robot id {0} out of range")]
+    Robot(u16),
+    /// A particle id outside 0..population.
+    #[error("particle id {0} out of range")]
+    Particle(u32),
+    /// A vector of the wrong dimension.
+    #[error("dimension {found}, expected {expected}")]
+    Dimension {
+        /// Length received.
+        found: usize,
+        /// Length expected.
+        expected: usize,
+    },
+    /// A NaN or infinite number.
+    #[error("non-finite number in {0}")]
+    NotFinite(&'static str),
+    /// An iteration outside the run.
+    #[error("iteration {0} outside the run")]
+    Iteration(u32),
+    /// A value outside its physical range.
+    #[error("{0} out of range")]
+    Range(&'static str),
+}
+
+impl Invalid {
+    /// A short stable name of the kind, for drop counters and logs.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Invalid::Robot(_) => "robot-id",
+            Invalid::Particle(_) => "particle-id",
+            Invalid::Dimension { .. } => "dimension",
+            Invalid::NotFinite(_) => "not-finite",
+            Invalid::Iteration(_) => "iteration",
+            Invalid::Range(_) => "range",
+        }
+    }
+}
+
+/// A message that can be checked against the run's limits.
+pub trait Validate {
+    /// `Ok` when the message may be used.
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid>;
+}
+
+fn finite(values: &[f64], what: &'static str) -> Result<(), Invalid> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(Invalid::NotFinite(what))
+    }
+}
+
+fn vector(values: &[f64], limits: &Limits, what: &'static str) -> Result<(), Invalid> {
+    if values.len() != limits.dim {
+        return Err(Invalid::Dimension {
+            found: values.len(),
+            expected: limits.dim,
+        });
+    }
+    finite(values, what)
+}
+
+fn robot(id: u16, limits: &Limits) -> Result<(), Invalid> {
+    if id < limits.robots {
+        Ok(())
+    } else {
+        Err(Invalid::Robot(id))
+    }
+}
+
+fn particle(id: u32, limits: &Limits) -> Result<(), Invalid> {
+    if id < limits.population {
+        Ok(())
+    } else {
+        Err(Invalid::Particle(id))
+    }
+}
+
+fn iteration(it: u32, max: u32) -> Result<(), Invalid> {
+    if (1..=max).contains(&it) {
+        Ok(())
+    } else {
+        Err(Invalid::Iteration(it))
+    }
+}
+
+impl Validate for Observation {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        robot(self.robot, limits)?;
+        finite(&self.readings, "readings")?;
+        if self.readings.iter().all(|r| (0.0..=4095.0).contains(r)) {
+            Ok(())
+        } else {
+            Err(Invalid::Range("readings"))
+        }
+    }
+}
+
+impl Validate for Command {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        robot(self.robot, limits)?;
+        finite(&[self.left, self.right], "wheel speeds")?;
+        if let Some(slot) = self.place {
+            iteration(slot.iteration, limits.iterations + 1)?;
+        }
+        Ok(())
+    }
+}
+
+impl Validate for ParticleBest {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        particle(self.particle, limits)?;
+        iteration(self.iteration, limits.iterations)?;
+        vector(&self.position, limits, "position")?;
+        finite(&[self.fitness], "fitness")?;
+        if self.evaluations == 0 {
+            return Err(Invalid::Range("evaluation count"));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for ParticleState {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        particle(self.particle, limits)?;
+        iteration(self.iteration, limits.iterations)?;
+        vector(&self.position, limits, "position")?;
+        vector(&self.velocity, limits, "velocity")?;
+        vector(&self.best_position, limits, "best position")?;
+        finite(&[self.best_fitness], "fitness")?;
+        if self.best_evaluations == 0 {
+            return Err(Invalid::Range("evaluation count"));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for IterationReport {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        robot(self.robot, limits)?;
+        iteration(self.iteration, limits.iterations)?;
+        for p in &self.particles {
+            particle(p.particle, limits)?;
+            finite(&[p.best_fitness], "fitness")?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const LIMITS: Limits = Limits {
+        robots: 4,
+        population: 10,
+        dim: 24,
+        iterations: 5,
+    };
+
+    fn best() -> ParticleBest {
+        ParticleBest {
+            iteration: 2,
+            particle: 3,
+            position: vec![0.5; 24],
+            fitness: 0.3,
+            evaluations: 2,
+        }
+    }
+
+    #[test]
+    fn a_well_formed_best_passes() {
+        assert_eq!(best().validate(&LIMITS), Ok(()));
+    }
+
+    #[test]
+    fn each_kind_of_bad_best_is_named() {
+        let mut b = best();
+        b.fitness = f64::NAN;
+        assert_eq!(b.validate(&LIMITS).unwrap_err().kind(), "not-finite");
+        let mut b = best();
+        b.position.push(0.0);
+        assert_eq!(b.validate(&LIMITS).unwrap_err().kind(), "dimension");
+        let mut b = best();
+        b.particle = 10;
+        assert_eq!(b.validate(&LIMITS).unwrap_err().kind(), "particle-id");
+        let mut b = best();
+        b.iteration = 1_000_000;
+        assert_eq!(b.validate(&LIMITS).unwrap_err().kind(), "iteration");
+        let mut b = best();
+        b.position[5] = f64::INFINITY;
+        assert_eq!(b.validate(&LIMITS).unwrap_err().kind(), "not-finite");
+    }
+
+    #[test]
+    fn observations_outside_the_sensor_range_are_rejected() {
+        let mut o = Observation { tick: 0, robot: 1, readings: [10.0; 9] };
+        assert_eq!(o.validate(&LIMITS), Ok(()));
+        o.readings[2] = 5000.0;
+        assert_eq!(o.validate(&LIMITS), Err(Invalid::Range("readings")));
+        o.robot = 9;
+        assert_eq!(o.validate(&LIMITS), Err(Invalid::Robot(9)));
+    }
+}
