@@ -1,1 +1,19 @@
-//! placeholder
+//! The simulated arena of SPEC §1-2: a square walled arena, Khepera III bodies with
+//! differential drive on Rapier 2-D dynamic bodies, and 9 IR sensors each.
+//!
+//! Modules:
+//! - [`config`]: the robot and arena parameters, every SPEC number as a default.
+//! - [`sensors`]: the IR model: analytic rays against walls and discs, the
+//!   calibrated lookup table and its relative Gaussian noise.
+//! - [`world`]: [`World`], the deterministic arena stepped by wheel commands.
+//!
+//! The world is sans-IO: it takes seeds and commands and returns readings. The
+//! `sim-world` binary (issue 3) puts a zenoh edge around it.
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod sensors;
+pub mod world;
+
+pub use config::{ConfigError, KheperaConfig, SensorLayout, WorldConfig};
+pub use world::{Pose, Wheels, World};

@@ -1,0 +1,286 @@
+//! Parameters of the robot and the arena. Every number of SPEC §1-2 is a default here.
+
+use serde::{Deserialize, Serialize};
+
+/// One infrared sensor: position on the body (m, robot frame) and direction (deg).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SensorSpec {
+    /// Forward offset, m.
+    pub x: f64,
+    /// Leftward offset, m.
+    pub y: f64,
+    /// Direction, degrees counter-clockwise from forward.
+    pub direction_deg: f64,
+}
+
+/// Which direction ir7 points in (SPEC §1: the Webots model differs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensorLayout {
+    /// The symmetric layout of the study: ir7 at −129.2°.
+    #[default]
+    Study,
+    /// The Webots model: ir7 at −140.8°.
+    Webots,
+}
+
+/// One row of the IR calibration table: distance, mean raw value, relative σ.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TableRow {
+    /// Distance to the obstacle, m.
+    pub distance: f64,
+    /// Mean raw reading at that distance.
+    pub value: f64,
+    /// Standard deviation of the noise relative to the value.
+    pub rel_sigma: f64,
+}
+
+/// The Khepera III model (SPEC §1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KheperaConfig {
+    /// Body radius, m.
+    pub radius: f64,
+    /// Body mass, kg.
+    pub mass: f64,
+    /// Distance between the wheel contact points, m.
+    pub axle_length: f64,
+    /// Maximum wheel speed, m/s; commands are clamped to ±this.
+    pub max_wheel_speed: f64,
+    /// IR range, m: nothing seen beyond it.
+    pub sensor_range: f64,
+    /// Direction set of the sensors.
+    pub sensor_layout: SensorLayout,
+    /// IR calibration table, by increasing distance.
+    pub table: Vec<TableRow>,
+    /// Whether readings carry the table's Gaussian noise.
+    pub sensor_noise: bool,
+}
+
+/// The study's sensor positions and directions (SPEC §1 table).
+pub fn sensor_specs(layout: SensorLayout) -> [SensorSpec; protocol::NUM_SENSORS] {
+    let ir7 = match layout {
+        SensorLayout::Study => -129.2,
+        SensorLayout::Webots => -140.8,
+    };
+    let s = |x, y, direction_deg| SensorSpec { x, y, direction_deg };
+    [
+        s(-0.0404, 0.0496, 129.2),
+        s(0.0148, 0.0630, 76.7),
+        s(0.0488, 0.0454, 42.8),
+        s(0.0656, 0.0155, 13.3),
+        s(0.0656, -0.0155, -13.4),
+        s(0.0488, -0.0454, -42.9),
+        s(0.0148, -0.0630, -76.8),
+        s(-0.0404, -0.0496, ir7),
+        s(-0.0550, 0.0, 180.0),
+    ]
+}
+
+/// The calibration table measured on a real Khepera III against a white wall.
+pub fn default_table() -> Vec<TableRow> {
+    const ROWS: [(f64, f64, f64); 21] = [
+        (0.0, 3983.0, 0.0015),
+        (0.0045, 3967.0, 0.0010),
+        (0.0090, 3947.0, 0.0024),
+        (0.0135, 3561.0, 0.0955),
+        (0.0180, 2645.0, 0.1913),
+        (0.0225, 1945.0, 0.2228),
+        (0.0270, 1426.0, 0.2336),
+        (0.0315, 1093.0, 0.2315),
+        (0.0360, 841.0, 0.2403),
+        (0.0405, 653.0, 0.2669),
+        (0.0495, 420.0, 0.2315),
+        (0.0585, 284.0, 0.2059),
+        (0.0675, 193.0, 0.1462),
+        (0.0765, 138.0, 0.1477),
+        (0.0855, 101.0, 0.1195),
+        (0.0945, 78.0, 0.1478),
+        (0.1035, 60.0, 0.2162),
+        (0.1530, 23.0, 0.5235),
+        (0.2520, 11.0, 0.8371),
+        (0.3510, 10.0, 0.9243),
+        (0.4455, 7.0, 1.0),
+    ];
+    ROWS.iter()
+        .map(|&(distance, value, rel_sigma)| TableRow {
+            distance,
+            value,
+            rel_sigma,
+        })
+        .collect()
+}
+
+impl Default for KheperaConfig {
+    fn default() -> Self {
+        KheperaConfig {
+            radius: 0.064,
+            mass: 0.69,
+            axle_length: 0.0916,
+            max_wheel_speed: 0.25,
+            sensor_range: 0.4455,
+            sensor_layout: SensorLayout::Study,
+            table: default_table(),
+            sensor_noise: true,
+        }
+    }
+}
+
+/// The arena and its simulation (SPEC §1-2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldConfig {
+    /// Side of the square arena, m.
+    pub arena_side: f64,
+    /// Number of robots sharing the arena.
+    pub robots: usize,
+    /// Control period, s: one sensor read and one command per period.
+    pub control_period: f64,
+    /// Physics steps per control period.
+    pub substeps: u32,
+    /// Wall thickness, m (only matters for the physics).
+    pub wall_thickness: f64,
+    /// Typical object size for Rapier's tolerances, m (allowed penetration is 0.5 % of it).
+    pub physics_length_unit: f64,
+    /// The robot model.
+    pub robot: KheperaConfig,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        WorldConfig {
+            arena_side: 1.0,
+            robots: 1,
+            control_period: 0.032,
+            substeps: 1,
+            wall_thickness: 0.1,
+            physics_length_unit: 0.1,
+            robot: KheperaConfig::default(),
+        }
+    }
+}
+
+/// A configuration value that cannot be simulated, naming the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid world configuration: `{field}` {problem}")]
+pub struct ConfigError {
+    /// The field at fault.
+    pub field: &'static str,
+    /// What is wrong with it.
+    pub problem: String,
+}
+
+fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            field,
+            problem: format!("must be a positive number, got {v}"),
+        })
+    }
+}
+
+impl WorldConfig {
+    /// Checks every value once; after this the world cannot fail.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("arena_side", self.arena_side)?;
+        positive("control_period", self.control_period)?;
+        positive("wall_thickness", self.wall_thickness)?;
+        positive("physics_length_unit", self.physics_length_unit)?;
+        positive("robot.radius", self.robot.radius)?;
+        positive("robot.mass", self.robot.mass)?;
+        positive("robot.axle_length", self.robot.axle_length)?;
+        positive("robot.max_wheel_speed", self.robot.max_wheel_speed)?;
+        positive("robot.sensor_range", self.robot.sensor_range)?;
+        if self.robots == 0 || self.robots > u16::MAX as usize {
+            return Err(ConfigError {
+                field: "robots",
+                problem: format!("must be between 1 and {}, got {}", u16::MAX, self.robots),
+            });
+        }
+        if self.substeps == 0 {
+            return Err(ConfigError {
+                field: "substeps",
+                problem: "must be at least 1".into(),
+            });
+        }
+        // Random placement must be able to find room: the discs that robots exclude
+        // for each other's centres must cover less than the free area, so that
+        // rejection sampling in id order succeeds within a few draws.
+        let free = (self.arena_side - 2.0 * self.robot.radius).max(0.0).powi(2);
+        let excluded =
+            self.robots as f64 * std::f64::consts::PI * (2.0 * self.robot.radius).powi(2);
+        if excluded >= free {
+            return Err(ConfigError {
+                field: "robots",
+                problem: format!(
+                    "{} robots do not fit at random in a {} m arena; use a larger arena",
+                    self.robots, self.arena_side
+                ),
+            });
+        }
+        let t = &self.robot.table;
+        if t.len() < 2 {
+            return Err(ConfigError {
+                field: "robot.table",
+                problem: "needs at least two rows".into(),
+            });
+        }
+        let increasing = t.windows(2).all(|w| w[1].distance > w[0].distance);
+        let sane = t.iter().all(|r| {
+            r.distance.is_finite()
+                && r.distance >= 0.0
+                && r.value.is_finite()
+                && (0.0..=4095.0).contains(&r.value)
+                && r.rel_sigma.is_finite()
+                && r.rel_sigma >= 0.0
+        });
+        if !increasing || !sane {
+            return Err(ConfigError {
+                field: "robot.table",
+                problem: "rows must have increasing distances, values in [0, 4095] and σ ≥ 0"
+                    .into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Ticks in an evaluation of `span` seconds: round(span / control period) (SPEC §1).
+    pub fn ticks_for(&self, span: f64) -> u64 {
+        (span / self.control_period).round() as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_150_second_evaluation_is_4688_ticks() {
+        assert_eq!(WorldConfig::default().ticks_for(150.0), 4688);
+    }
+
+    #[test]
+    fn the_default_configuration_is_valid() {
+        assert_eq!(WorldConfig::default().validate(), Ok(()));
+    }
+
+    #[test]
+    fn too_many_robots_for_the_arena_is_refused() {
+        let c = WorldConfig {
+            robots: 60,
+            ..WorldConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "robots");
+    }
+
+    #[test]
+    fn a_negative_arena_names_the_field() {
+        let c = WorldConfig {
+            arena_side: -1.0,
+            ..WorldConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "arena_side");
+    }
+}

@@ -1,0 +1,174 @@
+//! The IR sensor model (SPEC §1): one ray per sensor, cast analytically against the
+//! four walls and the other robots' discs (a general ray-cast query costs several
+//! times this), then the calibrated lookup table with relative Gaussian noise.
+
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+use crate::config::{sensor_specs, KheperaConfig, TableRow};
+use protocol::NUM_SENSORS;
+
+/// Highest raw reading a sensor can give.
+pub const MAX_READING: f64 = 4095.0;
+
+/// The sensors of one robot model, with everything precomputed that does not change.
+#[derive(Debug, Clone)]
+pub struct SensorModel {
+    /// Sensor origins in the robot frame.
+    origins: [[f64; 2]; NUM_SENSORS],
+    /// Unit directions in the robot frame.
+    directions: [[f64; 2]; NUM_SENSORS],
+    range: f64,
+    table: Vec<TableRow>,
+    noise: bool,
+}
+
+/// Distance along the unit ray (o, d) to the inside of the square walls of
+/// half-side `half`; 0 when the origin is already in a wall.
+pub fn ray_to_walls(o: [f64; 2], d: [f64; 2], half: f64) -> f64 {
+    let mut t = f64::INFINITY;
+    for axis in 0..2 {
+        if o[axis].abs() >= half {
+            return 0.0;
+        }
+        if d[axis] > 0.0 {
+            t = t.min((half - o[axis]) / d[axis]);
+        } else if d[axis] < 0.0 {
+            t = t.min((-half - o[axis]) / d[axis]);
+        }
+    }
+    t
+}
+
+/// Distance along the unit ray (o, d) to the disc of centre c and radius r, if it
+/// is hit ahead; 0 when the origin is inside the disc.
+pub fn ray_to_disc(o: [f64; 2], d: [f64; 2], c: [f64; 2], r: f64) -> Option<f64> {
+    let m = [o[0] - c[0], o[1] - c[1]];
+    let cc = m[0] * m[0] + m[1] * m[1] - r * r;
+    if cc <= 0.0 {
+        return Some(0.0);
+    }
+    let b = m[0] * d[0] + m[1] * d[1];
+    if b >= 0.0 {
+        return None; // pointing away and outside
+    }
+    let disc = b * b - cc;
+    if disc < 0.0 {
+        return None;
+    }
+    Some(-b - disc.sqrt())
+}
+
+impl SensorModel {
+    /// Precomputes the sensors of `robot`.
+    pub fn new(robot: &KheperaConfig) -> Self {
+        let specs = sensor_specs(robot.sensor_layout);
+        let mut origins = [[0.0; 2]; NUM_SENSORS];
+        let mut directions = [[0.0; 2]; NUM_SENSORS];
+        for (k, s) in specs.iter().enumerate() {
+            origins[k] = [s.x, s.y];
+            let a = s.direction_deg.to_radians();
+            directions[k] = [a.cos(), a.sin()];
+        }
+        SensorModel {
+            origins,
+            directions,
+            range: robot.sensor_range,
+            table: robot.table.clone(),
+            noise: robot.sensor_noise,
+        }
+    }
+
+    /// Mean value and relative σ at `distance`, interpolated linearly in the table;
+    /// beyond the range, the last row.
+    pub fn table_at(&self, distance: f64) -> (f64, f64) {
+        let t = &self.table;
+        let last = t[t.len() - 1];
+        if distance >= last.distance || distance > self.range {
+            return (last.value, last.rel_sigma);
+        }
+        if distance <= t[0].distance {
+            return (t[0].value, t[0].rel_sigma);
+        }
+        // The table is short (21 rows): a partition point is as fast as anything.
+        let i = t.partition_point(|r| r.distance <= distance);
+        let (a, b) = (t[i - 1], t[i]);
+        let f = (distance - a.distance) / (b.distance - a.distance);
+        (
+            a.value + f * (b.value - a.value),
+            a.rel_sigma + f * (b.rel_sigma - a.rel_sigma),
+        )
+    }
+
+    /// A raw reading at `distance`: table value plus noise of σ = rel σ × value,
+    /// clamped to [0, 4095].
+    pub fn reading<R: Rng>(&self, distance: f64, rng: &mut R) -> f64 {
+        let (value, rel) = self.table_at(distance);
+        if !self.noise {
+            return value;
+        }
+        let z: f64 = rng.sample(StandardNormal);
+        (value + z * rel * value).clamp(0.0, MAX_READING)
+    }
+
+    /// Distances seen by the 9 sensors of the robot at `pose` (x, y, cos θ, sin θ),
+    /// among the walls of half-side `half` and the discs `others` (centres, radius
+    /// `r`); `INFINITY` where nothing is hit. The robot's own disc is not in `others`.
+    pub fn distances(
+        &self,
+        pose: [f64; 4],
+        half: f64,
+        others: impl Iterator<Item = [f64; 2]> + Clone,
+        r: f64,
+    ) -> [f64; NUM_SENSORS] {
+        let [x, y, c, s] = pose;
+        let mut out = [f64::INFINITY; NUM_SENSORS];
+        for k in 0..NUM_SENSORS {
+            let [ox, oy] = self.origins[k];
+            let [dx, dy] = self.directions[k];
+            let o = [x + c * ox - s * oy, y + s * ox + c * oy];
+            let d = [c * dx - s * dy, s * dx + c * dy];
+            let mut t = ray_to_walls(o, d, half);
+            for centre in others.clone() {
+                if let Some(h) = ray_to_disc(o, d, centre, r) {
+                    t = t.min(h);
+                }
+            }
+            out[k] = t;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ray_straight_at_a_wall_measures_the_gap() {
+        let t = ray_to_walls([0.2, 0.0], [1.0, 0.0], 0.5);
+        assert!((t - 0.3).abs() < 1e-12);
+        // At 45 degrees the path is √2 longer.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let t = ray_to_walls([0.0, 0.0], [h, h], 0.5);
+        assert!((t - 0.5 * 2f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_ray_hits_the_near_side_of_a_disc() {
+        let t = ray_to_disc([0.0, 0.0], [1.0, 0.0], [0.3, 0.0], 0.064).expect("hit");
+        assert!((t - 0.236).abs() < 1e-12);
+        assert_eq!(ray_to_disc([0.0, 0.0], [-1.0, 0.0], [0.3, 0.0], 0.064), None);
+        assert_eq!(ray_to_disc([0.0, 0.0], [0.0, 1.0], [0.3, 0.0], 0.064), None);
+    }
+
+    #[test]
+    fn the_table_is_interpolated_and_ends_at_the_last_row() {
+        let m = SensorModel::new(&KheperaConfig::default());
+        assert_eq!(m.table_at(0.0180), (2645.0, 0.1913));
+        let (v, _) = m.table_at((0.0180 + 0.0225) / 2.0);
+        assert!((v - (2645.0 + 1945.0) / 2.0).abs() < 1e-9);
+        assert_eq!(m.table_at(10.0), (7.0, 1.0));
+        assert_eq!(m.table_at(f64::INFINITY), (7.0, 1.0));
+    }
+}

@@ -1,0 +1,352 @@
+//! [`World`]: the arena with its robots, stepped one control period at a time.
+//!
+//! Sans-IO and deterministic: the same configuration, seed and commands give the
+//! same readings, bit for bit. Every evaluation slot starts with [`World::begin_slot`],
+//! which rebuilds the physics from scratch and places every live robot at random
+//! from the slot's own stream, so slots are independent of each other
+//! (ARCHITECTURE.md, Determinism) and may be simulated in any order or in parallel.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rapier2d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, WorldConfig};
+use crate::sensors::SensorModel;
+use protocol::seed::{self, Stream};
+use protocol::{SlotId, NUM_SENSORS};
+
+/// A wheel command in m/s (the world clamps it to the robot's maximum).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Wheels {
+    /// Left wheel speed, m/s.
+    pub left: f64,
+    /// Right wheel speed, m/s.
+    pub right: f64,
+}
+
+/// Where a robot is: position (m) and heading (rad, counter-clockwise from +x).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose {
+    /// x, m.
+    pub x: f64,
+    /// y, m.
+    pub y: f64,
+    /// Heading, rad.
+    pub theta: f64,
+}
+
+/// Gap kept between a placed robot and the walls or other robots, m.
+const PLACEMENT_MARGIN: f64 = 0.001;
+
+/// The simulated arena.
+pub struct World {
+    config: WorldConfig,
+    seed: u64,
+    model: SensorModel,
+    physics: PhysicsWorld,
+    bodies: Vec<RigidBodyHandle>,
+    alive: Vec<bool>,
+    poses: Vec<Pose>,
+    noise: Vec<ChaCha8Rng>,
+    readings: Vec<[f64; NUM_SENSORS]>,
+    tick: u64,
+}
+
+impl World {
+    /// A world of `config.robots` robots, placed at random as for slot (0, 0).
+    pub fn new(config: WorldConfig, seed: u64) -> Result<World, ConfigError> {
+        config.validate()?;
+        let n = config.robots;
+        let mut world = World {
+            model: SensorModel::new(&config.robot),
+            physics: PhysicsWorld::new(),
+            bodies: Vec::with_capacity(n),
+            alive: vec![true; n],
+            poses: vec![Pose::default(); n],
+            noise: (0..n)
+                .map(|r| seed::rng(seed, Stream::SensorNoise, &[0, 0, r as u64]))
+                .collect(),
+            readings: vec![[0.0; NUM_SENSORS]; n],
+            tick: 0,
+            config,
+            seed,
+        };
+        world.begin_slot(SlotId {
+            iteration: 0,
+            slot: 0,
+        });
+        Ok(world)
+    }
+
+    /// The configuration the world was built with.
+    pub fn config(&self) -> &WorldConfig {
+        &self.config
+    }
+
+    /// Control ticks stepped since the world was created.
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// Current poses, in robot id order.
+    pub fn poses(&self) -> &[Pose] {
+        &self.poses
+    }
+
+    /// The readings of the last step (or of the last placement), in robot id order.
+    pub fn readings(&self) -> &[[f64; NUM_SENSORS]] {
+        &self.readings
+    }
+
+    /// Whether robot `r` is still driven; a dead robot stands as an obstacle.
+    pub fn is_alive(&self, r: usize) -> bool {
+        self.alive.get(r).copied().unwrap_or(false)
+    }
+
+    /// Marks a robot dead (its body stays where it is, fixed, as an obstacle) or alive.
+    pub fn set_alive(&mut self, r: usize, alive: bool) {
+        if r >= self.alive.len() || self.alive[r] == alive {
+            return;
+        }
+        self.alive[r] = alive;
+        let body_type = if alive {
+            RigidBodyType::Dynamic
+        } else {
+            RigidBodyType::Fixed
+        };
+        if let Some(body) = self.physics.bodies.get_mut(self.bodies[r]) {
+            body.set_linvel(Vector::ZERO, false);
+            body.set_angvel(0.0, false);
+            body.set_body_type(body_type, true);
+        }
+    }
+
+    /// Starts an evaluation slot: fresh physics, every live robot placed at random
+    /// (uniform position and heading, overlapping no wall and no robot) from the
+    /// slot's stream, fresh sensor-noise streams; returns the first readings.
+    pub fn begin_slot(&mut self, slot: SlotId) -> &[[f64; NUM_SENSORS]] {
+        let mut rng = seed::rng(
+            self.seed,
+            Stream::Placement,
+            &[slot.iteration as u64, slot.slot as u64],
+        );
+        for r in 0..self.config.robots {
+            if self.alive[r] {
+                self.poses[r] = self.free_pose(r, &mut rng);
+            }
+        }
+        for (r, noise) in self.noise.iter_mut().enumerate() {
+            *noise = seed::rng(
+                self.seed,
+                Stream::SensorNoise,
+                &[slot.iteration as u64, slot.slot as u64, r as u64],
+            );
+        }
+        self.rebuild_physics();
+        self.sense();
+        &self.readings
+    }
+
+    /// Places one robot at random, away from the walls and the others, from a
+    /// stream named by the slot and the robot; the others stay where they are.
+    pub fn place_randomly(&mut self, robot: usize, slot: SlotId) {
+        if robot >= self.config.robots {
+            return;
+        }
+        let mut rng = seed::rng(
+            self.seed,
+            Stream::Placement,
+            &[slot.iteration as u64, slot.slot as u64, 1 + robot as u64],
+        );
+        // Others must not be compared with the robot's own old pose.
+        self.poses[robot] = Pose {
+            x: f64::INFINITY,
+            y: f64::INFINITY,
+            theta: 0.0,
+        };
+        let placed = self.placed_before(robot);
+        let pose = self.sample_free(&mut rng, &placed);
+        self.set_pose(robot, pose);
+    }
+
+    /// Puts robot `r` at `pose` (for scenarios and tests), at rest; re-reads the sensors.
+    pub fn set_pose(&mut self, r: usize, pose: Pose) {
+        if r >= self.config.robots {
+            return;
+        }
+        self.poses[r] = pose;
+        if let Some(body) = self.physics.bodies.get_mut(self.bodies[r]) {
+            body.set_position(
+                Pose2::new(Vec2::new(pose.x as f32, pose.y as f32), pose.theta as f32),
+                true,
+            );
+            body.set_linvel(Vector::ZERO, true);
+            body.set_angvel(0.0, true);
+        }
+        self.sense();
+    }
+
+    /// Applies one wheel command per robot (dead robots' are ignored), steps the
+    /// physics one control period and returns the new readings.
+    pub fn step(&mut self, wheels: &[Wheels]) -> &[[f64; NUM_SENSORS]] {
+        self.step_bare(wheels);
+        self.sense();
+        &self.readings
+    }
+
+    /// [`World::step`] without reading the sensors: the bare physics, for benchmarks.
+    pub fn step_bare(&mut self, wheels: &[Wheels]) {
+        let max = self.config.robot.max_wheel_speed;
+        let axle = self.config.robot.axle_length;
+        for _ in 0..self.config.substeps {
+            for (r, w) in wheels.iter().enumerate().take(self.config.robots) {
+                if !self.alive[r] {
+                    continue;
+                }
+                // Differential drive (SPEC §1): v along the heading, ω = (r − l)/L.
+                let (l, rr) = (sanitise(w.left, max), sanitise(w.right, max));
+                let v = (l + rr) / 2.0;
+                let omega = (rr - l) / axle;
+                if let Some(body) = self.physics.bodies.get_mut(self.bodies[r]) {
+                    let theta = body.rotation().angle();
+                    let dir = Vec2::new(theta.cos(), theta.sin());
+                    body.set_linvel(dir * v as f32, true);
+                    body.set_angvel(omega as f32, true);
+                }
+            }
+            self.physics.step();
+        }
+        for (r, handle) in self.bodies.iter().enumerate() {
+            if let Some(body) = self.physics.bodies.get(*handle) {
+                let t = body.translation();
+                self.poses[r] = Pose {
+                    x: t.x as f64,
+                    y: t.y as f64,
+                    theta: body.rotation().angle() as f64,
+                };
+            }
+        }
+        self.tick += 1;
+    }
+
+    fn sense(&mut self) {
+        let half = self.config.arena_side / 2.0;
+        let radius = self.config.robot.radius;
+        for r in 0..self.config.robots {
+            if !self.alive[r] {
+                self.readings[r] = [0.0; NUM_SENSORS];
+                continue;
+            }
+            let p = self.poses[r];
+            let others = self
+                .poses
+                .iter()
+                .enumerate()
+                .filter(move |(j, _)| *j != r)
+                .map(|(_, q)| [q.x, q.y]);
+            let distances =
+                self.model
+                    .distances([p.x, p.y, p.theta.cos(), p.theta.sin()], half, others, radius);
+            let rng = &mut self.noise[r];
+            for (k, d) in distances.iter().enumerate() {
+                self.readings[r][k] = self.model.reading(*d, rng);
+            }
+        }
+    }
+
+    /// Robots that count as obstacles when placing robot `r` in id order: the dead
+    /// ones and the live ones before it.
+    fn placed_before(&self, r: usize) -> Vec<[f64; 2]> {
+        (0..self.config.robots)
+            .filter(|&j| j != r && (j < r || !self.alive[j]))
+            .map(|j| [self.poses[j].x, self.poses[j].y])
+            .filter(|p| p[0].is_finite())
+            .collect()
+    }
+
+    fn free_pose(&self, r: usize, rng: &mut ChaCha8Rng) -> Pose {
+        let placed = self.placed_before(r);
+        self.sample_free(rng, &placed)
+    }
+
+    fn sample_free(&self, rng: &mut ChaCha8Rng, placed: &[[f64; 2]]) -> Pose {
+        let radius = self.config.robot.radius;
+        let lim = self.config.arena_side / 2.0 - radius - PLACEMENT_MARGIN;
+        let min_gap = (2.0 * radius + PLACEMENT_MARGIN).powi(2);
+        // The configuration keeps bodies under a third of the free area, so this
+        // ends within a few draws (8 robots in 1 m: about 2 at worst); the bound only guards against a pathological seed.
+        let mut pose = Pose::default();
+        for _ in 0..100_000 {
+            pose = Pose {
+                x: rng.random_range(-lim..=lim),
+                y: rng.random_range(-lim..=lim),
+                theta: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            };
+            let free = placed
+                .iter()
+                .all(|q| (q[0] - pose.x).powi(2) + (q[1] - pose.y).powi(2) >= min_gap);
+            if free {
+                break;
+            }
+        }
+        pose
+    }
+
+    fn rebuild_physics(&mut self) {
+        let c = &self.config;
+        let mut physics = PhysicsWorld::new();
+        physics.gravity = Vector::ZERO;
+        physics.integration_parameters.dt = (c.control_period / c.substeps as f64) as f32;
+        // Rapier's tolerances (allowed penetration, prediction distance) scale with
+        // this; at the default 1 m a robot would sink 5 mm into a wall.
+        physics.integration_parameters.length_unit = c.physics_length_unit as f32;
+        // Contacts must be predicted before bodies meet: two robots close in at up
+        // to twice the top speed, so predict a little more than that per step.
+        let closing = 2.5 * c.robot.max_wheel_speed * c.control_period / c.substeps as f64;
+        physics.integration_parameters.normalized_prediction_distance =
+            (closing / c.physics_length_unit) as f32;
+        let half = (c.arena_side / 2.0) as f32;
+        let t = (c.wall_thickness / 2.0) as f32;
+        let walls = [
+            (half + t, 0.0, t, half + 2.0 * t),
+            (-half - t, 0.0, t, half + 2.0 * t),
+            (0.0, half + t, half + 2.0 * t, t),
+            (0.0, -half - t, half + 2.0 * t, t),
+        ];
+        for (x, y, hx, hy) in walls {
+            physics.insert(
+                RigidBodyBuilder::fixed().translation(Vec2::new(x, y)),
+                ColliderBuilder::cuboid(hx, hy).friction(0.0),
+            );
+        }
+        self.bodies.clear();
+        for (r, pose) in self.poses.iter().enumerate() {
+            let builder = if self.alive[r] {
+                RigidBodyBuilder::dynamic()
+            } else {
+                RigidBodyBuilder::fixed()
+            };
+            let (handle, _) = physics.insert(
+                builder
+                    .translation(Vec2::new(pose.x as f32, pose.y as f32))
+                    .rotation(pose.theta as f32)
+                    .can_sleep(false),
+                ColliderBuilder::ball(c.robot.radius as f32)
+                    .mass(c.robot.mass as f32)
+                    .friction(0.0),
+            );
+            self.bodies.push(handle);
+        }
+        self.physics = physics;
+    }
+}
+
+/// A wheel speed clamped to ±max; a NaN commands nothing.
+fn sanitise(speed: f64, max: f64) -> f64 {
+    if speed.is_nan() {
+        0.0
+    } else {
+        speed.clamp(-max, max)
+    }
+}
