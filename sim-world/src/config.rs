@@ -142,6 +142,10 @@ pub struct WorldConfig {
     pub wall_thickness: f64,
     /// Typical object size for Rapier's tolerances, m (allowed penetration is 0.5 % of it).
     pub physics_length_unit: f64,
+    /// Skip Rapier's contact pipeline on steps where no body can touch another or a
+    /// wall, moving the bodies by the same integration instead. Contacts always go
+    /// through Rapier. Turn off to run every step through Rapier.
+    pub free_motion_shortcut: bool,
     /// The robot model.
     pub robot: KheperaConfig,
 }
@@ -155,6 +159,7 @@ impl Default for WorldConfig {
             substeps: 1,
             wall_thickness: 0.1,
             physics_length_unit: 0.1,
+            free_motion_shortcut: true,
             robot: KheperaConfig::default(),
         }
     }

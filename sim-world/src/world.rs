@@ -50,6 +50,12 @@ pub struct World {
     poses: Vec<Pose>,
     noise: Vec<ChaCha8Rng>,
     readings: Vec<[f64; NUM_SENSORS]>,
+    /// Commanded (v, ω) of each robot for the current step.
+    velocity: Vec<(f64, f64)>,
+    /// Poses moved by free motion that the Rapier bodies do not have yet.
+    physics_stale: bool,
+    contact_steps: u64,
+    free_steps: u64,
     tick: u64,
 }
 
@@ -68,6 +74,10 @@ impl World {
                 .map(|r| seed::rng(seed, Stream::SensorNoise, &[0, 0, r as u64]))
                 .collect(),
             readings: vec![[0.0; NUM_SENSORS]; n],
+            velocity: vec![(0.0, 0.0); n],
+            physics_stale: false,
+            contact_steps: 0,
+            free_steps: 0,
             tick: 0,
             config,
             seed,
@@ -176,6 +186,7 @@ impl World {
             return;
         }
         self.poses[r] = pose;
+        self.physics_stale = true;
         if let Some(body) = self.physics.bodies.get_mut(self.bodies[r]) {
             body.set_position(
                 Pose2::new(Vec2::new(pose.x as f32, pose.y as f32), pose.theta as f32),
@@ -195,28 +206,75 @@ impl World {
         &self.readings
     }
 
-    /// [`World::step`] without reading the sensors: the bare physics, for benchmarks.
+    /// [`World::step`] without reading the sensors: the motion alone.
     pub fn step_bare(&mut self, wheels: &[Wheels]) {
         let max = self.config.robot.max_wheel_speed;
         let axle = self.config.robot.axle_length;
+        let dt = self.config.control_period / self.config.substeps as f64;
+        let n = self.config.robots;
+        for r in 0..n {
+            let w = wheels.get(r).copied().unwrap_or_default();
+            // Differential drive (SPEC §1): v along the heading, ω = (r − l)/L.
+            let (l, rr) = (sanitise(w.left, max), sanitise(w.right, max));
+            self.velocity[r] = if self.alive[r] {
+                ((l + rr) / 2.0, (rr - l) / axle)
+            } else {
+                (0.0, 0.0)
+            };
+        }
         for _ in 0..self.config.substeps {
-            for (r, w) in wheels.iter().enumerate().take(self.config.robots) {
-                if !self.alive[r] {
-                    continue;
+            if self.config.free_motion_shortcut && self.no_contact_possible(dt) {
+                // Nothing can touch during this step: the body moves exactly as the
+                // integrator would move it, so skip the contact pipeline.
+                for r in 0..n {
+                    let (v, omega) = self.velocity[r];
+                    let p = &mut self.poses[r];
+                    p.x += v * p.theta.cos() * dt;
+                    p.y += v * p.theta.sin() * dt;
+                    p.theta = wrap_angle(p.theta + omega * dt);
                 }
-                // Differential drive (SPEC §1): v along the heading, ω = (r − l)/L.
-                let (l, rr) = (sanitise(w.left, max), sanitise(w.right, max));
-                let v = (l + rr) / 2.0;
-                let omega = (rr - l) / axle;
+                self.physics_stale = true;
+                self.free_steps += 1;
+            } else {
+                self.rapier_step();
+                self.contact_steps += 1;
+            }
+        }
+        self.tick += 1;
+    }
+
+    /// How many physics steps went through Rapier's contact pipeline, and how many
+    /// were free motion with no contact possible.
+    pub fn step_counts(&self) -> (u64, u64) {
+        (self.contact_steps, self.free_steps)
+    }
+
+    /// One Rapier step with the current velocities, poses read back.
+    fn rapier_step(&mut self) {
+        if self.physics_stale {
+            for (r, pose) in self.poses.iter().enumerate() {
                 if let Some(body) = self.physics.bodies.get_mut(self.bodies[r]) {
-                    let theta = body.rotation().angle();
-                    let dir = Vec2::new(theta.cos(), theta.sin());
-                    body.set_linvel(dir * v as f32, true);
-                    body.set_angvel(omega as f32, true);
+                    body.set_position(
+                        Pose2::new(Vec2::new(pose.x as f32, pose.y as f32), pose.theta as f32),
+                        true,
+                    );
                 }
             }
-            self.physics.step();
+            self.physics_stale = false;
         }
+        for (r, handle) in self.bodies.iter().enumerate() {
+            if !self.alive[r] {
+                continue;
+            }
+            let (v, omega) = self.velocity[r];
+            if let Some(body) = self.physics.bodies.get_mut(*handle) {
+                let theta = body.rotation().angle();
+                let dir = Vec2::new(theta.cos(), theta.sin());
+                body.set_linvel(dir * v as f32, true);
+                body.set_angvel(omega as f32, true);
+            }
+        }
+        self.physics.step();
         for (r, handle) in self.bodies.iter().enumerate() {
             if let Some(body) = self.physics.bodies.get(*handle) {
                 let t = body.translation();
@@ -227,7 +285,28 @@ impl World {
                 };
             }
         }
-        self.tick += 1;
+    }
+
+    /// True when no robot can reach a wall or another robot within one step of `dt`,
+    /// with a margin of Rapier's contact prediction distance.
+    fn no_contact_possible(&self, dt: f64) -> bool {
+        let c = &self.config;
+        let reach = c.robot.max_wheel_speed * dt;
+        let margin = 2.5 * reach + PLACEMENT_MARGIN;
+        let lim = c.arena_side / 2.0 - c.robot.radius - margin;
+        let gap = 2.0 * c.robot.radius + 2.0 * margin;
+        let gap2 = gap * gap;
+        for (i, a) in self.poses.iter().enumerate() {
+            if a.x.abs() > lim || a.y.abs() > lim {
+                return false;
+            }
+            for b in &self.poses[i + 1..] {
+                if (a.x - b.x).powi(2) + (a.y - b.y).powi(2) < gap2 {
+                    return false;
+                }
+            }
+        }
+        true
     }
 
     fn sense(&mut self) {
@@ -339,6 +418,17 @@ impl World {
             self.bodies.push(handle);
         }
         self.physics = physics;
+        self.physics_stale = false;
+    }
+}
+
+/// An angle brought back to [−π, π), as Rapier keeps its rotations.
+fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::PI;
+    if (-PI..PI).contains(&a) {
+        a
+    } else {
+        (a + PI).rem_euclid(2.0 * PI) - PI
     }
 }
 

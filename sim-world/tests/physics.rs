@@ -14,6 +14,13 @@ fn quiet(robots: usize) -> WorldConfig {
     c
 }
 
+/// Both ways of moving: with the free-motion shortcut and with Rapier on every step.
+fn both(robots: usize) -> [WorldConfig; 2] {
+    let mut rapier_only = quiet(robots);
+    rapier_only.free_motion_shortcut = false;
+    [quiet(robots), rapier_only]
+}
+
 fn run(world: &mut World, wheels: &[Wheels], ticks: usize) {
     for _ in 0..ticks {
         world.step(wheels);
@@ -22,62 +29,70 @@ fn run(world: &mut World, wheels: &[Wheels], ticks: usize) {
 
 #[test]
 fn equal_wheel_speeds_drive_a_straight_line_of_length_v_t() {
-    let mut w = World::new(quiet(1), 1).unwrap();
-    let start = Pose { x: -0.5, y: 0.1, theta: 0.3 };
-    w.set_pose(0, start);
-    let v = 0.2;
-    let ticks = 100; // 3.2 s, 0.64 m
-    run(&mut w, &[Wheels { left: v, right: v }], ticks);
-    let p = w.poses()[0];
-    let t = ticks as f64 * 0.032;
-    let expected = (start.x + v * t * start.theta.cos(), start.y + v * t * start.theta.sin());
-    assert!((p.x - expected.0).abs() < 1e-4, "x {} vs {}", p.x, expected.0);
-    assert!((p.y - expected.1).abs() < 1e-4, "y {} vs {}", p.y, expected.1);
-    assert!((p.theta - start.theta).abs() < 1e-5);
+    for config in both(1) {
+        let mut w = World::new(config, 1).unwrap();
+        let start = Pose { x: -0.5, y: 0.1, theta: 0.3 };
+        w.set_pose(0, start);
+        let v = 0.2;
+        let ticks = 100; // 3.2 s, 0.64 m
+        run(&mut w, &[Wheels { left: v, right: v }], ticks);
+        let p = w.poses()[0];
+        let t = ticks as f64 * 0.032;
+        let expected = (start.x + v * t * start.theta.cos(), start.y + v * t * start.theta.sin());
+        assert!((p.x - expected.0).abs() < 1e-4, "x {} vs {}", p.x, expected.0);
+        assert!((p.y - expected.1).abs() < 1e-4, "y {} vs {}", p.y, expected.1);
+        assert!((p.theta - start.theta).abs() < 1e-5);
+    }
 }
 
 #[test]
 fn opposite_wheel_speeds_spin_in_place_at_two_v_over_l() {
-    let mut w = World::new(quiet(1), 1).unwrap();
-    w.set_pose(0, Pose { x: 0.0, y: 0.0, theta: 0.0 });
-    let v = 0.05;
-    let ticks = 20;
-    run(&mut w, &[Wheels { left: -v, right: v }], ticks);
-    let p = w.poses()[0];
-    let omega = 2.0 * v / 0.0916;
-    let expected = omega * ticks as f64 * 0.032; // 0.698 rad, no wrap
-    assert!((p.theta - expected).abs() < 1e-4, "θ {} vs {}", p.theta, expected);
-    assert!(p.x.abs() < 1e-5 && p.y.abs() < 1e-5, "moved to {:?}", p);
+    for config in both(1) {
+        let mut w = World::new(config, 1).unwrap();
+        w.set_pose(0, Pose { x: 0.0, y: 0.0, theta: 0.0 });
+        let v = 0.05;
+        let ticks = 20;
+        run(&mut w, &[Wheels { left: -v, right: v }], ticks);
+        let p = w.poses()[0];
+        let omega = 2.0 * v / 0.0916;
+        let expected = omega * ticks as f64 * 0.032; // 0.698 rad, no wrap
+        assert!((p.theta - expected).abs() < 1e-4, "θ {} vs {}", p.theta, expected);
+        assert!(p.x.abs() < 1e-5 && p.y.abs() < 1e-5, "moved to {:?}", p);
+    }
 }
 
 #[test]
 fn a_robot_driven_into_a_wall_stops_at_it() {
-    let mut w = World::new(quiet(1), 1).unwrap();
-    w.set_pose(0, Pose { x: 0.5, y: 0.0, theta: 0.0 });
-    // 20 s at full speed towards the wall at x = 1.0: 5 m of travel if nothing stopped it.
-    let mut max_x: f64 = 0.0;
-    for _ in 0..625 {
-        w.step(&[Wheels { left: 0.25, right: 0.25 }]);
-        max_x = max_x.max(w.poses()[0].x);
+    for config in both(1) {
+        let mut w = World::new(config, 1).unwrap();
+        w.set_pose(0, Pose { x: 0.5, y: 0.0, theta: 0.0 });
+        // 20 s at full speed towards the wall at x = 1.0: 5 m of travel if nothing stopped it.
+        let mut max_x: f64 = 0.0;
+        for _ in 0..625 {
+            w.step(&[Wheels { left: 0.25, right: 0.25 }]);
+            max_x = max_x.max(w.poses()[0].x);
+        }
+        let limit = 1.0 - 0.064;
+        assert!(max_x < limit + 0.002, "passed into the wall: x = {max_x}");
+        assert!(w.poses()[0].x > limit - 0.005, "stopped short: {:?}", w.poses()[0]);
     }
-    let limit = 1.0 - 0.064;
-    assert!(max_x < limit + 0.002, "passed into the wall: x = {max_x}");
-    assert!(w.poses()[0].x > limit - 0.005, "stopped short: {:?}", w.poses()[0]);
 }
 
 #[test]
 fn two_robots_driven_at_each_other_never_overlap() {
-    let mut w = World::new(quiet(2), 1).unwrap();
-    w.set_pose(0, Pose { x: -0.3, y: 0.0, theta: 0.0 });
-    w.set_pose(1, Pose { x: 0.3, y: 0.01, theta: std::f64::consts::PI });
-    let full = Wheels { left: 0.25, right: 0.25 };
-    let mut min_gap = f64::INFINITY;
-    for _ in 0..400 {
-        w.step(&[full, full]);
-        let (a, b) = (w.poses()[0], w.poses()[1]);
-        min_gap = min_gap.min(((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt());
+    for config in both(2) {
+        let mut w = World::new(config, 1).unwrap();
+        w.set_pose(0, Pose { x: -0.3, y: 0.0, theta: 0.0 });
+        w.set_pose(1, Pose { x: 0.3, y: 0.01, theta: std::f64::consts::PI });
+        let full = Wheels { left: 0.25, right: 0.25 };
+        let mut min_gap = f64::INFINITY;
+        for _ in 0..400 {
+            w.step(&[full, full]);
+            let (a, b) = (w.poses()[0], w.poses()[1]);
+            min_gap = min_gap.min(((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt());
+        }
+        assert!(min_gap > 2.0 * 0.064 - 0.003, "bodies overlapped: centre gap {min_gap}");
     }
-    assert!(min_gap > 2.0 * 0.064 - 0.003, "bodies overlapped: centre gap {min_gap}");
 }
 
 #[test]
@@ -168,13 +183,43 @@ fn a_robot_never_sees_itself_but_sees_another() {
 
 #[test]
 fn a_dead_robot_stands_still_as_an_obstacle() {
-    let mut w = World::new(quiet(2), 3).unwrap();
-    w.set_pose(0, Pose { x: -0.3, y: 0.0, theta: 0.0 });
-    w.set_pose(1, Pose { x: 0.3, y: 0.0, theta: 0.0 });
-    w.set_alive(1, false);
-    let go = Wheels { left: 0.25, right: 0.25 };
-    run(&mut w, &[go, go], 300);
-    let (a, b) = (w.poses()[0], w.poses()[1]);
-    assert!((b.x - 0.3).abs() < 1e-6, "dead robot was pushed: {b:?}");
-    assert!(a.x < 0.3 - 0.128 + 0.003, "passed through the dead robot: {a:?}");
+    for config in both(2) {
+        let mut w = World::new(config, 3).unwrap();
+        w.set_pose(0, Pose { x: -0.3, y: 0.0, theta: 0.0 });
+        w.set_pose(1, Pose { x: 0.3, y: 0.0, theta: 0.0 });
+        w.set_alive(1, false);
+        let go = Wheels { left: 0.25, right: 0.25 };
+        run(&mut w, &[go, go], 300);
+        let (a, b) = (w.poses()[0], w.poses()[1]);
+        assert!((b.x - 0.3).abs() < 1e-6, "dead robot was pushed: {b:?}");
+        assert!(a.x < 0.3 - 0.128 + 0.003, "passed through the dead robot: {a:?}");
+    }
+}
+
+#[test]
+fn the_shortcut_moves_bodies_as_rapier_does_in_free_space() {
+    let [fast, slow] = both(1);
+    let mut a = World::new(fast, 2).unwrap();
+    let mut b = World::new(slow, 2).unwrap();
+    let start = Pose { x: -0.4, y: -0.2, theta: 0.1 };
+    a.set_pose(0, start);
+    b.set_pose(0, start);
+    let arc = [Wheels { left: 0.15, right: 0.2 }];
+    for _ in 0..60 {
+        a.step(&arc);
+        b.step(&arc);
+    }
+    let (p, q) = (a.poses()[0], b.poses()[0]);
+    assert!((p.x - q.x).abs() < 1e-4 && (p.y - q.y).abs() < 1e-4, "{p:?} vs {q:?}");
+    assert!((p.theta - q.theta).abs() < 1e-4);
+    let (contact, free) = a.step_counts();
+    assert!(free >= 60 && contact == 0, "shortcut not taken: {contact} {free}");
+}
+
+#[test]
+fn near_a_wall_the_shortcut_hands_over_to_rapier() {
+    let mut w = World::new(quiet(1), 1).unwrap();
+    w.set_pose(0, Pose { x: 0.92, y: 0.0, theta: 0.0 });
+    w.step(&[Wheels { left: 0.25, right: 0.25 }]);
+    assert_eq!(w.step_counts(), (1, 0));
 }
