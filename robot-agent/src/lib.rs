@@ -1,1 +1,24 @@
-//! placeholder
+//! What runs on a robot: the neural controller, the fitness, and the agent's share
+//! of the particle swarm. No physics here: this crate must build for a robot
+//! computer, so it never depends on `rapier2d` or `sim-world`.
+//!
+//! Modules:
+//! - [`controller`]: the two-neuron recurrent controller of SPEC §3 (24 weights).
+//! - [`fitness`]: Floreano & Mondada's obstacle-avoidance fitness of SPEC §4.
+//! - [`evaluation`]: one evaluation in progress: controller plus fitness, tick by tick.
+//! - [`swarm`]: [`Swarm`], the noise-resistant ring PSO of SPEC §5 for the particles
+//!   one agent holds, as a sans-IO state machine.
+//! - [`benchmark`]: the benchmark functions of SPEC §6.
+#![warn(missing_docs)]
+
+pub mod benchmark;
+pub mod controller;
+pub mod evaluation;
+pub mod fitness;
+pub mod swarm;
+
+pub use benchmark::Function;
+pub use controller::{Controller, WEIGHTS};
+pub use evaluation::Evaluation;
+pub use fitness::{Fitness, FitnessVariant};
+pub use swarm::{Input, Job, JobKind, Output, PsoParams, Swarm};

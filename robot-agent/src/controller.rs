@@ -1,0 +1,124 @@
+//! The controller of SPEC §3: two sigmoid neurons, one per wheel, each with 12
+//! weighted inputs.
+//!
+//! Weight layout (the particle's position, 24 numbers):
+//! - `w[0..12]`: neuron 0, the **left** wheel;
+//! - `w[12..24]`: neuron 1, the **right** wheel;
+//!
+//! and within each neuron's 12: `[9 sensor weights (ir0..ir8), bias, recurrent
+//! (its own previous output), lateral (the other neuron's previous output)]`.
+
+use protocol::NUM_SENSORS;
+
+/// Number of weights of the controller, the dimension of the search.
+pub const WEIGHTS: usize = 2 * PER_NEURON;
+const PER_NEURON: usize = NUM_SENSORS + 3;
+/// Scale that maps a raw reading to [0, 1] (SPEC §3: raw / 4096).
+const READING_SCALE: f64 = 4096.0;
+
+/// The two-neuron recurrent controller, with its previous outputs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Controller {
+    weights: [f64; WEIGHTS],
+    max_speed: f64,
+    /// Previous outputs mapped to [0, 1]; 0.5 at the start (SPEC §3).
+    previous: [f64; 2],
+}
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+impl Controller {
+    /// A controller with `weights` (the first 24 are used; missing ones are 0) for
+    /// wheels of top speed `max_speed`.
+    pub fn new(weights: &[f64], max_speed: f64) -> Controller {
+        let mut w = [0.0; WEIGHTS];
+        for (dst, src) in w.iter_mut().zip(weights) {
+            *dst = *src;
+        }
+        Controller {
+            weights: w,
+            max_speed,
+            previous: [0.5, 0.5],
+        }
+    }
+
+    /// Forgets the previous outputs, as at the start of an evaluation.
+    pub fn reset(&mut self) {
+        self.previous = [0.5, 0.5];
+    }
+
+    /// The wheel speeds (left, right) in m/s for one tick's raw readings.
+    pub fn step(&mut self, readings: &[f64; NUM_SENSORS]) -> (f64, f64) {
+        let mut s = [0.0; NUM_SENSORS];
+        for (sk, raw) in s.iter_mut().zip(readings) {
+            *sk = raw / READING_SCALE;
+        }
+        let mut out = [0.0; 2];
+        for (j, o) in out.iter_mut().enumerate() {
+            let w = &self.weights[j * PER_NEURON..(j + 1) * PER_NEURON];
+            let mut a = w[NUM_SENSORS]; // bias
+            for k in 0..NUM_SENSORS {
+                a += w[k] * s[k];
+            }
+            a += w[NUM_SENSORS + 1] * self.previous[j];
+            a += w[NUM_SENSORS + 2] * self.previous[1 - j];
+            *o = self.max_speed * (2.0 * sigmoid(a) - 1.0);
+        }
+        for j in 0..2 {
+            self.previous[j] = (out[j] / self.max_speed + 1.0) / 2.0;
+        }
+        (out[0], out[1])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_weights_stand_still() {
+        let mut c = Controller::new(&[0.0; WEIGHTS], 0.25);
+        assert_eq!(c.step(&[100.0; 9]), (0.0, 0.0));
+    }
+
+    #[test]
+    fn a_large_bias_drives_at_top_speed_and_the_layout_is_left_then_right() {
+        let mut w = [0.0; WEIGHTS];
+        w[9] = 50.0; // left bias
+        w[12 + 9] = -50.0; // right bias
+        let mut c = Controller::new(&w, 0.25);
+        let (l, r) = c.step(&[0.0; 9]);
+        assert!((l - 0.25).abs() < 1e-12 && (r + 0.25).abs() < 1e-12, "{l} {r}");
+    }
+
+    #[test]
+    fn the_recurrent_and_lateral_inputs_use_the_previous_outputs() {
+        // Left neuron: only a lateral weight. At the start p_other = 0.5.
+        let mut w = [0.0; WEIGHTS];
+        w[11] = 2.0; // left lateral
+        w[12 + 9] = 50.0; // right bias: right output at top speed → p = 1
+        let mut c = Controller::new(&w, 0.25);
+        let (l0, _) = c.step(&[0.0; 9]);
+        let expected0 = 0.25 * (2.0 * sigmoid(2.0 * 0.5) - 1.0);
+        assert!((l0 - expected0).abs() < 1e-12);
+        let (l1, _) = c.step(&[0.0; 9]);
+        let expected1 = 0.25 * (2.0 * sigmoid(2.0 * 1.0) - 1.0);
+        assert!((l1 - expected1).abs() < 1e-12);
+        c.reset();
+        let (l2, _) = c.step(&[0.0; 9]);
+        assert_eq!(l2, l0);
+    }
+
+    #[test]
+    fn sensor_weights_read_raw_over_4096() {
+        let mut w = [0.0; WEIGHTS];
+        w[3] = 1.0; // left neuron, ir3
+        let mut c = Controller::new(&w, 0.25);
+        let mut r = [0.0; 9];
+        r[3] = 2048.0;
+        let (l, _) = c.step(&r);
+        assert!((l - 0.25 * (2.0 * sigmoid(0.5) - 1.0)).abs() < 1e-12);
+    }
+}

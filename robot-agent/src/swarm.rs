@@ -1,0 +1,811 @@
+//! [`Swarm`]: the noise-resistant PSO with a ring topology of SPEC §5, for the
+//! particles one agent holds, as a sans-IO state machine.
+//!
+//! The swarm is fed [`Input`]s (evaluation results, neighbours' personal bests) and
+//! answers with [`Output`]s (evaluations to start, bests and states to publish,
+//! iteration summaries). It never does I/O and never reads a clock; its randomness
+//! is named by (seed, particle, iteration), so how the particles are split among
+//! agents does not change the algorithm.
+//!
+//! Evaluation schedule (ARCHITECTURE.md): an iteration has `(Nre + 1)` phases of
+//! `slots_per_phase` slots; the particle with local index j is evaluated in slot
+//! `phase · slots_per_phase + j`. In iteration 1 phase 0 evaluates the initial
+//! positions and the later phases re-evaluate the personal bests; in later
+//! iterations the first `Nre` phases re-evaluate the personal bests and the last
+//! evaluates the new positions. Results are applied in slot order once all are in.
+
+use std::collections::BTreeMap;
+use std::ops::Range;
+
+use protocol::seed::{self, Stream};
+use protocol::{ParticleBest, ParticleId, ParticleState, ParticleSummary};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// The parameters of the optimiser (SPEC §5 table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PsoParams {
+    /// Population Np.
+    pub population: u32,
+    /// Iterations Ni.
+    pub iterations: u32,
+    /// Re-evaluations of each personal best per iteration, Nre.
+    pub reevals: u32,
+    /// Dimension D.
+    pub dim: usize,
+    /// Inertia w.
+    pub inertia: f64,
+    /// Personal weight wp.
+    pub personal_weight: f64,
+    /// Neighbourhood weight wn.
+    pub neighbour_weight: f64,
+    /// Velocity clamp vmax.
+    pub vmax: f64,
+    /// Lower end of the initial position range.
+    pub init_lo: f64,
+    /// Upper end of the initial position range.
+    pub init_hi: f64,
+}
+
+impl Default for PsoParams {
+    fn default() -> Self {
+        PsoParams::obstacle_avoidance()
+    }
+}
+
+/// A parameter that the optimiser cannot run with, naming the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid PSO parameter: `{field}` {problem}")]
+pub struct ParamError {
+    /// The field at fault.
+    pub field: &'static str,
+    /// What is wrong with it.
+    pub problem: String,
+}
+
+impl PsoParams {
+    /// The obstacle-avoidance column of SPEC §5.
+    pub fn obstacle_avoidance() -> PsoParams {
+        PsoParams {
+            population: 100,
+            iterations: 50,
+            reevals: 1,
+            dim: crate::WEIGHTS,
+            inertia: 0.8,
+            personal_weight: 2.0,
+            neighbour_weight: 2.0,
+            vmax: 20.0,
+            init_lo: -20.0,
+            init_hi: 20.0,
+        }
+    }
+
+    /// The benchmark-function column of SPEC §5.
+    pub fn benchmark() -> PsoParams {
+        PsoParams {
+            population: 100,
+            iterations: 500,
+            reevals: 0,
+            dim: 24,
+            inertia: 0.6,
+            personal_weight: 2.0,
+            neighbour_weight: 2.0,
+            vmax: 5.12,
+            init_lo: -5.12,
+            init_hi: 5.12,
+        }
+    }
+
+    /// Checks every value once.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let err = |field, problem: String| Err(ParamError { field, problem });
+        if self.population == 0 {
+            return err("population", "must be at least 1".into());
+        }
+        if self.iterations == 0 {
+            return err("iterations", "must be at least 1".into());
+        }
+        if self.dim == 0 {
+            return err("dim", "must be at least 1".into());
+        }
+        for (field, v) in [
+            ("inertia", self.inertia),
+            ("personal_weight", self.personal_weight),
+            ("neighbour_weight", self.neighbour_weight),
+            ("init_lo", self.init_lo),
+            ("init_hi", self.init_hi),
+        ] {
+            if !v.is_finite() {
+                return err(field, format!("must be a finite number, got {v}"));
+            }
+        }
+        if !(self.vmax.is_finite() && self.vmax > 0.0) {
+            return err("vmax", format!("must be a positive number, got {}", self.vmax));
+        }
+        if self.init_lo >= self.init_hi {
+            return err(
+                "init_lo",
+                format!("must be below init_hi ({} ≥ {})", self.init_lo, self.init_hi),
+            );
+        }
+        Ok(())
+    }
+
+    /// Evaluations in a whole run: Np · Ni · (Nre + 1).
+    pub fn evaluations(&self) -> u64 {
+        self.population as u64 * self.iterations as u64 * (self.reevals as u64 + 1)
+    }
+}
+
+/// Particles held by agent `agent` of `agents`: the contiguous block
+/// [a·k, min((a+1)·k, Np)) with k = ⌈Np / agents⌉ (may be empty).
+pub fn block(population: u32, agents: u32, agent: u32) -> Range<u32> {
+    let k = slots_per_phase(population, agents);
+    let lo = (agent * k).min(population);
+    let hi = ((agent + 1) * k).min(population);
+    lo..hi
+}
+
+/// k = ⌈Np / agents⌉: slots in one phase of an iteration.
+pub fn slots_per_phase(population: u32, agents: u32) -> u32 {
+    population.div_ceil(agents.max(1))
+}
+
+/// The ring neighbourhood of particle i: {i−1, i, i+1} mod Np, in that order.
+pub fn neighbourhood(population: u32, i: u32) -> [u32; 3] {
+    [(i + population - 1) % population, i, (i + 1) % population]
+}
+
+/// One particle: position, velocity and personal best.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Particle {
+    /// Id (ring index).
+    pub id: ParticleId,
+    /// Current position x.
+    pub position: Vec<f64>,
+    /// Current velocity v.
+    pub velocity: Vec<f64>,
+    /// Personal best position.
+    pub best_position: Vec<f64>,
+    /// Mean fitness of all evaluations of the personal best.
+    pub best_fitness: f64,
+    /// Number of those evaluations.
+    pub best_evaluations: u32,
+}
+
+/// What an evaluation is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum JobKind {
+    /// The particle's current position, evaluated once.
+    Position,
+    /// A re-evaluation of the particle's personal best.
+    PersonalBest,
+}
+
+/// One evaluation to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Job {
+    /// Iteration (1-based).
+    pub iteration: u32,
+    /// Slot of the iteration in which it runs.
+    pub slot: u32,
+    /// Particle it belongs to.
+    pub particle: ParticleId,
+    /// What is evaluated.
+    pub kind: JobKind,
+    /// The weights (position) to evaluate.
+    pub weights: Vec<f64>,
+}
+
+/// What the swarm is told.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Input {
+    /// The result of the job of `slot` in `iteration`.
+    EvaluationDone {
+        /// Iteration of the job.
+        iteration: u32,
+        /// Slot of the job.
+        slot: u32,
+        /// Its fitness (maximised).
+        fitness: f64,
+    },
+    /// A personal best published by another agent.
+    PeerBest(ParticleBest),
+}
+
+/// Summary of one finished iteration of this agent's particles.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IterationSummary {
+    /// Iteration just finished.
+    pub iteration: u32,
+    /// Evaluations this swarm has performed so far.
+    pub evaluations: u64,
+    /// The personal bests of its particles.
+    pub particles: Vec<ParticleSummary>,
+}
+
+/// What the swarm asks for.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    /// Run this evaluation in its slot.
+    StartEvaluation(Job),
+    /// Publish this personal best to the ring neighbours.
+    PublishBest(ParticleBest),
+    /// Publish this particle state for possible adopters.
+    PublishState(ParticleState),
+    /// An iteration finished.
+    IterationDone(IterationSummary),
+    /// The last iteration finished: the run is over for this swarm.
+    Finished,
+}
+
+/// Why an input was not used.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Rejected {
+    /// A result for a job that is not pending (a duplicate or from another iteration).
+    #[error("no pending evaluation for iteration {iteration} slot {slot}")]
+    UnknownJob {
+        /// Its iteration.
+        iteration: u32,
+        /// Its slot.
+        slot: u32,
+    },
+    /// A fitness that is NaN or infinite.
+    #[error("non-finite fitness")]
+    NotFinite,
+    /// A best from an iteration already past.
+    #[error("best of particle {particle} from past iteration {iteration}")]
+    Stale {
+        /// Its particle.
+        particle: ParticleId,
+        /// Its iteration.
+        iteration: u32,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Phase {
+    /// Waiting for the results of these jobs (by slot).
+    Evaluating {
+        pending: BTreeMap<u32, Job>,
+        results: BTreeMap<u32, f64>,
+    },
+    /// Iteration `iteration` is done; waiting for the neighbours' bests.
+    WaitingForNeighbours,
+    /// All iterations done.
+    Finished,
+}
+
+/// The particles one agent holds and the PSO that moves them.
+#[derive(Debug, Clone)]
+pub struct Swarm {
+    params: PsoParams,
+    seed: u64,
+    slots_per_phase: u32,
+    particles: BTreeMap<ParticleId, Particle>,
+    iteration: u32,
+    phase: Phase,
+    /// Bests from other agents, by (iteration, particle).
+    peer_bests: BTreeMap<(u32, ParticleId), ParticleBest>,
+    evaluations: u64,
+}
+
+impl Swarm {
+    /// A swarm holding `particles` (ids of the run's population), evaluated in
+    /// phases of `slots_per_phase` slots. `params` must have been validated.
+    pub fn new(params: PsoParams, seed: u64, particles: Range<u32>, slots_per_phase: u32) -> Swarm {
+        let held = particles.len() as u32;
+        let particles = particles
+            .map(|id| (id, Self::initial(&params, seed, id)))
+            .collect();
+        Swarm {
+            params,
+            seed,
+            slots_per_phase: slots_per_phase.max(held),
+            particles,
+            iteration: 0,
+            phase: Phase::WaitingForNeighbours,
+            peer_bests: BTreeMap::new(),
+            evaluations: 0,
+        }
+    }
+
+    fn initial(params: &PsoParams, seed: u64, id: ParticleId) -> Particle {
+        let mut rng = seed::rng(seed, Stream::ParticleInit, &[id as u64]);
+        let position: Vec<f64> = (0..params.dim)
+            .map(|_| rng.random_range(params.init_lo..params.init_hi))
+            .collect();
+        let velocity = (0..params.dim)
+            .map(|_| rng.random_range(-params.vmax..params.vmax))
+            .collect();
+        Particle {
+            id,
+            best_position: position.clone(),
+            position,
+            velocity,
+            best_fitness: f64::NEG_INFINITY,
+            best_evaluations: 0,
+        }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &PsoParams {
+        &self.params
+    }
+
+    /// The particles held, by id.
+    pub fn particles(&self) -> impl Iterator<Item = &Particle> {
+        self.particles.values()
+    }
+
+    /// The iteration under way (or last finished).
+    pub fn iteration(&self) -> u32 {
+        self.iteration
+    }
+
+    /// Evaluations whose results this swarm has used.
+    pub fn evaluations(&self) -> u64 {
+        self.evaluations
+    }
+
+    /// Whether the last iteration is done.
+    pub fn is_finished(&self) -> bool {
+        self.phase == Phase::Finished
+    }
+
+    /// Particles this swarm needs bests of from other agents each iteration.
+    pub fn remote_neighbours(&self) -> Vec<ParticleId> {
+        let mut out: Vec<ParticleId> = self
+            .particles
+            .keys()
+            .flat_map(|&i| neighbourhood(self.params.population, i))
+            .filter(|j| !self.particles.contains_key(j))
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// Starts iteration 1: the jobs that evaluate the initial positions.
+    pub fn start(&mut self) -> Vec<Output> {
+        if self.iteration != 0 {
+            return Vec::new();
+        }
+        self.iteration = 1;
+        self.begin_evaluations()
+    }
+
+    /// Handles one input; returns what to do next, or why the input was dropped.
+    pub fn handle(&mut self, input: Input) -> Result<Vec<Output>, Rejected> {
+        match input {
+            Input::EvaluationDone {
+                iteration,
+                slot,
+                fitness,
+            } => self.evaluation_done(iteration, slot, fitness),
+            Input::PeerBest(best) => self.peer_best(best),
+        }
+    }
+
+    fn evaluation_done(
+        &mut self,
+        iteration: u32,
+        slot: u32,
+        fitness: f64,
+    ) -> Result<Vec<Output>, Rejected> {
+        let unknown = Rejected::UnknownJob { iteration, slot };
+        if iteration != self.iteration {
+            return Err(unknown);
+        }
+        let Phase::Evaluating { pending, results } = &mut self.phase else {
+            return Err(unknown);
+        };
+        if !fitness.is_finite() {
+            return Err(Rejected::NotFinite);
+        }
+        if !pending.contains_key(&slot) || results.contains_key(&slot) {
+            return Err(unknown);
+        }
+        results.insert(slot, fitness);
+        if results.len() < pending.len() {
+            return Ok(Vec::new());
+        }
+        Ok(self.finish_iteration())
+    }
+
+    fn peer_best(&mut self, best: ParticleBest) -> Result<Vec<Output>, Rejected> {
+        // A correct peer is never more than one iteration ahead (it needs our bests
+        // to move on), and bests from a finished iteration are of no more use.
+        if best.iteration < self.iteration.max(1) || best.iteration > self.iteration + 1 {
+            return Err(Rejected::Stale {
+                particle: best.particle,
+                iteration: best.iteration,
+            });
+        }
+        if self.particles.contains_key(&best.particle) {
+            // One of ours: our own copy is the truth.
+            return Ok(Vec::new());
+        }
+        // The first best of a (iteration, particle) is kept; a repeat changes nothing.
+        self.peer_bests
+            .entry((best.iteration, best.particle))
+            .or_insert(best);
+        Ok(self.try_advance())
+    }
+
+    /// Applies the results of the iteration in slot order, publishes, and moves on
+    /// if the neighbours' bests are already in.
+    fn finish_iteration(&mut self) -> Vec<Output> {
+        let Phase::Evaluating { pending, results } =
+            std::mem::replace(&mut self.phase, Phase::WaitingForNeighbours)
+        else {
+            unreachable!("finish_iteration is only called while evaluating");
+        };
+        for (slot, job) in &pending {
+            let f = results[slot];
+            let p = self
+                .particles
+                .get_mut(&job.particle)
+                .expect("jobs are only made for held particles");
+            match job.kind {
+                JobKind::PersonalBest => {
+                    // Running mean of all evaluations of this personal best (SPEC §5).
+                    p.best_evaluations += 1;
+                    p.best_fitness += (f - p.best_fitness) / p.best_evaluations as f64;
+                }
+                JobKind::Position => {
+                    if p.best_evaluations == 0 || f > p.best_fitness {
+                        p.best_position.clone_from(&p.position);
+                        p.best_fitness = f;
+                        p.best_evaluations = 1;
+                    }
+                }
+            }
+            self.evaluations += 1;
+        }
+        let mut out = Vec::new();
+        for p in self.particles.values() {
+            out.push(Output::PublishBest(ParticleBest {
+                iteration: self.iteration,
+                particle: p.id,
+                position: p.best_position.clone(),
+                fitness: p.best_fitness,
+                evaluations: p.best_evaluations,
+            }));
+        }
+        for p in self.particles.values() {
+            out.push(Output::PublishState(ParticleState {
+                iteration: self.iteration,
+                particle: p.id,
+                position: p.position.clone(),
+                velocity: p.velocity.clone(),
+                best_position: p.best_position.clone(),
+                best_fitness: p.best_fitness,
+                best_evaluations: p.best_evaluations,
+            }));
+        }
+        out.push(Output::IterationDone(IterationSummary {
+            iteration: self.iteration,
+            evaluations: self.evaluations,
+            particles: self
+                .particles
+                .values()
+                .map(|p| ParticleSummary {
+                    particle: p.id,
+                    best_fitness: p.best_fitness,
+                    best_evaluations: p.best_evaluations,
+                })
+                .collect(),
+        }));
+        if self.iteration >= self.params.iterations {
+            self.phase = Phase::Finished;
+            out.push(Output::Finished);
+            return out;
+        }
+        out.extend(self.try_advance());
+        out
+    }
+
+    /// The best (position, fitness) among `ids`, local or from peers, for the
+    /// iteration just finished; `None` if a peer's best is missing.
+    fn best_among(&self, ids: [u32; 3]) -> Option<(Vec<f64>, f64)> {
+        let mut best: Option<(&[f64], f64)> = None;
+        for j in ids {
+            let (pos, fit) = match self.particles.get(&j) {
+                Some(p) => (p.best_position.as_slice(), p.best_fitness),
+                None => {
+                    let b = self.peer_bests.get(&(self.iteration, j))?;
+                    (b.position.as_slice(), b.fitness)
+                }
+            };
+            if best.is_none_or(|(_, f)| fit > f) {
+                best = Some((pos, fit));
+            }
+        }
+        best.map(|(p, f)| (p.to_vec(), f))
+    }
+
+    /// When waiting and every neighbour's best is in: moves every particle and
+    /// starts the next iteration.
+    fn try_advance(&mut self) -> Vec<Output> {
+        if self.phase != Phase::WaitingForNeighbours || self.iteration == 0 {
+            return Vec::new();
+        }
+        let n = self.params.population;
+        let mut nbests = Vec::with_capacity(self.particles.len());
+        for &i in self.particles.keys() {
+            match self.best_among(neighbourhood(n, i)) {
+                Some((pos, _)) => nbests.push(pos),
+                None => return Vec::new(),
+            }
+        }
+        let next = self.iteration + 1;
+        let pr = &self.params;
+        for (p, nbest) in self.particles.values_mut().zip(nbests) {
+            let mut rng = seed::rng(self.seed, Stream::ParticleMove, &[p.id as u64, next as u64]);
+            for d in 0..pr.dim {
+                let r1: f64 = rng.random();
+                let r2: f64 = rng.random();
+                let v = pr.inertia * p.velocity[d]
+                    + pr.personal_weight * r1 * (p.best_position[d] - p.position[d])
+                    + pr.neighbour_weight * r2 * (nbest[d] - p.position[d]);
+                p.velocity[d] = v.clamp(-pr.vmax, pr.vmax);
+                p.position[d] += p.velocity[d];
+            }
+        }
+        let done = self.iteration;
+        self.peer_bests.retain(|(it, _), _| *it > done);
+        self.iteration = next;
+        self.begin_evaluations()
+    }
+
+    /// Lays out the jobs of the current iteration and asks for them.
+    fn begin_evaluations(&mut self) -> Vec<Output> {
+        let nre = self.params.reevals;
+        let k = self.slots_per_phase;
+        let mut pending = BTreeMap::new();
+        for (j, p) in self.particles.values().enumerate() {
+            for phase in 0..=nre {
+                let kind = match (self.iteration, phase) {
+                    (1, 0) => JobKind::Position,
+                    (1, _) => JobKind::PersonalBest,
+                    (_, ph) if ph < nre => JobKind::PersonalBest,
+                    _ => JobKind::Position,
+                };
+                let weights = match kind {
+                    JobKind::Position => p.position.clone(),
+                    JobKind::PersonalBest => p.best_position.clone(),
+                };
+                let slot = phase * k + j as u32;
+                pending.insert(
+                    slot,
+                    Job {
+                        iteration: self.iteration,
+                        slot,
+                        particle: p.id,
+                        kind,
+                        weights,
+                    },
+                );
+            }
+        }
+        let out = pending.values().cloned().map(Output::StartEvaluation).collect();
+        self.phase = Phase::Evaluating {
+            pending,
+            results: BTreeMap::new(),
+        };
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn small(population: u32, iterations: u32, reevals: u32) -> PsoParams {
+        PsoParams {
+            population,
+            iterations,
+            reevals,
+            ..PsoParams::benchmark()
+        }
+    }
+
+    fn jobs(out: &[Output]) -> Vec<Job> {
+        out.iter()
+            .filter_map(|o| match o {
+                Output::StartEvaluation(j) => Some(j.clone()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn blocks_are_contiguous_and_cover_the_population() {
+        assert_eq!(block(10, 3, 0), 0..4);
+        assert_eq!(block(10, 3, 1), 4..8);
+        assert_eq!(block(10, 3, 2), 8..10);
+        assert_eq!(block(5, 8, 6), 5..5);
+        let total: u32 = (0..8).map(|a| block(100, 8, a).len() as u32).sum();
+        assert_eq!(total, 100);
+    }
+
+    #[test]
+    fn ring_neighbours_are_by_index_and_cross_agent_boundaries() {
+        assert_eq!(neighbourhood(10, 0), [9, 0, 1]);
+        assert_eq!(neighbourhood(10, 9), [8, 9, 0]);
+        let s = Swarm::new(small(10, 3, 0), 1, block(10, 3, 1), 4);
+        assert_eq!(s.remote_neighbours(), vec![3, 8]);
+        let whole = Swarm::new(small(10, 3, 0), 1, 0..10, 10);
+        assert!(whole.remote_neighbours().is_empty());
+    }
+
+    #[test]
+    fn an_agent_waits_for_its_neighbours_bests_before_moving() {
+        let mut s = Swarm::new(small(10, 3, 0), 1, block(10, 3, 1), 4);
+        let first = jobs(&s.start());
+        assert_eq!(first.len(), 4);
+        let mut out = Vec::new();
+        for j in &first {
+            out = s
+                .handle(Input::EvaluationDone { iteration: 1, slot: j.slot, fitness: 0.5 })
+                .unwrap();
+        }
+        assert!(out.iter().any(|o| matches!(o, Output::IterationDone(_))));
+        assert!(jobs(&out).is_empty(), "moved without the neighbours' bests");
+        let best = |particle| ParticleBest {
+            iteration: 1,
+            particle,
+            position: vec![0.0; 24],
+            fitness: 0.1,
+            evaluations: 1,
+        };
+        assert!(jobs(&s.handle(Input::PeerBest(best(3))).unwrap()).is_empty());
+        let next = jobs(&s.handle(Input::PeerBest(best(8))).unwrap());
+        assert_eq!(next.len(), 4);
+        assert!(next.iter().all(|j| j.iteration == 2));
+        // The bests of iteration 1 are stale now.
+        assert!(matches!(
+            s.handle(Input::PeerBest(best(3))),
+            Err(Rejected::Stale { .. })
+        ));
+    }
+
+    #[test]
+    fn the_personal_best_mean_includes_every_evaluation() {
+        // One particle, Nre = 2: iteration 1 evaluates x once and re-evaluates it twice.
+        let mut s = Swarm::new(small(1, 2, 2), 3, 0..1, 1);
+        let first = jobs(&s.start());
+        assert_eq!(
+            first.iter().map(|j| j.kind).collect::<Vec<_>>(),
+            vec![JobKind::Position, JobKind::PersonalBest, JobKind::PersonalBest]
+        );
+        let mut out = Vec::new();
+        for (j, f) in first.iter().zip([0.3, 0.6, 0.9]) {
+            out = s
+                .handle(Input::EvaluationDone { iteration: 1, slot: j.slot, fitness: f })
+                .unwrap();
+        }
+        let p = s.particles().next().unwrap().clone();
+        assert_eq!(p.best_evaluations, 3);
+        assert!((p.best_fitness - 0.6).abs() < 1e-12);
+        // Iteration 2: two re-evaluations then the new position.
+        let second = jobs(&out);
+        assert_eq!(
+            second.iter().map(|j| j.kind).collect::<Vec<_>>(),
+            vec![JobKind::PersonalBest, JobKind::PersonalBest, JobKind::Position]
+        );
+        assert_eq!(second[0].weights, p.best_position);
+        // Re-evaluations 0.0 and 0.0 bring the mean to 1.8 / 5 = 0.36; the new
+        // position's 0.4 beats that mean (not the old 0.6) and replaces the best.
+        for (j, f) in second.iter().zip([0.0, 0.0, 0.4]) {
+            s.handle(Input::EvaluationDone { iteration: 2, slot: j.slot, fitness: f })
+                .unwrap();
+        }
+        let q = s.particles().next().unwrap();
+        assert_eq!(q.best_evaluations, 1);
+        assert_eq!(q.best_fitness, 0.4);
+        assert_eq!(q.best_position, second[2].weights);
+        assert!(s.is_finished());
+    }
+
+    #[test]
+    fn a_worse_new_position_keeps_the_personal_best() {
+        let mut s = Swarm::new(small(1, 2, 1), 3, 0..1, 1);
+        let mut out = s.start();
+        for f in [[0.5, 0.7], [0.9, 0.1]] {
+            let js = jobs(&out);
+            for (j, f) in js.iter().zip(f) {
+                out = s
+                    .handle(Input::EvaluationDone { iteration: j.iteration, slot: j.slot, fitness: f })
+                    .unwrap();
+            }
+        }
+        let p = s.particles().next().unwrap();
+        // Mean of 0.5, 0.7 and 0.9 = 0.7 beats the new position's 0.1.
+        assert_eq!(p.best_evaluations, 3);
+        assert!((p.best_fitness - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn duplicate_late_and_non_finite_results_are_rejected() {
+        let mut s = Swarm::new(small(2, 2, 0), 3, 0..2, 2);
+        s.start();
+        s.handle(Input::EvaluationDone { iteration: 1, slot: 0, fitness: 0.5 }).unwrap();
+        assert!(s.handle(Input::EvaluationDone { iteration: 1, slot: 0, fitness: 0.5 }).is_err());
+        assert!(s.handle(Input::EvaluationDone { iteration: 1, slot: 7, fitness: 0.5 }).is_err());
+        assert!(s.handle(Input::EvaluationDone { iteration: 2, slot: 1, fitness: 0.5 }).is_err());
+        assert_eq!(
+            s.handle(Input::EvaluationDone { iteration: 1, slot: 1, fitness: f64::NAN }),
+            Err(Rejected::NotFinite)
+        );
+        assert_eq!(s.evaluations(), 0);
+    }
+
+    /// Runs a whole swarm held by one agent with fitness from `f`.
+    fn run_alone(params: PsoParams, seed: u64, f: impl Fn(&[f64]) -> f64) -> (Swarm, u64, f64) {
+        let n = params.population;
+        let mut s = Swarm::new(params, seed, 0..n, n);
+        let mut out = s.start();
+        let mut count = 0;
+        let mut max_speed: f64 = 0.0;
+        while !s.is_finished() {
+            for j in jobs(&out) {
+                count += 1;
+                out = s
+                    .handle(Input::EvaluationDone { iteration: j.iteration, slot: j.slot, fitness: f(&j.weights) })
+                    .unwrap();
+            }
+            for p in s.particles() {
+                for v in &p.velocity {
+                    max_speed = max_speed.max(v.abs());
+                }
+            }
+        }
+        (s, count, max_speed)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        #[test]
+        fn invariants_hold_for_any_small_run(np in 1u32..12, ni in 1u32..6, nre in 0u32..3, seed: u64) {
+            let params = small(np, ni, nre);
+            let vmax = params.vmax;
+            let sphere = |x: &[f64]| -x.iter().map(|v| v * v).sum::<f64>();
+            let (s, count, max_speed) = run_alone(params.clone(), seed, sphere);
+            // Exactly Np · Ni · (Nre + 1) evaluations.
+            prop_assert_eq!(count, params.evaluations());
+            prop_assert_eq!(s.evaluations(), params.evaluations());
+            prop_assert!(max_speed <= vmax);
+            for p in s.particles() {
+                // Noise-free: the best's fitness is exactly its own value.
+                prop_assert!((p.best_fitness - sphere(&p.best_position)).abs() < 1e-9);
+                prop_assert!(p.best_evaluations >= 1);
+            }
+        }
+
+        #[test]
+        fn a_personal_best_never_gets_worse_without_noise(seed: u64) {
+            let params = small(6, 8, 0);
+            let n = params.population;
+            let mut s = Swarm::new(params, seed, 0..n, n);
+            let mut out = s.start();
+            let mut last: BTreeMap<u32, f64> = BTreeMap::new();
+            while !s.is_finished() {
+                for j in jobs(&out) {
+                    let f = -j.weights.iter().map(|v| v.abs()).sum::<f64>();
+                    out = s.handle(Input::EvaluationDone { iteration: j.iteration, slot: j.slot, fitness: f }).unwrap();
+                }
+                for p in s.particles() {
+                    if let Some(prev) = last.get(&p.id) {
+                        prop_assert!(p.best_fitness >= *prev);
+                    }
+                    last.insert(p.id, p.best_fitness);
+                }
+            }
+        }
+    }
+}
