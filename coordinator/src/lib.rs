@@ -1,1 +1,23 @@
-//! placeholder
+//! The user's entry point: experiments, the local driver, benchmarks and planning.
+//!
+//! Modules:
+//! - [`experiment`]: [`RunConfig`], one learning run as TOML and flags, validated once.
+//! - [`local`]: the local driver: every swarm and the world in one process.
+//! - [`functions`]: benchmark-function runs with the same swarm.
+//! - [`plan`]: the time-budget guidelines of SPEC §7.
+//! - [`bench_sim`]: the simulation benchmark.
+//! - [`output`]: `summary.json`, `iterations.csv`, `trajectories.csv`.
+//! - [`cli`]: the command line (the binary's `main` only calls [`cli::run`]).
+//!
+//! The coordinator never moves a particle: the swarms do.
+#![warn(missing_docs)]
+
+pub mod bench_sim;
+pub mod cli;
+pub mod experiment;
+pub mod functions;
+pub mod local;
+pub mod output;
+pub mod plan;
+
+pub use experiment::RunConfig;

@@ -73,9 +73,40 @@ impl Controller {
     }
 }
 
+/// A hand-made Braitenberg obstacle avoider in the layout above: both wheels
+/// forward, an obstacle on one side speeds up the wheel on that side. Useful to
+/// check a robot or a scene without learning anything.
+pub fn braitenberg_weights() -> [f64; WEIGHTS] {
+    // ir0..ir8: back-left, left, front-left ×2, front-right ×2, right, back-right, back.
+    let left_side = [0.0, 4.0, 8.0, 12.0, -12.0, -8.0, -4.0, 0.0, 0.0];
+    let mut w = [0.0; WEIGHTS];
+    for k in 0..NUM_SENSORS {
+        w[k] = left_side[k];
+        w[PER_NEURON + k] = -left_side[k];
+    }
+    // Forward by default; a front obstacle straight ahead also turns (asymmetric).
+    w[NUM_SENSORS] = 2.0;
+    w[PER_NEURON + NUM_SENSORS] = 2.0;
+    w[3] += 6.0;
+    w[4] += 6.0;
+    w
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_braitenberg_avoider_turns_away_from_a_left_obstacle() {
+        let mut c = Controller::new(&braitenberg_weights(), 0.25);
+        let (l, r) = c.step(&[7.0; 9]);
+        assert!(l > 0.1 && r > 0.1 && (l - r).abs() < 0.01, "free: {l} {r}");
+        let mut c = Controller::new(&braitenberg_weights(), 0.25);
+        let mut seen = [7.0; 9];
+        seen[2] = 3000.0; // front-left
+        let (l, r) = c.step(&seen);
+        assert!(l > r, "should turn right: {l} {r}");
+    }
 
     #[test]
     fn zero_weights_stand_still() {

@@ -18,7 +18,7 @@ pub mod fitness;
 pub mod swarm;
 
 pub use benchmark::Function;
-pub use controller::{Controller, WEIGHTS};
+pub use controller::{braitenberg_weights, Controller, WEIGHTS};
 pub use evaluation::Evaluation;
 pub use fitness::{Fitness, FitnessVariant};
 pub use swarm::{Input, Job, JobKind, Output, PsoParams, Swarm};

@@ -1,0 +1,486 @@
+//! The command line of `coordinator`: argument types, progress display, and the
+//! dispatch to the library. Output files and printing live here; logic does not.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+
+use anyhow::{bail, Context};
+use clap::{Args, Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use robot_agent::{Function, PsoParams};
+
+use crate::experiment::RunConfig;
+use crate::functions::{minimise, percentile, FunctionRun};
+use crate::local::{run_learning, IterationRow, LocalOptions, Progress};
+use crate::output::{write_atomic, write_run, Summary};
+
+/// Distributed multi-robot learning with noise-resistant particle swarm
+/// optimisation: Khepera III robots learn obstacle avoidance.
+#[derive(Debug, Parser)]
+#[command(name = "coordinator", version)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// One learning run (robots sharing one arena) and the final test of the best
+    /// controller; writes DIR/summary.json and DIR/iterations.csv.
+    Run(RunArgs),
+    /// Independent runs of the swarm on a benchmark function; writes DIR/runs.csv.
+    Benchmark(BenchmarkArgs),
+    /// The guidelines of the study: population and iterations for a time budget.
+    Plan(PlanArgs),
+    /// The simulation's own speed: µs per control tick against bare Rapier.
+    BenchSim(BenchSimArgs),
+}
+
+/// Flags of `coordinator run`. Flags override the TOML file; both default to the
+/// study's baseline (Np 100, Ni 50, te 150 s, Nre 1, 1 robot, 1 m arena).
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Experiment file (TOML, see experiments/baseline.toml).
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// Robots learning at once in the arena.
+    #[arg(long, value_name = "N")]
+    pub robots: Option<usize>,
+    /// Population size Np.
+    #[arg(long, value_name = "NP")]
+    pub population: Option<u32>,
+    /// Iterations Ni.
+    #[arg(long, value_name = "NI")]
+    pub iterations: Option<u32>,
+    /// Evaluation span te in seconds.
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub eval_span: Option<f64>,
+    /// Re-evaluations of each personal best per iteration, Nre.
+    #[arg(long, value_name = "NRE")]
+    pub reevals: Option<u32>,
+    /// Side of the square arena in metres.
+    #[arg(long, value_name = "METRES", allow_negative_numbers = true)]
+    pub arena: Option<f64>,
+    /// Run seed (every random stream derives from it).
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    /// Evaluations of the final test.
+    #[arg(long, value_name = "N")]
+    pub final_evals: Option<u32>,
+    /// Span of each final-test evaluation in seconds.
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub final_span: Option<f64>,
+    /// Run name (default from the file, else `run`).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Output folder [default: runs/<name>-seed<seed>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Threads simulating evaluation slots at once; the result does not depend on it
+    /// [default: all cores].
+    #[arg(long, value_name = "J")]
+    pub threads: Option<usize>,
+    /// Also record the final test's trajectories (DIR/trajectories.csv).
+    #[arg(long)]
+    pub trajectories: bool,
+    /// No progress display.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Flags of `coordinator benchmark`.
+#[derive(Debug, Args)]
+pub struct BenchmarkArgs {
+    /// sphere, rosenbrock, rastrigin or griewank.
+    #[arg(long)]
+    pub function: Function,
+    /// Population size Np.
+    #[arg(long, default_value_t = 100)]
+    pub population: u32,
+    /// Iterations Ni.
+    #[arg(long, default_value_t = 500)]
+    pub iterations: u32,
+    /// Independent runs (seeds seed, seed+1, …).
+    #[arg(long, default_value_t = 30)]
+    pub runs: u32,
+    /// Seed of the first run.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Agents the population is split among (does not change the result).
+    #[arg(long, default_value_t = 1)]
+    pub agents: u32,
+    /// Runs at once [default: all cores].
+    #[arg(long, value_name = "J")]
+    pub jobs: Option<usize>,
+    /// Output folder [default: runs/benchmark-<function>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// Flags of `coordinator plan`.
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// Time budget: total evaluation time over all robots (or wall-clock time
+    /// with --wall-clock), e.g. 8h, 90m, 3600s.
+    #[arg(long)]
+    pub budget: String,
+    /// The budget is wall-clock time, not total evaluation time.
+    #[arg(long)]
+    pub wall_clock: bool,
+    /// Robots learning at once.
+    #[arg(long)]
+    pub robots: u32,
+    /// Dimension of the search (controller weights).
+    #[arg(long, default_value_t = 24)]
+    pub dim: u32,
+    /// Evaluation span te in seconds.
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub eval_span: f64,
+    /// Re-evaluations Nre (the study advises 1 when robots share the arena).
+    #[arg(long, default_value_t = 1)]
+    pub reevals: u32,
+    /// Arena side in metres, to check te against the time to cross the arena.
+    #[arg(long, default_value_t = 1.0)]
+    pub arena: f64,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Flags of `coordinator bench-sim`.
+#[derive(Debug, Args)]
+pub struct BenchSimArgs {
+    /// Robot counts to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    pub robots: Vec<usize>,
+    /// Arena side in metres.
+    #[arg(long, default_value_t = 1.0)]
+    pub arena: f64,
+    /// Simulated seconds per measurement.
+    #[arg(long, default_value_t = 3600.0)]
+    pub seconds: f64,
+    /// Seed of the scene.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print a JSON array.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Run(a) => cmd_run(a),
+        Command::Benchmark(a) => cmd_benchmark(a),
+        Command::Plan(a) => cmd_plan(a),
+        Command::BenchSim(a) => cmd_bench_sim(a),
+    }
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Builds the run configuration from the file and the flags, validated.
+pub fn run_config(a: &RunArgs) -> anyhow::Result<RunConfig> {
+    let mut c = match &a.config {
+        Some(path) => RunConfig::from_toml_file(path)?,
+        None => RunConfig::default(),
+    };
+    if let Some(v) = &a.name {
+        c.name = v.clone();
+    }
+    if let Some(v) = a.robots {
+        c.robots = v;
+    }
+    if let Some(v) = a.population {
+        c.pso.population = v;
+    }
+    if let Some(v) = a.iterations {
+        c.pso.iterations = v;
+    }
+    if let Some(v) = a.eval_span {
+        c.eval_span_s = v;
+    }
+    if let Some(v) = a.reevals {
+        c.pso.reevals = v;
+    }
+    if let Some(v) = a.arena {
+        c.world.arena_side = v;
+    }
+    if let Some(v) = a.seed {
+        c.seed = v;
+    }
+    if let Some(v) = a.final_evals {
+        c.final_evaluations = v;
+    }
+    if let Some(v) = a.final_span {
+        c.final_span_s = v;
+    }
+    c.validate().context("invalid run configuration")?;
+    Ok(c)
+}
+
+/// Progress on stderr: a bar on a terminal, plain lines otherwise.
+struct Display {
+    bar: Option<ProgressBar>,
+    done: AtomicU64,
+    total: AtomicU64,
+    last_line: Mutex<u64>,
+    quiet: bool,
+}
+
+impl Display {
+    fn new(quiet: bool) -> Display {
+        Display {
+            bar: None,
+            done: AtomicU64::new(0),
+            total: AtomicU64::new(0),
+            last_line: Mutex::new(0),
+            quiet,
+        }
+    }
+}
+
+impl Progress for Display {
+    fn start(&self, total: u64, _what: &str) {
+        self.total.store(total, Ordering::Relaxed);
+        if let Some(bar) = &self.bar {
+            bar.set_length(total);
+        }
+    }
+    fn advance(&self, n: u64) {
+        let done = self.done.fetch_add(n, Ordering::Relaxed) + n;
+        if let Some(bar) = &self.bar {
+            bar.set_position(done);
+        }
+    }
+    fn iteration(&self, row: &IterationRow) {
+        if self.quiet {
+            return;
+        }
+        let line = format!(
+            "iteration {:>4}  evaluations {:>7}  best {:.4}  mean {:.4}  worst {:.4}",
+            row.iteration, row.evaluations, row.best_fitness, row.mean_fitness, row.worst_fitness
+        );
+        match &self.bar {
+            Some(bar) => bar.println(line),
+            None => {
+                let mut last = self.last_line.lock().expect("not poisoned");
+                *last = row.iteration as u64;
+                eprintln!("{line}");
+            }
+        }
+    }
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+fn display(quiet: bool) -> Display {
+    let mut d = Display::new(quiet);
+    if !quiet && std::io::stderr().is_terminal() {
+        let bar = ProgressBar::new(0);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} slots, eta {eta}",
+            )
+            .expect("the template is valid")
+            .progress_chars("=> "),
+        );
+        d.bar = Some(bar);
+    }
+    d
+}
+
+fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
+    let config = run_config(&a)?;
+    let out = a.out.clone().unwrap_or_else(|| default_out(&config));
+    let threads = a.threads.unwrap_or_else(cores).max(1);
+    if !a.quiet {
+        eprintln!(
+            "run `{}`: {} robot(s), Np {}, Ni {}, te {} s, Nre {}, arena {} m, seed {}; \
+             t_tot {:.0} s, t_wc {:.0} s simulated; {} thread(s)",
+            config.name,
+            config.robots,
+            config.pso.population,
+            config.pso.iterations,
+            config.eval_span_s,
+            config.pso.reevals,
+            config.world.arena_side,
+            config.seed,
+            config.total_evaluation_time_s(),
+            config.wall_clock_evaluation_time_s(),
+            threads
+        );
+    }
+    let progress = display(a.quiet);
+    let options = LocalOptions {
+        threads,
+        record_final_trajectories: a.trajectories,
+    };
+    let result = run_learning(&config, &options, &progress);
+    let summary = Summary::of(&result, "local", Vec::new());
+    write_run(&out, &result, &summary)?;
+    println!(
+        "final fitness {:.4} ± {:.4} over {} evaluations (best during learning {:.4}, particle {}); \
+         {:.1} s wall for {:.0} s simulated",
+        summary.final_fitness_mean,
+        summary.final_fitness_std,
+        summary.final_values,
+        summary.best_fitness,
+        summary.best_particle,
+        summary.wall_seconds,
+        summary.simulated_seconds
+    );
+    println!("wrote {}/summary.json and iterations.csv", out.display());
+    Ok(())
+}
+
+fn cmd_benchmark(a: BenchmarkArgs) -> anyhow::Result<()> {
+    let params = PsoParams {
+        population: a.population,
+        iterations: a.iterations,
+        ..PsoParams::benchmark()
+    };
+    params
+        .validate()
+        .map_err(|e| anyhow::anyhow!("{e} (use --{})", e.field))?;
+    if a.runs == 0 {
+        bail!("`--runs` must be at least 1");
+    }
+    if a.agents == 0 {
+        bail!("`--agents` must be at least 1");
+    }
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/benchmark-{}", a.function.name())));
+    let jobs = a.jobs.unwrap_or_else(cores).clamp(1, a.runs as usize);
+    let next = AtomicU64::new(0);
+    let results: Mutex<Vec<FunctionRun>> = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..jobs {
+            s.spawn(|| loop {
+                let run = next.fetch_add(1, Ordering::Relaxed);
+                if run >= a.runs as u64 {
+                    break;
+                }
+                let seed = a.seed + run;
+                let (best_value, _) = minimise(a.function, &params, seed, a.agents);
+                results.lock().expect("not poisoned").push(FunctionRun {
+                    function: a.function.name(),
+                    run: run as u32,
+                    seed,
+                    population: a.population,
+                    iterations: a.iterations,
+                    best_value,
+                });
+            });
+        }
+    });
+    let mut runs = results.into_inner().expect("not poisoned");
+    runs.sort_by_key(|r| r.run);
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for r in &runs {
+        w.serialize(r)?;
+    }
+    write_atomic(&out.join("runs.csv"), &w.into_inner()?)?;
+    let values: Vec<f64> = runs.iter().map(|r| r.best_value).collect();
+    println!(
+        "{}: {} runs, Np {}, Ni {}: median {:.6e}, 10th percentile {:.6e}, 90th percentile {:.6e}",
+        a.function.name(),
+        runs.len(),
+        a.population,
+        a.iterations,
+        percentile(&values, 0.5),
+        percentile(&values, 0.1),
+        percentile(&values, 0.9)
+    );
+    println!("wrote {}", out.join("runs.csv").display());
+    Ok(())
+}
+
+fn cmd_plan(a: PlanArgs) -> anyhow::Result<()> {
+    let budget = crate::plan::parse_duration(&a.budget).map_err(|e| anyhow::anyhow!("--budget {e}"))?;
+    let p = crate::plan::plan(budget, a.wall_clock, a.robots, a.dim, a.eval_span, a.reevals)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&p)?);
+        return Ok(());
+    }
+    let cross = a.arena / sim_world::KheperaConfig::default().max_wheel_speed;
+    println!("population Np       {}", p.population);
+    println!("iterations Ni       {}", p.iterations);
+    println!(
+        "total evaluation    {:.0} s ({:.2} h over all robots)",
+        p.total_evaluation_time_s,
+        p.total_evaluation_time_s / 3600.0
+    );
+    println!(
+        "wall-clock          {:.0} s ({:.2} h)",
+        p.wall_clock_evaluation_time_s,
+        p.wall_clock_evaluation_time_s / 3600.0
+    );
+    println!("run it with         coordinator run --robots {} --population {} --iterations {} --eval-span {} --reevals {} --arena {}",
+        a.robots, p.population, p.iterations, a.eval_span, a.reevals, a.arena);
+    if a.eval_span < cross {
+        println!(
+            "warning: te = {} s is shorter than the {:.1} s a robot needs to cross a {} m arena at top speed; \
+             it may never meet an obstacle during an evaluation",
+            a.eval_span, cross, a.arena
+        );
+    }
+    if a.robots > 1 && a.reevals == 0 {
+        println!("note: with several robots sharing the arena the study advises --reevals 1");
+    }
+    Ok(())
+}
+
+fn cmd_bench_sim(a: BenchSimArgs) -> anyhow::Result<()> {
+    if a.robots.is_empty() || a.robots.contains(&0) {
+        bail!("`--robots` needs robot counts of at least 1, e.g. 1,2,4,8");
+    }
+    if !(a.seconds.is_finite() && a.seconds > 0.0) {
+        bail!("`--seconds` must be positive");
+    }
+    let mut rows = Vec::new();
+    for &n in &a.robots {
+        let row = crate::bench_sim::bench(n, a.arena, a.seconds, a.seed)
+            .with_context(|| format!("{n} robots in a {} m arena", a.arena))?;
+        if !a.json {
+            if rows.is_empty() {
+                println!(
+                    "{:>6} {:>12} {:>12} {:>8} {:>14} {:>18} {:>14}",
+                    "robots", "full µs/tick", "bare µs/tick", "ratio", "real-time ×", "Rapier-every-step", "Rapier steps"
+                );
+            }
+            println!(
+                "{:>6} {:>12.3} {:>12.3} {:>8.2} {:>14.0} {:>18.3} {:>13.1}%",
+                row.robots,
+                row.full_us_per_tick,
+                row.bare_us_per_tick,
+                row.ratio,
+                row.real_time_factor,
+                row.full_rapier_every_step_us_per_tick,
+                100.0 * row.rapier_step_fraction
+            );
+        }
+        rows.push(row);
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    }
+    Ok(())
+}
+
+/// The default output folder of a run, for scripts and tests.
+pub fn default_out(config: &RunConfig) -> PathBuf {
+    Path::new("runs").join(format!("{}-seed{}", config.name, config.seed))
+}

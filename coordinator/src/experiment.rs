@@ -1,0 +1,218 @@
+//! The description of one learning run: read from TOML, overridden by flags,
+//! validated once. Every default is the study's baseline (SPEC §5 table).
+
+use robot_agent::{FitnessVariant, PsoParams};
+use serde::{Deserialize, Serialize};
+use sim_world::WorldConfig;
+
+/// One learning run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Name of the run (used in output folders and, over zenoh, in key expressions).
+    pub name: String,
+    /// Run seed: every random stream is derived from it.
+    pub seed: u64,
+    /// Robots learning at once in the arena.
+    pub robots: usize,
+    /// Evaluation span te, s.
+    pub eval_span_s: f64,
+    /// Evaluations of the final test of the best controller.
+    pub final_evaluations: u32,
+    /// Span of each final-test evaluation, s.
+    pub final_span_s: f64,
+    /// How the fitness terms are combined.
+    pub fitness: FitnessVariant,
+    /// Optimiser parameters.
+    pub pso: PsoParams,
+    /// Arena and robot model (`world.robots` is set from `robots`).
+    pub world: WorldConfig,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            name: "run".into(),
+            seed: 1,
+            robots: 1,
+            eval_span_s: 150.0,
+            final_evaluations: 40,
+            final_span_s: 30.0,
+            fitness: FitnessVariant::MeanTerms,
+            pso: PsoParams::obstacle_avoidance(),
+            world: WorldConfig::default(),
+        }
+    }
+}
+
+/// A run description that cannot be used, with the field at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or names an unknown field (toml says which and where).
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// The parser's message, with the key and line.
+        message: String,
+    },
+    /// A value out of range.
+    #[error("`{field}` {problem}")]
+    Invalid {
+        /// Dotted name of the field.
+        field: String,
+        /// What is wrong.
+        problem: String,
+    },
+}
+
+impl RunConfig {
+    /// Reads a TOML run description (see `experiments/*.toml`).
+    pub fn from_toml_file(path: &std::path::Path) -> Result<RunConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Parses a TOML run description; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<RunConfig, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Checks every value; call once after overrides. Fills `world.robots`.
+    pub fn validate(&mut self) -> Result<(), ConfigError> {
+        let invalid = |field: &str, problem: String| {
+            Err(ConfigError::Invalid {
+                field: field.to_string(),
+                problem,
+            })
+        };
+        if self.name.is_empty()
+            || !self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            return invalid(
+                "name",
+                format!("must be letters, digits, `-` or `_`, got `{}`", self.name),
+            );
+        }
+        if self.robots == 0 {
+            return invalid("robots", "must be at least 1".into());
+        }
+        for (field, v) in [
+            ("eval_span_s", self.eval_span_s),
+            ("final_span_s", self.final_span_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return invalid(field, format!("must be a positive number of seconds, got {v}"));
+            }
+        }
+        self.world.robots = self.robots;
+        self.pso.validate().map_err(|e| ConfigError::Invalid {
+            field: format!("pso.{}", e.field),
+            problem: e.problem,
+        })?;
+        if self.pso.dim != robot_agent::WEIGHTS {
+            return invalid(
+                "pso.dim",
+                format!("the controller has {} weights, got {}", robot_agent::WEIGHTS, self.pso.dim),
+            );
+        }
+        self.world.validate().map_err(|e| ConfigError::Invalid {
+            field: if e.field == "robots" {
+                "robots".to_string()
+            } else {
+                format!("world.{}", e.field)
+            },
+            problem: e.problem,
+        })?;
+        if self.world.ticks_for(self.eval_span_s) == 0 {
+            return invalid("eval_span_s", "is shorter than one control period".into());
+        }
+        Ok(())
+    }
+
+    /// Control ticks of one learning evaluation.
+    pub fn eval_ticks(&self) -> u64 {
+        self.world.ticks_for(self.eval_span_s)
+    }
+
+    /// Control ticks of one final-test evaluation.
+    pub fn final_ticks(&self) -> u64 {
+        self.world.ticks_for(self.final_span_s)
+    }
+
+    /// t_tot = te · Np · Ni · (Nre + 1) (SPEC §7).
+    pub fn total_evaluation_time_s(&self) -> f64 {
+        self.eval_span_s * self.pso.evaluations() as f64
+    }
+
+    /// t_wc = te · ⌈Np / N_rob⌉ · Ni · (Nre + 1) (SPEC §7).
+    pub fn wall_clock_evaluation_time_s(&self) -> f64 {
+        let k = self.pso.population.div_ceil(self.robots as u32) as f64;
+        self.eval_span_s * k * self.pso.iterations as f64 * (self.pso.reevals as f64 + 1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_is_the_baseline_of_417_hours() {
+        let mut c = RunConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.total_evaluation_time_s(), 1.5e6);
+        assert_eq!(c.eval_ticks(), 4688);
+    }
+
+    #[test]
+    fn a_typo_in_the_toml_names_the_field() {
+        let e = RunConfig::from_toml_str("[pso]\npopulaton = 3\n", "x.toml").unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("populaton") && msg.contains("x.toml"), "{msg}");
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        let field = |text: &str| {
+            let mut c = RunConfig::from_toml_str(text, "t").unwrap();
+            match c.validate() {
+                Err(ConfigError::Invalid { field, .. }) => field,
+                other => panic!("expected an invalid field, got {other:?}"),
+            }
+        };
+        assert_eq!(field("[pso]\npopulation = 0\n"), "pso.population");
+        assert_eq!(field("eval_span_s = -5.0\n"), "eval_span_s");
+        assert_eq!(field("[world]\narena_side = 0.0\n"), "world.arena_side");
+        assert_eq!(field("robots = 0\n"), "robots");
+        assert_eq!(field("name = \"a b\"\n"), "name");
+    }
+
+    #[test]
+    fn the_limited_time_experiment_takes_8_hours_on_8_robots() {
+        let mut c = RunConfig::from_toml_str(
+            "robots = 8\neval_span_s = 20.0\n[pso]\npopulation = 24\niterations = 30\n",
+            "t",
+        )
+        .unwrap();
+        c.validate().unwrap();
+        assert_eq!(c.total_evaluation_time_s(), 8.0 * 3600.0);
+        assert_eq!(c.wall_clock_evaluation_time_s(), 3600.0);
+    }
+}

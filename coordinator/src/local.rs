@@ -1,0 +1,451 @@
+//! The local driver: every agent's [`Swarm`] and the [`World`] in one process, run
+//! on the synchronous schedule of ARCHITECTURE.md, with the swarm messages passed
+//! between agents through an in-memory queue.
+//!
+//! The slots of one iteration are independent (each starts from a fresh placement
+//! and fresh controllers), so they may run on several threads; results are applied
+//! in slot order, so any thread count gives the same run, bit for bit.
+
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use protocol::{ParticleId, SlotId};
+use robot_agent::swarm::{block, slots_per_phase, IterationSummary};
+use robot_agent::{Evaluation, Input, Job, Output, PsoParams, Swarm};
+use serde::Serialize;
+use sim_world::{Pose, Wheels, World};
+
+use crate::experiment::RunConfig;
+
+/// One row of `iterations.csv`: the personal bests of the whole population after
+/// an iteration.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IterationRow {
+    /// Iteration (1-based).
+    pub iteration: u32,
+    /// Evaluations performed so far, all agents together.
+    pub evaluations: u64,
+    /// Highest personal-best fitness.
+    pub best_fitness: f64,
+    /// Mean personal-best fitness.
+    pub mean_fitness: f64,
+    /// Lowest personal-best fitness.
+    pub worst_fitness: f64,
+}
+
+/// Every agent's swarm, with the message passing between them.
+pub struct LocalSwarms {
+    swarms: Vec<Swarm>,
+    /// Particles each agent needs the bests of from other agents.
+    needs: Vec<BTreeSet<ParticleId>>,
+    jobs: Vec<Vec<Job>>,
+    summaries: BTreeMap<u32, Vec<IterationSummary>>,
+    rows: Vec<IterationRow>,
+    messages: u64,
+}
+
+impl LocalSwarms {
+    /// The population of `params` split among `agents` in contiguous blocks.
+    pub fn new(params: &PsoParams, seed: u64, agents: u32) -> LocalSwarms {
+        let k = slots_per_phase(params.population, agents);
+        let swarms: Vec<Swarm> = (0..agents)
+            .map(|a| Swarm::new(params.clone(), seed, block(params.population, agents, a), k))
+            .collect();
+        let needs = swarms
+            .iter()
+            .map(|s| s.remote_neighbours().into_iter().collect())
+            .collect();
+        let mut local = LocalSwarms {
+            jobs: vec![Vec::new(); swarms.len()],
+            swarms,
+            needs,
+            summaries: BTreeMap::new(),
+            rows: Vec::new(),
+            messages: 0,
+        };
+        let started: Vec<(usize, Vec<Output>)> = local
+            .swarms
+            .iter_mut()
+            .enumerate()
+            .map(|(a, s)| (a, s.start()))
+            .collect();
+        let mut queue = VecDeque::new();
+        for (a, out) in started {
+            local.route(a, out, &mut queue);
+        }
+        local.drain(queue);
+        local
+    }
+
+    /// Whether every swarm has done its last iteration.
+    pub fn is_finished(&self) -> bool {
+        self.swarms.iter().all(Swarm::is_finished)
+    }
+
+    /// The jobs of the current iteration, per agent, in slot order.
+    pub fn jobs(&self) -> &[Vec<Job>] {
+        &self.jobs
+    }
+
+    /// Slots in each iteration: k · (Nre + 1).
+    pub fn slots_per_iteration(&self) -> u32 {
+        let p = self.swarms[0].params();
+        slots_per_phase(p.population, self.swarms.len() as u32) * (p.reevals + 1)
+    }
+
+    /// Feeds the fitness of every current job (same shape as [`Self::jobs`]) and
+    /// passes the resulting messages until every agent waits for its next jobs.
+    pub fn complete(&mut self, fitness: &[Vec<f64>]) {
+        let jobs = std::mem::replace(&mut self.jobs, vec![Vec::new(); self.swarms.len()]);
+        let mut queue = VecDeque::new();
+        for (a, (jobs, values)) in jobs.iter().zip(fitness).enumerate() {
+            for (job, f) in jobs.iter().zip(values) {
+                queue.push_back((
+                    a,
+                    Input::EvaluationDone {
+                        iteration: job.iteration,
+                        slot: job.slot,
+                        fitness: *f,
+                    },
+                ));
+            }
+        }
+        self.drain(queue);
+    }
+
+    fn drain(&mut self, mut queue: VecDeque<(usize, Input)>) {
+        while let Some((a, input)) = queue.pop_front() {
+            // The driver only sends what the swarm asked for; a refusal is a bug here.
+            let out = self.swarms[a]
+                .handle(input)
+                .expect("the local driver feeds only pending jobs and current bests");
+            self.route(a, out, &mut queue);
+        }
+    }
+
+    fn route(&mut self, from: usize, out: Vec<Output>, queue: &mut VecDeque<(usize, Input)>) {
+        for o in out {
+            match o {
+                Output::StartEvaluation(job) => self.jobs[from].push(job),
+                Output::PublishBest(best) => {
+                    for (b, needs) in self.needs.iter().enumerate() {
+                        if b != from && needs.contains(&best.particle) {
+                            self.messages += 1;
+                            queue.push_back((b, Input::PeerBest(best.clone())));
+                        }
+                    }
+                }
+                // Kept for adopters after a fault; nobody dies in one process.
+                Output::PublishState(_) => {}
+                Output::IterationDone(summary) => self.add_summary(summary),
+                Output::Finished => {}
+            }
+        }
+    }
+
+    fn add_summary(&mut self, summary: IterationSummary) {
+        let it = summary.iteration;
+        let all = self.summaries.entry(it).or_default();
+        all.push(summary);
+        if all.len() < self.swarms.len() {
+            return;
+        }
+        let all = self.summaries.remove(&it).expect("just filled");
+        let fitness: Vec<f64> = all
+            .iter()
+            .flat_map(|s| s.particles.iter().map(|p| p.best_fitness))
+            .collect();
+        self.rows.push(IterationRow {
+            iteration: it,
+            evaluations: all.iter().map(|s| s.evaluations).sum(),
+            best_fitness: fitness.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            mean_fitness: fitness.iter().sum::<f64>() / fitness.len() as f64,
+            worst_fitness: fitness.iter().copied().fold(f64::INFINITY, f64::min),
+        });
+    }
+
+    /// One row per finished iteration.
+    pub fn rows(&self) -> &[IterationRow] {
+        &self.rows
+    }
+
+    /// Personal bests sent between agents so far.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// The best personal best of the whole population: (particle, position, mean
+    /// fitness, evaluations); ties go to the lowest particle id.
+    pub fn best(&self) -> (ParticleId, Vec<f64>, f64, u32) {
+        let mut best: Option<&robot_agent::swarm::Particle> = None;
+        for p in self.swarms.iter().flat_map(|s| s.particles()) {
+            if best.is_none_or(|b| p.best_fitness > b.best_fitness) {
+                best = Some(p);
+            }
+        }
+        let b = best.expect("the population has at least one particle");
+        (b.id, b.best_position.clone(), b.best_fitness, b.best_evaluations)
+    }
+}
+
+/// What happens as a run goes, for progress bars and logs.
+pub trait Progress: Sync {
+    /// Work of `total` slots is starting, described by `what`.
+    fn start(&self, _total: u64, _what: &str) {}
+    /// `n` more slots are done.
+    fn advance(&self, _n: u64) {}
+    /// An iteration finished.
+    fn iteration(&self, _row: &IterationRow) {}
+    /// The work is over.
+    fn finish(&self) {}
+}
+
+/// Reports nothing.
+pub struct Silent;
+impl Progress for Silent {}
+
+/// Options of the local driver that do not change the result.
+#[derive(Debug, Clone)]
+pub struct LocalOptions {
+    /// Threads that simulate slots at once (1 = in order on this thread).
+    pub threads: usize,
+    /// Record every tick's poses during the final test.
+    pub record_final_trajectories: bool,
+}
+
+impl Default for LocalOptions {
+    fn default() -> Self {
+        LocalOptions {
+            threads: 1,
+            record_final_trajectories: false,
+        }
+    }
+}
+
+/// Poses of every robot at every tick of one final-test evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct Trajectory {
+    /// Final-test evaluation index.
+    pub evaluation: u32,
+    /// `poses[tick][robot]`.
+    pub poses: Vec<Vec<Pose>>,
+}
+
+/// Everything a learning run produced.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// The validated configuration it ran.
+    pub config: RunConfig,
+    /// Particle whose personal best won.
+    pub best_particle: ParticleId,
+    /// Its position: the learned controller's 24 weights.
+    pub best_weights: Vec<f64>,
+    /// Its mean fitness during learning.
+    pub best_fitness: f64,
+    /// Evaluations behind that mean.
+    pub best_evaluations: u32,
+    /// Every final-test fitness (evaluations × robots).
+    pub final_fitness: Vec<f64>,
+    /// One row per iteration.
+    pub iterations: Vec<IterationRow>,
+    /// Evaluations performed during learning.
+    pub evaluations: u64,
+    /// Arena time simulated, s (learning and final test).
+    pub simulated_seconds: f64,
+    /// Wall time of the run, s.
+    pub wall_seconds: f64,
+    /// Personal bests passed between agents.
+    pub messages: u64,
+    /// Final-test trajectories, if asked for.
+    pub trajectories: Vec<Trajectory>,
+}
+
+/// One slot to simulate: who runs which weights.
+struct SlotWork {
+    id: SlotId,
+    /// Weights per robot; `None`: the robot stands still.
+    jobs: Vec<Option<Vec<f64>>>,
+}
+
+/// Simulates one slot in `world`; returns each robot's fitness (`None` if idle).
+fn run_slot(
+    world: &mut World,
+    config: &RunConfig,
+    work: &SlotWork,
+    ticks: u64,
+    mut record: Option<&mut Vec<Vec<Pose>>>,
+) -> Vec<Option<f64>> {
+    let max = config.world.robot.max_wheel_speed;
+    let mut evals: Vec<Option<Evaluation>> = work
+        .jobs
+        .iter()
+        .map(|w| w.as_ref().map(|w| Evaluation::new(w, max, config.fitness)))
+        .collect();
+    let mut wheels = vec![Wheels::default(); evals.len()];
+    world.begin_slot(work.id);
+    for _ in 0..ticks {
+        if let Some(rec) = record.as_deref_mut() {
+            rec.push(world.poses().to_vec());
+        }
+        let readings = world.readings();
+        for (r, e) in evals.iter_mut().enumerate() {
+            wheels[r] = match e {
+                Some(e) => {
+                    let (left, right) = e.tick(&readings[r]);
+                    Wheels { left, right }
+                }
+                None => Wheels::default(),
+            };
+        }
+        world.step(&wheels);
+    }
+    evals.iter().map(|e| e.as_ref().map(|e| e.fitness())).collect()
+}
+
+/// What one simulated slot gave: each robot's fitness (`None` if idle) and, if
+/// recorded, the poses of every tick.
+type SlotOutcome = (Vec<Option<f64>>, Vec<Vec<Pose>>);
+
+/// Simulates `work` on `threads` threads, each with its own world; results in order.
+fn run_slots(
+    config: &RunConfig,
+    work: &[SlotWork],
+    ticks: u64,
+    threads: usize,
+    record: bool,
+    progress: &dyn Progress,
+) -> Vec<SlotOutcome> {
+    let threads = threads.clamp(1, work.len().max(1));
+    let results: Mutex<Vec<Option<SlotOutcome>>> = Mutex::new(vec![None; work.len()]);
+    let next = AtomicUsize::new(0);
+    let body = || {
+        let mut world =
+            World::new(config.world.clone(), config.seed).expect("the world config was validated");
+        loop {
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            let Some(w) = work.get(i) else { break };
+            let mut poses = Vec::new();
+            let fitness = run_slot(&mut world, config, w, ticks, record.then_some(&mut poses));
+            results.lock().expect("no thread panics holding it")[i] = Some((fitness, poses));
+            progress.advance(1);
+        }
+    };
+    if threads == 1 {
+        body();
+    } else {
+        std::thread::scope(|s| {
+            for _ in 0..threads {
+                s.spawn(body);
+            }
+        });
+    }
+    results
+        .into_inner()
+        .expect("no thread panicked")
+        .into_iter()
+        .map(|r| r.expect("every slot was simulated"))
+        .collect()
+}
+
+/// Runs one learning run and its final test. `config` must have been validated.
+pub fn run_learning(config: &RunConfig, options: &LocalOptions, progress: &dyn Progress) -> RunResult {
+    let started = Instant::now();
+    let robots = config.robots;
+    let mut swarms = LocalSwarms::new(&config.pso, config.seed, robots as u32);
+    let slots = swarms.slots_per_iteration();
+    let total = slots as u64 * config.pso.iterations as u64 + config.final_evaluations as u64;
+    progress.start(total, "slots");
+    let mut world_ticks: u64 = 0;
+    while !swarms.is_finished() {
+        let jobs = swarms.jobs();
+        let iteration = jobs.iter().flatten().map(|j| j.iteration).next().unwrap_or(0);
+        let mut by_slot: BTreeMap<u32, Vec<Option<Vec<f64>>>> =
+            (0..slots).map(|s| (s, vec![None; robots])).collect();
+        for (robot, agent_jobs) in jobs.iter().enumerate() {
+            for job in agent_jobs {
+                by_slot.get_mut(&job.slot).expect("slots are within the iteration")[robot] =
+                    Some(job.weights.clone());
+            }
+        }
+        let work: Vec<SlotWork> = by_slot
+            .into_iter()
+            .map(|(slot, jobs)| SlotWork {
+                id: SlotId { iteration, slot },
+                jobs,
+            })
+            .collect();
+        let ticks = config.eval_ticks();
+        let results = run_slots(config, &work, ticks, options.threads, false, progress);
+        world_ticks += ticks * work.len() as u64;
+        let fitness: Vec<Vec<f64>> = jobs
+            .iter()
+            .enumerate()
+            .map(|(robot, agent_jobs)| {
+                agent_jobs
+                    .iter()
+                    .map(|j| results[j.slot as usize].0[robot].expect("the job ran in its slot"))
+                    .collect()
+            })
+            .collect();
+        let before = swarms.rows().len();
+        swarms.complete(&fitness);
+        for row in &swarms.rows()[before..] {
+            progress.iteration(row);
+        }
+    }
+    let (best_particle, best_weights, best_fitness, best_evaluations) = swarms.best();
+
+    // Final test (SPEC §5): every robot runs the best controller at once.
+    let work: Vec<SlotWork> = (0..config.final_evaluations)
+        .map(|e| SlotWork {
+            id: SlotId::final_test(config.pso.iterations, e),
+            jobs: vec![Some(best_weights.clone()); robots],
+        })
+        .collect();
+    let ticks = config.final_ticks();
+    let record = options.record_final_trajectories;
+    let results = run_slots(config, &work, ticks, options.threads, record, progress);
+    world_ticks += ticks * work.len() as u64;
+    let mut final_fitness = Vec::new();
+    let mut trajectories = Vec::new();
+    for (w, (fitness, poses)) in work.iter().zip(results) {
+        final_fitness.extend(fitness.into_iter().flatten());
+        if record {
+            trajectories.push(Trajectory {
+                evaluation: w.id.slot,
+                poses,
+            });
+        }
+    }
+    progress.finish();
+    RunResult {
+        config: config.clone(),
+        best_particle,
+        best_weights,
+        best_fitness,
+        best_evaluations,
+        final_fitness,
+        iterations: swarms.rows().to_vec(),
+        evaluations: swarms.rows().last().map_or(0, |r| r.evaluations),
+        simulated_seconds: world_ticks as f64 * config.world.control_period,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        messages: swarms.messages(),
+        trajectories,
+    }
+}
+
+/// Mean and sample standard deviation (n − 1; 0 for fewer than two values).
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    if values.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, var.sqrt())
+}

@@ -1,0 +1,166 @@
+//! The files a run writes: `summary.json`, `iterations.csv` and, when recorded,
+//! `trajectories.csv` (ARCHITECTURE.md, Files a run writes).
+
+use std::fs;
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::Context;
+use serde::Serialize;
+
+use crate::experiment::RunConfig;
+use crate::local::{mean_std, RunResult};
+
+/// A fault seen during a run (none in the local driver).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Fault {
+    /// Process role and id, e.g. `agent/3`.
+    pub who: String,
+    /// What happened.
+    pub what: String,
+    /// Iteration under way.
+    pub iteration: u32,
+    /// Seconds since the run started.
+    pub at_s: f64,
+}
+
+/// The contents of `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Run name.
+    pub run: String,
+    /// Run seed.
+    pub seed: u64,
+    /// `local` or `zenoh`.
+    pub transport: String,
+    /// Robots learning at once.
+    pub robots: usize,
+    /// Np.
+    pub population: u32,
+    /// Ni.
+    pub iterations: u32,
+    /// te, s.
+    pub eval_span_s: f64,
+    /// Nre.
+    pub reevals: u32,
+    /// Arena side, m.
+    pub arena_m: f64,
+    /// Evaluations performed in learning: Np · Ni · (Nre + 1).
+    pub evaluations: u64,
+    /// t_tot by SPEC §7, s.
+    pub total_evaluation_time_s: f64,
+    /// t_wc by SPEC §7, s.
+    pub wall_clock_evaluation_time_s: f64,
+    /// Particle of the best personal best.
+    pub best_particle: u32,
+    /// Its mean fitness during learning.
+    pub best_fitness: f64,
+    /// Evaluations behind that mean.
+    pub best_evaluations: u32,
+    /// The learned controller (24 weights, layout of `robot_agent::controller`).
+    pub best_weights: Vec<f64>,
+    /// Mean fitness of the final test.
+    pub final_fitness_mean: f64,
+    /// Sample standard deviation of the final test.
+    pub final_fitness_std: f64,
+    /// Final-test evaluations per robot.
+    pub final_evaluations: u32,
+    /// Final-test values (evaluations × robots).
+    pub final_values: usize,
+    /// Span of each final-test evaluation, s.
+    pub final_span_s: f64,
+    /// Arena time simulated, s.
+    pub simulated_seconds: f64,
+    /// Wall time, s.
+    pub wall_seconds: f64,
+    /// Personal bests passed between agents.
+    pub messages: u64,
+    /// Faults seen.
+    pub faults: Vec<Fault>,
+    /// The whole configuration, to rerun it.
+    pub config: RunConfig,
+}
+
+impl Summary {
+    /// The summary of a local run.
+    pub fn of(result: &RunResult, transport: &str, faults: Vec<Fault>) -> Summary {
+        let c = &result.config;
+        let (mean, std) = mean_std(&result.final_fitness);
+        Summary {
+            run: c.name.clone(),
+            seed: c.seed,
+            transport: transport.into(),
+            robots: c.robots,
+            population: c.pso.population,
+            iterations: c.pso.iterations,
+            eval_span_s: c.eval_span_s,
+            reevals: c.pso.reevals,
+            arena_m: c.world.arena_side,
+            evaluations: result.evaluations,
+            total_evaluation_time_s: c.total_evaluation_time_s(),
+            wall_clock_evaluation_time_s: c.wall_clock_evaluation_time_s(),
+            best_particle: result.best_particle,
+            best_fitness: result.best_fitness,
+            best_evaluations: result.best_evaluations,
+            best_weights: result.best_weights.clone(),
+            final_fitness_mean: mean,
+            final_fitness_std: std,
+            final_evaluations: c.final_evaluations,
+            final_values: result.final_fitness.len(),
+            final_span_s: c.final_span_s,
+            simulated_seconds: result.simulated_seconds,
+            wall_seconds: result.wall_seconds,
+            messages: result.messages,
+            faults,
+            config: c.clone(),
+        }
+    }
+}
+
+/// Writes `summary.json`, `iterations.csv` and, if recorded, `trajectories.csv`
+/// into `dir` (created if needed). Each file is written whole, then renamed, so a
+/// reader never sees half a file.
+pub fn write_run(dir: &Path, result: &RunResult, summary: &Summary) -> anyhow::Result<()> {
+    fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut csv = csv::Writer::from_writer(Vec::new());
+    for row in &result.iterations {
+        csv.serialize(row).context("encoding iterations.csv")?;
+    }
+    let csv = csv.into_inner().context("encoding iterations.csv")?;
+    write_atomic(&dir.join("iterations.csv"), &csv)?;
+    if !result.trajectories.is_empty() {
+        let mut t = csv::Writer::from_writer(Vec::new());
+        t.write_record(["evaluation", "tick", "robot", "x", "y", "theta"])?;
+        for traj in &result.trajectories {
+            for (tick, poses) in traj.poses.iter().enumerate() {
+                for (robot, p) in poses.iter().enumerate() {
+                    t.write_record([
+                        traj.evaluation.to_string(),
+                        tick.to_string(),
+                        robot.to_string(),
+                        p.x.to_string(),
+                        p.y.to_string(),
+                        p.theta.to_string(),
+                    ])?;
+                }
+            }
+        }
+        let t = t.into_inner().context("encoding trajectories.csv")?;
+        write_atomic(&dir.join("trajectories.csv"), &t)?;
+    }
+    // The summary last: its presence means the run is complete.
+    let json = serde_json::to_vec_pretty(summary).context("encoding summary.json")?;
+    write_atomic(&dir.join("summary.json"), &json)?;
+    Ok(())
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let tmp = path.with_extension("tmp");
+    let mut f = fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    f.write_all(bytes)
+        .and_then(|_| f.sync_all())
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    Ok(())
+}
