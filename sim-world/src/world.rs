@@ -287,14 +287,15 @@ impl World {
         }
     }
 
-    /// True when no robot can reach a wall or another robot within one step of `dt`,
-    /// with a margin of Rapier's contact prediction distance.
+    /// True when no robot can reach a wall or another robot within one step of `dt`:
+    /// a robot moves at most `vmax · dt`, two close in at most twice that. Rapier may
+    /// still predict a contact at that gap, but it applies no impulse to a contact
+    /// that stays open, so skipping it changes nothing.
     fn no_contact_possible(&self, dt: f64) -> bool {
         let c = &self.config;
-        let reach = c.robot.max_wheel_speed * dt;
-        let margin = 2.5 * reach + PLACEMENT_MARGIN;
-        let lim = c.arena_side / 2.0 - c.robot.radius - margin;
-        let gap = 2.0 * c.robot.radius + 2.0 * margin;
+        let reach = c.robot.max_wheel_speed * dt + PLACEMENT_MARGIN;
+        let lim = c.arena_side / 2.0 - c.robot.radius - reach;
+        let gap = 2.0 * c.robot.radius + 2.0 * reach;
         let gap2 = gap * gap;
         for (i, a) in self.poses.iter().enumerate() {
             if a.x.abs() > lim || a.y.abs() > lim {

@@ -219,7 +219,7 @@ fn the_shortcut_moves_bodies_as_rapier_does_in_free_space() {
 #[test]
 fn near_a_wall_the_shortcut_hands_over_to_rapier() {
     let mut w = World::new(quiet(1), 1).unwrap();
-    w.set_pose(0, Pose { x: 0.92, y: 0.0, theta: 0.0 });
+    w.set_pose(0, Pose { x: 0.93, y: 0.0, theta: 0.0 });
     w.step(&[Wheels { left: 0.25, right: 0.25 }]);
     assert_eq!(w.step_counts(), (1, 0));
 }
