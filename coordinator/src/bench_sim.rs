@@ -43,7 +43,10 @@ fn full_run(config: WorldConfig, ticks: u64, seed: u64) -> (f64, Vec<Wheels>, f6
     let n = config.robots;
     let max = config.robot.max_wheel_speed;
     let mut world = World::new(config, seed).expect("bench scene is valid");
-    world.begin_slot(SlotId { iteration: 1, slot: 0 });
+    world.begin_slot(SlotId {
+        iteration: 1,
+        slot: 0,
+    });
     let weights = braitenberg_weights();
     let mut evals: Vec<Evaluation> = (0..n)
         .map(|_| Evaluation::new(&weights, max, FitnessVariant::MeanTerms))
@@ -76,7 +79,10 @@ pub fn bench(robots: usize, arena: f64, seconds: f64, seed: u64) -> Result<SimBe
     // The bare step replays the commands of the Rapier-every-step run: the very same
     // motion, without sensors or controllers.
     let mut world = World::new(scene(robots, arena, false), seed)?;
-    world.begin_slot(SlotId { iteration: 1, slot: 0 });
+    world.begin_slot(SlotId {
+        iteration: 1,
+        slot: 0,
+    });
     let start = Instant::now();
     for tick in commands.chunks(robots) {
         world.step_bare(tick);

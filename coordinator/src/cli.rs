@@ -77,7 +77,7 @@ pub struct RunArgs {
     /// Run name (default from the file, else `run`).
     #[arg(long)]
     pub name: Option<String>,
-    /// Output folder [default: runs/<name>-seed<seed>].
+    /// Output folder [default: runs/NAME-seedSEED].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Threads simulating evaluation slots at once; the result does not depend on it
@@ -116,7 +116,7 @@ pub struct BenchmarkArgs {
     /// Runs at once [default: all cores].
     #[arg(long, value_name = "J")]
     pub jobs: Option<usize>,
-    /// Output folder [default: runs/benchmark-<function>].
+    /// Output folder [default: runs/benchmark-FUNCTION].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
 }
@@ -409,8 +409,16 @@ fn cmd_benchmark(a: BenchmarkArgs) -> anyhow::Result<()> {
 }
 
 fn cmd_plan(a: PlanArgs) -> anyhow::Result<()> {
-    let budget = crate::plan::parse_duration(&a.budget).map_err(|e| anyhow::anyhow!("--budget {e}"))?;
-    let p = crate::plan::plan(budget, a.wall_clock, a.robots, a.dim, a.eval_span, a.reevals)?;
+    let budget =
+        crate::plan::parse_duration(&a.budget).map_err(|e| anyhow::anyhow!("--budget {e}"))?;
+    let p = crate::plan::plan(
+        budget,
+        a.wall_clock,
+        a.robots,
+        a.dim,
+        a.eval_span,
+        a.reevals,
+    )?;
     if a.json {
         println!("{}", serde_json::to_string(&p)?);
         return Ok(());
@@ -458,7 +466,13 @@ fn cmd_bench_sim(a: BenchSimArgs) -> anyhow::Result<()> {
             if rows.is_empty() {
                 println!(
                     "{:>6} {:>12} {:>12} {:>8} {:>14} {:>18} {:>14}",
-                    "robots", "full µs/tick", "bare µs/tick", "ratio", "real-time ×", "Rapier-every-step", "Rapier steps"
+                    "robots",
+                    "full µs/tick",
+                    "bare µs/tick",
+                    "ratio",
+                    "real-time ×",
+                    "Rapier-every-step",
+                    "Rapier steps"
                 );
             }
             println!(

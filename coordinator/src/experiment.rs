@@ -119,7 +119,10 @@ impl RunConfig {
             ("final_span_s", self.final_span_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return invalid(field, format!("must be a positive number of seconds, got {v}"));
+                return invalid(
+                    field,
+                    format!("must be a positive number of seconds, got {v}"),
+                );
             }
         }
         self.world.robots = self.robots;
@@ -130,7 +133,11 @@ impl RunConfig {
         if self.pso.dim != robot_agent::WEIGHTS {
             return invalid(
                 "pso.dim",
-                format!("the controller has {} weights, got {}", robot_agent::WEIGHTS, self.pso.dim),
+                format!(
+                    "the controller has {} weights, got {}",
+                    robot_agent::WEIGHTS,
+                    self.pso.dim
+                ),
             );
         }
         self.world.validate().map_err(|e| ConfigError::Invalid {

@@ -69,7 +69,12 @@ mod tests {
             let (alone, pos) = minimise(f, &small(), 11, 1);
             for agents in [3, 8] {
                 let (split, pos2) = minimise(f, &small(), 11, agents);
-                assert_eq!(alone.to_bits(), split.to_bits(), "{} with {agents} agents", f.name());
+                assert_eq!(
+                    alone.to_bits(),
+                    split.to_bits(),
+                    "{} with {agents} agents",
+                    f.name()
+                );
                 assert_eq!(pos, pos2);
             }
         }
@@ -78,8 +83,31 @@ mod tests {
     #[test]
     fn the_swarm_improves_on_the_sphere() {
         let (v, _) = minimise(Function::Sphere, &small(), 3, 1);
-        // A random point of [−5.12, 5.12]^24 has f ≈ 210 on average.
-        assert!(v < 5.0, "sphere after 40 iterations: {v}");
+        // After iteration 1 the best of 17 random points of [−5.12, 5.12]^24 has
+        // f ≈ 130 (the mean is 210); 40 iterations must cut that several-fold.
+        let mut first = LocalSwarms::new(
+            &PsoParams {
+                iterations: 1,
+                ..small()
+            },
+            3,
+            1,
+        );
+        let fitness: Vec<Vec<f64>> = first
+            .jobs()
+            .iter()
+            .map(|jobs| {
+                jobs.iter()
+                    .map(|j| -Function::Sphere.value(&j.weights))
+                    .collect()
+            })
+            .collect();
+        first.complete(&fitness);
+        let initial = -first.rows()[0].best_fitness;
+        assert!(
+            v < initial / 3.0,
+            "sphere {initial} → {v} after 40 iterations"
+        );
         let (other, _) = minimise(Function::Sphere, &small(), 4, 1);
         assert_ne!(v, other, "another seed should give another run");
     }

@@ -113,6 +113,10 @@ impl LocalSwarms {
             }
         }
         self.drain(queue);
+        assert!(
+            self.is_finished() || self.jobs.iter().any(|j| !j.is_empty()),
+            "every swarm waits and none has work: the message routing lost a best"
+        );
     }
 
     fn drain(&mut self, mut queue: VecDeque<(usize, Input)>) {
@@ -186,7 +190,12 @@ impl LocalSwarms {
             }
         }
         let b = best.expect("the population has at least one particle");
-        (b.id, b.best_position.clone(), b.best_fitness, b.best_evaluations)
+        (
+            b.id,
+            b.best_position.clone(),
+            b.best_fitness,
+            b.best_evaluations,
+        )
     }
 }
 
@@ -301,7 +310,10 @@ fn run_slot(
         }
         world.step(&wheels);
     }
-    evals.iter().map(|e| e.as_ref().map(|e| e.fitness())).collect()
+    evals
+        .iter()
+        .map(|e| e.as_ref().map(|e| e.fitness()))
+        .collect()
 }
 
 /// What one simulated slot gave: each robot's fitness (`None` if idle) and, if
@@ -350,7 +362,11 @@ fn run_slots(
 }
 
 /// Runs one learning run and its final test. `config` must have been validated.
-pub fn run_learning(config: &RunConfig, options: &LocalOptions, progress: &dyn Progress) -> RunResult {
+pub fn run_learning(
+    config: &RunConfig,
+    options: &LocalOptions,
+    progress: &dyn Progress,
+) -> RunResult {
     let started = Instant::now();
     let robots = config.robots;
     let mut swarms = LocalSwarms::new(&config.pso, config.seed, robots as u32);
@@ -360,13 +376,19 @@ pub fn run_learning(config: &RunConfig, options: &LocalOptions, progress: &dyn P
     let mut world_ticks: u64 = 0;
     while !swarms.is_finished() {
         let jobs = swarms.jobs();
-        let iteration = jobs.iter().flatten().map(|j| j.iteration).next().unwrap_or(0);
+        let iteration = jobs
+            .iter()
+            .flatten()
+            .map(|j| j.iteration)
+            .next()
+            .unwrap_or(0);
         let mut by_slot: BTreeMap<u32, Vec<Option<Vec<f64>>>> =
             (0..slots).map(|s| (s, vec![None; robots])).collect();
         for (robot, agent_jobs) in jobs.iter().enumerate() {
             for job in agent_jobs {
-                by_slot.get_mut(&job.slot).expect("slots are within the iteration")[robot] =
-                    Some(job.weights.clone());
+                by_slot
+                    .get_mut(&job.slot)
+                    .expect("slots are within the iteration")[robot] = Some(job.weights.clone());
             }
         }
         let work: Vec<SlotWork> = by_slot

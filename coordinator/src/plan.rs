@@ -107,7 +107,11 @@ pub fn parse_duration(text: &str) -> Result<f64, String> {
             'h' => 3600.0,
             'm' => 60.0,
             's' => 1.0,
-            _ => return Err(format!("`{text}`: unknown unit `{c}` (use d, h, m or s, e.g. 8h or 90m)")),
+            _ => {
+                return Err(format!(
+                    "`{text}`: unknown unit `{c}` (use d, h, m or s, e.g. 8h or 90m)"
+                ))
+            }
         };
         let n: f64 = number
             .parse()
@@ -116,7 +120,9 @@ pub fn parse_duration(text: &str) -> Result<f64, String> {
         number.clear();
     }
     if !number.is_empty() {
-        return Err(format!("`{text}`: a unit must follow `{number}` (e.g. 8h, 90m, 3600s)"));
+        return Err(format!(
+            "`{text}`: a unit must follow `{number}` (e.g. 8h, 90m, 3600s)"
+        ));
     }
     if total > 0.0 && total.is_finite() {
         Ok(total)
@@ -148,7 +154,10 @@ mod tests {
 
     #[test]
     fn a_budget_below_one_iteration_is_an_error() {
-        assert!(matches!(plan(60.0, true, 1, 24, 20.0, 1), Err(PlanError::TooShort { .. })));
+        assert!(matches!(
+            plan(60.0, true, 1, 24, 20.0, 1),
+            Err(PlanError::TooShort { .. })
+        ));
     }
 
     #[test]

@@ -137,25 +137,46 @@ mod tests {
 
     #[test]
     fn wrong_version_is_rejected() {
-        let mut bytes = encode(&Observation { tick: 1, robot: 0, readings: [0.0; 9] });
+        let mut bytes = encode(&Observation {
+            tick: 1,
+            robot: 0,
+            readings: [0.0; 9],
+        });
         bytes[0] ^= 0xff;
-        assert!(matches!(decode::<Observation>(&bytes), Err(DecodeError::Version { .. })));
+        assert!(matches!(
+            decode::<Observation>(&bytes),
+            Err(DecodeError::Version { .. })
+        ));
     }
 
     #[test]
     fn trailing_bytes_are_rejected() {
-        let mut bytes = encode(&Observation { tick: 1, robot: 0, readings: [0.0; 9] });
+        let mut bytes = encode(&Observation {
+            tick: 1,
+            robot: 0,
+            readings: [0.0; 9],
+        });
         bytes.push(0);
-        assert_eq!(decode::<Observation>(&bytes), Err(DecodeError::TrailingBytes(1)));
+        assert_eq!(
+            decode::<Observation>(&bytes),
+            Err(DecodeError::TrailingBytes(1))
+        );
     }
 
     #[test]
     fn truncated_bytes_are_rejected() {
-        let bytes = encode(&Observation { tick: 1, robot: 0, readings: [1.0; 9] });
+        let bytes = encode(&Observation {
+            tick: 1,
+            robot: 0,
+            readings: [1.0; 9],
+        });
         assert!(matches!(
             decode::<Observation>(&bytes[..bytes.len() - 3]),
             Err(DecodeError::Malformed(_))
         ));
-        assert_eq!(decode::<Observation>(&bytes[..1]), Err(DecodeError::TooShort(1)));
+        assert_eq!(
+            decode::<Observation>(&bytes[..1]),
+            Err(DecodeError::TooShort(1))
+        );
     }
 }

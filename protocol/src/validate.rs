@@ -218,7 +218,11 @@ mod tests {
 
     #[test]
     fn observations_outside_the_sensor_range_are_rejected() {
-        let mut o = Observation { tick: 0, robot: 1, readings: [10.0; 9] };
+        let mut o = Observation {
+            tick: 0,
+            robot: 1,
+            readings: [10.0; 9],
+        };
         assert_eq!(o.validate(&LIMITS), Ok(()));
         o.readings[2] = 5000.0;
         assert_eq!(o.validate(&LIMITS), Err(Invalid::Range("readings")));

@@ -78,7 +78,9 @@ impl std::str::FromStr for Function {
             .into_iter()
             .find(|f| f.name() == s.to_ascii_lowercase())
             .ok_or_else(|| {
-                format!("unknown function `{s}`: expected sphere, rosenbrock, rastrigin or griewank")
+                format!(
+                    "unknown function `{s}`: expected sphere, rosenbrock, rastrigin or griewank"
+                )
             })
     }
 }
@@ -103,6 +105,9 @@ mod tests {
         assert!((Function::Rastrigin.value(&ones) - 24.0).abs() < 1e-9);
         assert!(Function::Griewank.value(&ones) > 0.0);
         assert!("Sphere".parse::<Function>().is_ok());
-        assert!("cube".parse::<Function>().unwrap_err().contains("unknown function"));
+        assert!("cube"
+            .parse::<Function>()
+            .unwrap_err()
+            .contains("unknown function"));
     }
 }

@@ -121,7 +121,10 @@ mod tests {
         w[12 + 9] = -50.0; // right bias
         let mut c = Controller::new(&w, 0.25);
         let (l, r) = c.step(&[0.0; 9]);
-        assert!((l - 0.25).abs() < 1e-12 && (r + 0.25).abs() < 1e-12, "{l} {r}");
+        assert!(
+            (l - 0.25).abs() < 1e-12 && (r + 0.25).abs() < 1e-12,
+            "{l} {r}"
+        );
     }
 
     #[test]

@@ -102,7 +102,10 @@ mod tests {
     #[test]
     fn spinning_in_place_at_full_speed_is_zero() {
         assert_eq!(constant(0.25, -0.25, 7.0, FitnessVariant::MeanTerms), 0.0);
-        assert_eq!(constant(-0.25, 0.25, 7.0, FitnessVariant::PerStepProduct), 0.0);
+        assert_eq!(
+            constant(-0.25, 0.25, 7.0, FitnessVariant::PerStepProduct),
+            0.0
+        );
     }
 
     #[test]

@@ -121,12 +121,18 @@ impl PsoParams {
             }
         }
         if !(self.vmax.is_finite() && self.vmax > 0.0) {
-            return err("vmax", format!("must be a positive number, got {}", self.vmax));
+            return err(
+                "vmax",
+                format!("must be a positive number, got {}", self.vmax),
+            );
         }
         if self.init_lo >= self.init_hi {
             return err(
                 "init_lo",
-                format!("must be below init_hi ({} ≥ {})", self.init_lo, self.init_hi),
+                format!(
+                    "must be below init_hi ({} ≥ {})",
+                    self.init_lo, self.init_hi
+                ),
             );
         }
         Ok(())
@@ -590,11 +596,21 @@ impl Swarm {
                 );
             }
         }
-        let out = pending.values().cloned().map(Output::StartEvaluation).collect();
+        let out: Vec<Output> = pending
+            .values()
+            .cloned()
+            .map(Output::StartEvaluation)
+            .collect();
+        let empty = pending.is_empty();
         self.phase = Phase::Evaluating {
             pending,
             results: BTreeMap::new(),
         };
+        if empty {
+            // An agent holding no particle (more robots than particles) has nothing
+            // to evaluate: its iterations end at once.
+            return self.finish_iteration();
+        }
         out
     }
 }
@@ -650,7 +666,11 @@ mod tests {
         let mut out = Vec::new();
         for j in &first {
             out = s
-                .handle(Input::EvaluationDone { iteration: 1, slot: j.slot, fitness: 0.5 })
+                .handle(Input::EvaluationDone {
+                    iteration: 1,
+                    slot: j.slot,
+                    fitness: 0.5,
+                })
                 .unwrap();
         }
         assert!(out.iter().any(|o| matches!(o, Output::IterationDone(_))));
@@ -674,18 +694,35 @@ mod tests {
     }
 
     #[test]
+    fn an_agent_without_particles_finishes_without_evaluating() {
+        let mut s = Swarm::new(small(5, 4, 1), 1, block(5, 8, 7), 1);
+        let out = s.start();
+        assert!(jobs(&out).is_empty());
+        assert!(s.is_finished());
+        assert_eq!(s.evaluations(), 0);
+    }
+
+    #[test]
     fn the_personal_best_mean_includes_every_evaluation() {
         // One particle, Nre = 2: iteration 1 evaluates x once and re-evaluates it twice.
         let mut s = Swarm::new(small(1, 2, 2), 3, 0..1, 1);
         let first = jobs(&s.start());
         assert_eq!(
             first.iter().map(|j| j.kind).collect::<Vec<_>>(),
-            vec![JobKind::Position, JobKind::PersonalBest, JobKind::PersonalBest]
+            vec![
+                JobKind::Position,
+                JobKind::PersonalBest,
+                JobKind::PersonalBest
+            ]
         );
         let mut out = Vec::new();
         for (j, f) in first.iter().zip([0.3, 0.6, 0.9]) {
             out = s
-                .handle(Input::EvaluationDone { iteration: 1, slot: j.slot, fitness: f })
+                .handle(Input::EvaluationDone {
+                    iteration: 1,
+                    slot: j.slot,
+                    fitness: f,
+                })
                 .unwrap();
         }
         let p = s.particles().next().unwrap().clone();
@@ -695,14 +732,22 @@ mod tests {
         let second = jobs(&out);
         assert_eq!(
             second.iter().map(|j| j.kind).collect::<Vec<_>>(),
-            vec![JobKind::PersonalBest, JobKind::PersonalBest, JobKind::Position]
+            vec![
+                JobKind::PersonalBest,
+                JobKind::PersonalBest,
+                JobKind::Position
+            ]
         );
         assert_eq!(second[0].weights, p.best_position);
         // Re-evaluations 0.0 and 0.0 bring the mean to 1.8 / 5 = 0.36; the new
         // position's 0.4 beats that mean (not the old 0.6) and replaces the best.
         for (j, f) in second.iter().zip([0.0, 0.0, 0.4]) {
-            s.handle(Input::EvaluationDone { iteration: 2, slot: j.slot, fitness: f })
-                .unwrap();
+            s.handle(Input::EvaluationDone {
+                iteration: 2,
+                slot: j.slot,
+                fitness: f,
+            })
+            .unwrap();
         }
         let q = s.particles().next().unwrap();
         assert_eq!(q.best_evaluations, 1);
@@ -719,7 +764,11 @@ mod tests {
             let js = jobs(&out);
             for (j, f) in js.iter().zip(f) {
                 out = s
-                    .handle(Input::EvaluationDone { iteration: j.iteration, slot: j.slot, fitness: f })
+                    .handle(Input::EvaluationDone {
+                        iteration: j.iteration,
+                        slot: j.slot,
+                        fitness: f,
+                    })
                     .unwrap();
             }
         }
@@ -733,12 +782,39 @@ mod tests {
     fn duplicate_late_and_non_finite_results_are_rejected() {
         let mut s = Swarm::new(small(2, 2, 0), 3, 0..2, 2);
         s.start();
-        s.handle(Input::EvaluationDone { iteration: 1, slot: 0, fitness: 0.5 }).unwrap();
-        assert!(s.handle(Input::EvaluationDone { iteration: 1, slot: 0, fitness: 0.5 }).is_err());
-        assert!(s.handle(Input::EvaluationDone { iteration: 1, slot: 7, fitness: 0.5 }).is_err());
-        assert!(s.handle(Input::EvaluationDone { iteration: 2, slot: 1, fitness: 0.5 }).is_err());
+        s.handle(Input::EvaluationDone {
+            iteration: 1,
+            slot: 0,
+            fitness: 0.5,
+        })
+        .unwrap();
+        assert!(s
+            .handle(Input::EvaluationDone {
+                iteration: 1,
+                slot: 0,
+                fitness: 0.5
+            })
+            .is_err());
+        assert!(s
+            .handle(Input::EvaluationDone {
+                iteration: 1,
+                slot: 7,
+                fitness: 0.5
+            })
+            .is_err());
+        assert!(s
+            .handle(Input::EvaluationDone {
+                iteration: 2,
+                slot: 1,
+                fitness: 0.5
+            })
+            .is_err());
         assert_eq!(
-            s.handle(Input::EvaluationDone { iteration: 1, slot: 1, fitness: f64::NAN }),
+            s.handle(Input::EvaluationDone {
+                iteration: 1,
+                slot: 1,
+                fitness: f64::NAN
+            }),
             Err(Rejected::NotFinite)
         );
         assert_eq!(s.evaluations(), 0);
@@ -755,7 +831,11 @@ mod tests {
             for j in jobs(&out) {
                 count += 1;
                 out = s
-                    .handle(Input::EvaluationDone { iteration: j.iteration, slot: j.slot, fitness: f(&j.weights) })
+                    .handle(Input::EvaluationDone {
+                        iteration: j.iteration,
+                        slot: j.slot,
+                        fitness: f(&j.weights),
+                    })
                     .unwrap();
             }
             for p in s.particles() {

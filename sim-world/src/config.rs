@@ -63,7 +63,11 @@ pub fn sensor_specs(layout: SensorLayout) -> [SensorSpec; protocol::NUM_SENSORS]
         SensorLayout::Study => -129.2,
         SensorLayout::Webots => -140.8,
     };
-    let s = |x, y, direction_deg| SensorSpec { x, y, direction_deg };
+    let s = |x, y, direction_deg| SensorSpec {
+        x,
+        y,
+        direction_deg,
+    };
     [
         s(-0.0404, 0.0496, 129.2),
         s(0.0148, 0.0630, 76.7),
@@ -78,6 +82,8 @@ pub fn sensor_specs(layout: SensorLayout) -> [SensorSpec; protocol::NUM_SENSORS]
 }
 
 /// The calibration table measured on a real Khepera III against a white wall.
+// 0.5235 is a measured σ, not π/6.
+#[allow(clippy::approx_constant)]
 pub fn default_table() -> Vec<TableRow> {
     const ROWS: [(f64, f64, f64); 21] = [
         (0.0, 3983.0, 0.0015),

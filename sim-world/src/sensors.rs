@@ -123,7 +123,7 @@ impl SensorModel {
     ) -> [f64; NUM_SENSORS] {
         let [x, y, c, s] = pose;
         let mut out = [f64::INFINITY; NUM_SENSORS];
-        for k in 0..NUM_SENSORS {
+        for (k, slot) in out.iter_mut().enumerate() {
             let [ox, oy] = self.origins[k];
             let [dx, dy] = self.directions[k];
             let o = [x + c * ox - s * oy, y + s * ox + c * oy];
@@ -134,7 +134,7 @@ impl SensorModel {
                     t = t.min(h);
                 }
             }
-            out[k] = t;
+            *slot = t;
         }
         out
     }
@@ -158,7 +158,10 @@ mod tests {
     fn a_ray_hits_the_near_side_of_a_disc() {
         let t = ray_to_disc([0.0, 0.0], [1.0, 0.0], [0.3, 0.0], 0.064).expect("hit");
         assert!((t - 0.236).abs() < 1e-12);
-        assert_eq!(ray_to_disc([0.0, 0.0], [-1.0, 0.0], [0.3, 0.0], 0.064), None);
+        assert_eq!(
+            ray_to_disc([0.0, 0.0], [-1.0, 0.0], [0.3, 0.0], 0.064),
+            None
+        );
         assert_eq!(ray_to_disc([0.0, 0.0], [0.0, 1.0], [0.3, 0.0], 0.064), None);
     }
 

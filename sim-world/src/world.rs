@@ -325,9 +325,12 @@ impl World {
                 .enumerate()
                 .filter(move |(j, _)| *j != r)
                 .map(|(_, q)| [q.x, q.y]);
-            let distances =
-                self.model
-                    .distances([p.x, p.y, p.theta.cos(), p.theta.sin()], half, others, radius);
+            let distances = self.model.distances(
+                [p.x, p.y, p.theta.cos(), p.theta.sin()],
+                half,
+                others,
+                radius,
+            );
             let rng = &mut self.noise[r];
             for (k, d) in distances.iter().enumerate() {
                 self.readings[r][k] = self.model.reading(*d, rng);
@@ -384,8 +387,9 @@ impl World {
         // Contacts must be predicted before bodies meet: two robots close in at up
         // to twice the top speed, so predict a little more than that per step.
         let closing = 2.5 * c.robot.max_wheel_speed * c.control_period / c.substeps as f64;
-        physics.integration_parameters.normalized_prediction_distance =
-            (closing / c.physics_length_unit) as f32;
+        physics
+            .integration_parameters
+            .normalized_prediction_distance = (closing / c.physics_length_unit) as f32;
         let half = (c.arena_side / 2.0) as f32;
         let t = (c.wall_thickness / 2.0) as f32;
         let walls = [

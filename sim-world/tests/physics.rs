@@ -31,16 +31,33 @@ fn run(world: &mut World, wheels: &[Wheels], ticks: usize) {
 fn equal_wheel_speeds_drive_a_straight_line_of_length_v_t() {
     for config in both(1) {
         let mut w = World::new(config, 1).unwrap();
-        let start = Pose { x: -0.5, y: 0.1, theta: 0.3 };
+        let start = Pose {
+            x: -0.5,
+            y: 0.1,
+            theta: 0.3,
+        };
         w.set_pose(0, start);
         let v = 0.2;
         let ticks = 100; // 3.2 s, 0.64 m
         run(&mut w, &[Wheels { left: v, right: v }], ticks);
         let p = w.poses()[0];
         let t = ticks as f64 * 0.032;
-        let expected = (start.x + v * t * start.theta.cos(), start.y + v * t * start.theta.sin());
-        assert!((p.x - expected.0).abs() < 1e-4, "x {} vs {}", p.x, expected.0);
-        assert!((p.y - expected.1).abs() < 1e-4, "y {} vs {}", p.y, expected.1);
+        let expected = (
+            start.x + v * t * start.theta.cos(),
+            start.y + v * t * start.theta.sin(),
+        );
+        assert!(
+            (p.x - expected.0).abs() < 1e-4,
+            "x {} vs {}",
+            p.x,
+            expected.0
+        );
+        assert!(
+            (p.y - expected.1).abs() < 1e-4,
+            "y {} vs {}",
+            p.y,
+            expected.1
+        );
         assert!((p.theta - start.theta).abs() < 1e-5);
     }
 }
@@ -49,14 +66,26 @@ fn equal_wheel_speeds_drive_a_straight_line_of_length_v_t() {
 fn opposite_wheel_speeds_spin_in_place_at_two_v_over_l() {
     for config in both(1) {
         let mut w = World::new(config, 1).unwrap();
-        w.set_pose(0, Pose { x: 0.0, y: 0.0, theta: 0.0 });
+        w.set_pose(
+            0,
+            Pose {
+                x: 0.0,
+                y: 0.0,
+                theta: 0.0,
+            },
+        );
         let v = 0.05;
         let ticks = 20;
         run(&mut w, &[Wheels { left: -v, right: v }], ticks);
         let p = w.poses()[0];
         let omega = 2.0 * v / 0.0916;
         let expected = omega * ticks as f64 * 0.032; // 0.698 rad, no wrap
-        assert!((p.theta - expected).abs() < 1e-4, "θ {} vs {}", p.theta, expected);
+        assert!(
+            (p.theta - expected).abs() < 1e-4,
+            "θ {} vs {}",
+            p.theta,
+            expected
+        );
         assert!(p.x.abs() < 1e-5 && p.y.abs() < 1e-5, "moved to {:?}", p);
     }
 }
@@ -65,16 +94,30 @@ fn opposite_wheel_speeds_spin_in_place_at_two_v_over_l() {
 fn a_robot_driven_into_a_wall_stops_at_it() {
     for config in both(1) {
         let mut w = World::new(config, 1).unwrap();
-        w.set_pose(0, Pose { x: 0.5, y: 0.0, theta: 0.0 });
+        w.set_pose(
+            0,
+            Pose {
+                x: 0.5,
+                y: 0.0,
+                theta: 0.0,
+            },
+        );
         // 20 s at full speed towards the wall at x = 1.0: 5 m of travel if nothing stopped it.
         let mut max_x: f64 = 0.0;
         for _ in 0..625 {
-            w.step(&[Wheels { left: 0.25, right: 0.25 }]);
+            w.step(&[Wheels {
+                left: 0.25,
+                right: 0.25,
+            }]);
             max_x = max_x.max(w.poses()[0].x);
         }
         let limit = 1.0 - 0.064;
         assert!(max_x < limit + 0.002, "passed into the wall: x = {max_x}");
-        assert!(w.poses()[0].x > limit - 0.005, "stopped short: {:?}", w.poses()[0]);
+        assert!(
+            w.poses()[0].x > limit - 0.005,
+            "stopped short: {:?}",
+            w.poses()[0]
+        );
     }
 }
 
@@ -82,28 +125,54 @@ fn a_robot_driven_into_a_wall_stops_at_it() {
 fn two_robots_driven_at_each_other_never_overlap() {
     for config in both(2) {
         let mut w = World::new(config, 1).unwrap();
-        w.set_pose(0, Pose { x: -0.3, y: 0.0, theta: 0.0 });
-        w.set_pose(1, Pose { x: 0.3, y: 0.01, theta: std::f64::consts::PI });
-        let full = Wheels { left: 0.25, right: 0.25 };
+        w.set_pose(
+            0,
+            Pose {
+                x: -0.3,
+                y: 0.0,
+                theta: 0.0,
+            },
+        );
+        w.set_pose(
+            1,
+            Pose {
+                x: 0.3,
+                y: 0.01,
+                theta: std::f64::consts::PI,
+            },
+        );
+        let full = Wheels {
+            left: 0.25,
+            right: 0.25,
+        };
         let mut min_gap = f64::INFINITY;
         for _ in 0..400 {
             w.step(&[full, full]);
             let (a, b) = (w.poses()[0], w.poses()[1]);
             min_gap = min_gap.min(((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt());
         }
-        assert!(min_gap > 2.0 * 0.064 - 0.003, "bodies overlapped: centre gap {min_gap}");
+        assert!(
+            min_gap > 2.0 * 0.064 - 0.003,
+            "bodies overlapped: centre gap {min_gap}"
+        );
     }
 }
 
 #[test]
 fn random_placement_never_overlaps_walls_or_robots() {
-    let c = WorldConfig { robots: 8, ..WorldConfig::default() };
+    let c = WorldConfig {
+        robots: 8,
+        ..WorldConfig::default()
+    };
     let mut w = World::new(c, 5).unwrap();
     for slot in 0..200 {
         w.begin_slot(SlotId { iteration: 1, slot });
         let p = w.poses();
         for (i, a) in p.iter().enumerate() {
-            assert!(a.x.abs() <= 0.5 - 0.064 && a.y.abs() <= 0.5 - 0.064, "in a wall: {a:?}");
+            assert!(
+                a.x.abs() <= 0.5 - 0.064 && a.y.abs() <= 0.5 - 0.064,
+                "in a wall: {a:?}"
+            );
             for b in &p[i + 1..] {
                 assert!(((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt() >= 0.128);
             }
@@ -113,17 +182,36 @@ fn random_placement_never_overlaps_walls_or_robots() {
 
 #[test]
 fn the_same_slot_gives_the_same_placement_and_readings() {
-    let c = WorldConfig { robots: 4, ..WorldConfig::default() };
+    let c = WorldConfig {
+        robots: 4,
+        ..WorldConfig::default()
+    };
     let mut a = World::new(c.clone(), 9).unwrap();
     let mut b = World::new(c, 9).unwrap();
     // b sees other slots first: a slot must not depend on what came before it.
-    b.begin_slot(SlotId { iteration: 3, slot: 1 });
-    run(&mut b, &[Wheels { left: 0.1, right: 0.2 }; 4], 50);
-    let slot = SlotId { iteration: 2, slot: 7 };
+    b.begin_slot(SlotId {
+        iteration: 3,
+        slot: 1,
+    });
+    run(
+        &mut b,
+        &[Wheels {
+            left: 0.1,
+            right: 0.2,
+        }; 4],
+        50,
+    );
+    let slot = SlotId {
+        iteration: 2,
+        slot: 7,
+    };
     let ra = a.begin_slot(slot).to_vec();
     let rb = b.begin_slot(slot).to_vec();
     assert_eq!(ra, rb);
-    let cmd = [Wheels { left: 0.2, right: 0.25 }; 4];
+    let cmd = [Wheels {
+        left: 0.2,
+        right: 0.25,
+    }; 4];
     for _ in 0..200 {
         assert_eq!(a.step(&cmd), b.step(&cmd));
     }
@@ -133,15 +221,28 @@ fn the_same_slot_gives_the_same_placement_and_readings() {
 /// Robot facing a wall at a known gap along ir3's ray... simplest: use the back sensor
 /// ir8 (direction 180°, on the axis) with the robot facing away from the wall.
 fn back_reading_at_gap(gap: f64, samples: usize, noise: bool) -> Vec<f64> {
-    let mut c = WorldConfig { robots: 1, ..WorldConfig::default() };
+    let mut c = WorldConfig {
+        robots: 1,
+        ..WorldConfig::default()
+    };
     c.robot.sensor_noise = noise;
     let mut w = World::new(c, 3).unwrap();
     // ir8 is at x = −0.055 on the body; the wall is at x = −0.5.
     let x = -0.5 + gap + 0.055;
     let mut out = Vec::new();
     for s in 0..samples {
-        w.begin_slot(SlotId { iteration: 1, slot: s as u32 });
-        w.set_pose(0, Pose { x, y: 0.0, theta: 0.0 });
+        w.begin_slot(SlotId {
+            iteration: 1,
+            slot: s as u32,
+        });
+        w.set_pose(
+            0,
+            Pose {
+                x,
+                y: 0.0,
+                theta: 0.0,
+            },
+        );
         out.push(w.readings()[0][8]);
     }
     out
@@ -155,7 +256,10 @@ fn a_wall_at_a_known_distance_reads_the_table_on_average_with_its_spread() {
     let sd = (r.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / r.len() as f64).sqrt();
     assert!((mean - 841.0).abs() < 841.0 * 0.02, "mean {mean}");
     let expected_sd = 841.0 * 0.2403;
-    assert!((sd - expected_sd).abs() < expected_sd * 0.06, "sd {sd} vs {expected_sd}");
+    assert!(
+        (sd - expected_sd).abs() < expected_sd * 0.06,
+        "sd {sd} vs {expected_sd}"
+    );
     let exact = back_reading_at_gap(0.0360, 1, false);
     assert!((exact[0] - 841.0).abs() < 0.5, "noise-free {}", exact[0]);
 }
@@ -164,20 +268,55 @@ fn a_wall_at_a_known_distance_reads_the_table_on_average_with_its_spread() {
 fn nothing_in_range_reads_the_last_row() {
     let mut w = World::new(quiet(1), 3).unwrap();
     // Centre of a 2 m arena: every wall is ~0.93 m away, beyond the 0.4455 m range.
-    w.set_pose(0, Pose { x: 0.0, y: 0.0, theta: 0.4 });
+    w.set_pose(
+        0,
+        Pose {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.4,
+        },
+    );
     assert_eq!(w.readings()[0], [7.0; 9]);
 }
 
 #[test]
 fn a_robot_never_sees_itself_but_sees_another() {
     let mut w = World::new(quiet(2), 3).unwrap();
-    w.set_pose(0, Pose { x: 0.0, y: 0.0, theta: 0.0 });
-    w.set_pose(1, Pose { x: 0.7, y: 0.7, theta: 0.0 });
-    assert_eq!(w.readings()[0], [7.0; 9], "saw its own body or something else");
+    w.set_pose(
+        0,
+        Pose {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+        },
+    );
+    w.set_pose(
+        1,
+        Pose {
+            x: 0.7,
+            y: 0.7,
+            theta: 0.0,
+        },
+    );
+    assert_eq!(
+        w.readings()[0],
+        [7.0; 9],
+        "saw its own body or something else"
+    );
     // Robot 1 straight ahead of robot 0, 3 cm from the front of ir3/ir4.
-    w.set_pose(1, Pose { x: 0.064 + 0.064 + 0.03, y: 0.0, theta: 0.0 });
+    w.set_pose(
+        1,
+        Pose {
+            x: 0.064 + 0.064 + 0.03,
+            y: 0.0,
+            theta: 0.0,
+        },
+    );
     let r = w.readings()[0];
-    assert!(r[3] > 500.0 && r[4] > 500.0, "front sensors did not see the robot: {r:?}");
+    assert!(
+        r[3] > 500.0 && r[4] > 500.0,
+        "front sensors did not see the robot: {r:?}"
+    );
     assert_eq!(r[8], 7.0);
 }
 
@@ -185,14 +324,34 @@ fn a_robot_never_sees_itself_but_sees_another() {
 fn a_dead_robot_stands_still_as_an_obstacle() {
     for config in both(2) {
         let mut w = World::new(config, 3).unwrap();
-        w.set_pose(0, Pose { x: -0.3, y: 0.0, theta: 0.0 });
-        w.set_pose(1, Pose { x: 0.3, y: 0.0, theta: 0.0 });
+        w.set_pose(
+            0,
+            Pose {
+                x: -0.3,
+                y: 0.0,
+                theta: 0.0,
+            },
+        );
+        w.set_pose(
+            1,
+            Pose {
+                x: 0.3,
+                y: 0.0,
+                theta: 0.0,
+            },
+        );
         w.set_alive(1, false);
-        let go = Wheels { left: 0.25, right: 0.25 };
+        let go = Wheels {
+            left: 0.25,
+            right: 0.25,
+        };
         run(&mut w, &[go, go], 300);
         let (a, b) = (w.poses()[0], w.poses()[1]);
         assert!((b.x - 0.3).abs() < 1e-6, "dead robot was pushed: {b:?}");
-        assert!(a.x < 0.3 - 0.128 + 0.003, "passed through the dead robot: {a:?}");
+        assert!(
+            a.x < 0.3 - 0.128 + 0.003,
+            "passed through the dead robot: {a:?}"
+        );
     }
 }
 
@@ -201,25 +360,48 @@ fn the_shortcut_moves_bodies_as_rapier_does_in_free_space() {
     let [fast, slow] = both(1);
     let mut a = World::new(fast, 2).unwrap();
     let mut b = World::new(slow, 2).unwrap();
-    let start = Pose { x: -0.4, y: -0.2, theta: 0.1 };
+    let start = Pose {
+        x: -0.4,
+        y: -0.2,
+        theta: 0.1,
+    };
     a.set_pose(0, start);
     b.set_pose(0, start);
-    let arc = [Wheels { left: 0.15, right: 0.2 }];
+    let arc = [Wheels {
+        left: 0.15,
+        right: 0.2,
+    }];
     for _ in 0..60 {
         a.step(&arc);
         b.step(&arc);
     }
     let (p, q) = (a.poses()[0], b.poses()[0]);
-    assert!((p.x - q.x).abs() < 1e-4 && (p.y - q.y).abs() < 1e-4, "{p:?} vs {q:?}");
+    assert!(
+        (p.x - q.x).abs() < 1e-4 && (p.y - q.y).abs() < 1e-4,
+        "{p:?} vs {q:?}"
+    );
     assert!((p.theta - q.theta).abs() < 1e-4);
     let (contact, free) = a.step_counts();
-    assert!(free >= 60 && contact == 0, "shortcut not taken: {contact} {free}");
+    assert!(
+        free >= 60 && contact == 0,
+        "shortcut not taken: {contact} {free}"
+    );
 }
 
 #[test]
 fn near_a_wall_the_shortcut_hands_over_to_rapier() {
     let mut w = World::new(quiet(1), 1).unwrap();
-    w.set_pose(0, Pose { x: 0.93, y: 0.0, theta: 0.0 });
-    w.step(&[Wheels { left: 0.25, right: 0.25 }]);
+    w.set_pose(
+        0,
+        Pose {
+            x: 0.93,
+            y: 0.0,
+            theta: 0.0,
+        },
+    );
+    w.step(&[Wheels {
+        left: 0.25,
+        right: 0.25,
+    }]);
     assert_eq!(w.step_counts(), (1, 0));
 }
