@@ -7,6 +7,7 @@
 //! - [`plan`]: the time-budget guidelines of SPEC §7.
 //! - [`bench_sim`]: the simulation benchmark.
 //! - [`output`]: `summary.json`, `iterations.csv`, `trajectories.csv`.
+//! - [`stats`]: mean/std, Mann-Whitney U and Kolmogorov-Smirnov tests.
 //! - [`cli`]: the command line (the binary's `main` only calls [`cli::run`]).
 //!
 //! The coordinator never moves a particle: the swarms do.
@@ -19,5 +20,6 @@ pub mod functions;
 pub mod local;
 pub mod output;
 pub mod plan;
+pub mod stats;
 
 pub use experiment::RunConfig;

@@ -9,7 +9,8 @@ use anyhow::Context;
 use serde::Serialize;
 
 use crate::experiment::RunConfig;
-use crate::local::{mean_std, RunResult};
+use crate::local::RunResult;
+use crate::stats::mean_std;
 
 /// A fault seen during a run (none in the local driver).
 #[derive(Debug, Clone, PartialEq, Serialize)]
