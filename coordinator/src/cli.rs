@@ -38,6 +38,57 @@ pub enum Command {
     Plan(PlanArgs),
     /// The simulation's own speed: µs per control tick against bare Rapier.
     BenchSim(BenchSimArgs),
+    /// Every point × run of an experiment (experiments/fig*.toml), resumable.
+    Sweep(SweepArgs),
+    /// Joins the folders of several shards of one sweep into one.
+    Merge(MergeArgs),
+    /// Figures, tables and tests of a sweep folder, as markdown with images.
+    Report(ReportArgs),
+}
+
+/// Flags of `coordinator sweep`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// The experiment file, e.g. experiments/fig6.toml.
+    #[arg(value_name = "EXPERIMENT.toml")]
+    pub experiment: PathBuf,
+    /// Runs per point [default: the file's, 100 as in the study].
+    #[arg(long)]
+    pub runs: Option<u32>,
+    /// Runs at once [default: all cores].
+    #[arg(long, value_name = "J")]
+    pub jobs: Option<usize>,
+    /// Only the K-th of M parts (1-based), to spread a sweep over machines.
+    #[arg(long, value_name = "K/M")]
+    pub shard: Option<crate::sweep::Shard>,
+    /// Output folder [default: runs/sweep-NAME]; rerun with the same folder to resume.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// No progress display.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Flags of `coordinator merge`.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Shard folders (outputs of `coordinator sweep --shard K/M`).
+    #[arg(required = true, value_name = "SHARD_DIR")]
+    pub shards: Vec<PathBuf>,
+    /// The merged folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+/// Flags of `coordinator report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A sweep folder, or a folder of sweep folders (one report each).
+    #[arg(value_name = "DIR")]
+    pub dir: PathBuf,
+    /// Image format.
+    #[arg(long, value_enum, default_value = "png")]
+    pub format: crate::report::Format,
 }
 
 /// Flags of `coordinator run`. Flags override the TOML file; both default to the
@@ -178,6 +229,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Benchmark(a) => cmd_benchmark(a),
         Command::Plan(a) => cmd_plan(a),
         Command::BenchSim(a) => cmd_bench_sim(a),
+        Command::Sweep(a) => cmd_sweep(a),
+        Command::Merge(a) => cmd_merge(a),
+        Command::Report(a) => cmd_report(a),
     }
 }
 
@@ -497,4 +551,113 @@ fn cmd_bench_sim(a: BenchSimArgs) -> anyhow::Result<()> {
 /// The default output folder of a run, for scripts and tests.
 pub fn default_out(config: &RunConfig) -> PathBuf {
     Path::new("runs").join(format!("{}-seed{}", config.name, config.seed))
+}
+
+/// Sweep progress on stderr: one line per finished run with an ETA.
+struct SweepDisplay {
+    quiet: bool,
+    todo: AtomicU64,
+    done: AtomicU64,
+    started: std::time::Instant,
+}
+
+impl crate::sweep::SweepProgress for SweepDisplay {
+    fn start(&self, todo: usize, skipped: usize) {
+        self.todo.store(todo as u64, Ordering::Relaxed);
+        if !self.quiet {
+            eprintln!("{todo} runs to do, {skipped} already complete");
+        }
+    }
+    fn finished(&self, row: &crate::sweep::Row) {
+        let done = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        if self.quiet {
+            return;
+        }
+        let todo = self.todo.load(Ordering::Relaxed);
+        let elapsed = self.started.elapsed().as_secs_f64();
+        let eta = elapsed / done as f64 * (todo - done) as f64;
+        eprintln!(
+            "[{done}/{todo}] {} run {}: {:.4}  (elapsed {:.0} s, eta {:.0} s)",
+            row.point,
+            row.run,
+            row.y().unwrap_or(f64::NAN),
+            elapsed,
+            eta
+        );
+    }
+}
+
+fn cmd_sweep(a: SweepArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&a.experiment)
+        .with_context(|| format!("reading {}", a.experiment.display()))?;
+    let spec = crate::sweep::SweepSpec::from_toml_str(&text, &a.experiment.display().to_string())?;
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/sweep-{}", spec.name)));
+    let jobs = a.jobs.unwrap_or_else(cores).max(1);
+    let shard = a.shard.unwrap_or(crate::sweep::Shard::ALL);
+    let progress = SweepDisplay {
+        quiet: a.quiet,
+        todo: AtomicU64::new(0),
+        done: AtomicU64::new(0),
+        started: std::time::Instant::now(),
+    };
+    let started = std::time::Instant::now();
+    let outcome = crate::sweep::run_sweep(
+        &text,
+        &a.experiment.display().to_string(),
+        &out,
+        a.runs,
+        jobs,
+        shard,
+        &progress,
+    )?;
+    println!(
+        "{}: {} runs done, {} already complete, in {:.1} s with {jobs} job(s); table {}",
+        spec.name,
+        outcome.done,
+        outcome.skipped,
+        started.elapsed().as_secs_f64(),
+        out.join("runs.csv").display()
+    );
+    Ok(())
+}
+
+fn cmd_merge(a: MergeArgs) -> anyhow::Result<()> {
+    let n = crate::sweep::merge(&a.out, &a.shards)?;
+    println!(
+        "merged {} shard(s): {n} runs in {}",
+        a.shards.len(),
+        a.out.join("runs.csv").display()
+    );
+    Ok(())
+}
+
+fn cmd_report(a: ReportArgs) -> anyhow::Result<()> {
+    let mut dirs = Vec::new();
+    if a.dir.join("experiment.toml").exists() {
+        dirs.push(a.dir.clone());
+    } else {
+        let entries =
+            std::fs::read_dir(&a.dir).with_context(|| format!("reading {}", a.dir.display()))?;
+        for e in entries {
+            let p = e?.path();
+            if p.join("experiment.toml").exists() {
+                dirs.push(p);
+            }
+        }
+        dirs.sort();
+    }
+    if dirs.is_empty() {
+        bail!(
+            "{} holds no sweep (no experiment.toml in it or its sub-folders)",
+            a.dir.display()
+        );
+    }
+    for d in dirs {
+        let md = crate::report::report(&d, a.format)?;
+        println!("wrote {}", md.display());
+    }
+    Ok(())
 }

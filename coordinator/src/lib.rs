@@ -7,12 +7,16 @@
 //! - [`plan`]: the time-budget guidelines of SPEC §7.
 //! - [`bench_sim`]: the simulation benchmark.
 //! - [`output`]: `summary.json`, `iterations.csv`, `trajectories.csv`.
+//! - [`sweep`]: experiments of many runs: grids, seeds, resume, shards, merge.
+//! - [`behaviour`]: step lengths and turning angles of trajectories.
+//! - [`report`]: figures, tables and tests of a sweep, as markdown with images.
 //! - [`stats`]: mean/std, Mann-Whitney U and Kolmogorov-Smirnov tests.
 //! - [`cli`]: the command line (the binary's `main` only calls [`cli::run`]).
 //!
 //! The coordinator never moves a particle: the swarms do.
 #![warn(missing_docs)]
 
+pub mod behaviour;
 pub mod bench_sim;
 pub mod cli;
 pub mod experiment;
@@ -20,6 +24,8 @@ pub mod functions;
 pub mod local;
 pub mod output;
 pub mod plan;
+pub mod report;
 pub mod stats;
+pub mod sweep;
 
 pub use experiment::RunConfig;

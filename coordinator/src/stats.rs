@@ -175,6 +175,7 @@ mod tests {
     // Reference values from SciPy 1.17 (an independent implementation):
     // stats.mannwhitneyu(a, b, alternative='two-sided', method='asymptotic').
     #[test]
+    #[allow(clippy::approx_constant)] // 3.14 is a data point, not π
     fn mann_whitney_matches_scipy_without_ties() {
         let a = [1.83, 0.50, 1.62, 2.48, 1.68, 1.88, 1.55, 3.06, 1.30];
         let b = [0.878, 0.647, 0.598, 2.05, 1.06, 1.29, 1.06, 3.14, 1.29];
