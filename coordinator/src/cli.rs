@@ -64,6 +64,9 @@ pub struct SweepArgs {
     /// Output folder [default: runs/sweep-NAME]; rerun with the same folder to resume.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Print the size of the sweep (points, runs, simulated time) and run nothing.
+    #[arg(long)]
+    pub dry_run: bool,
     /// No progress display.
     #[arg(long, short)]
     pub quiet: bool,
@@ -597,6 +600,18 @@ fn cmd_sweep(a: SweepArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|| PathBuf::from(format!("runs/sweep-{}", spec.name)));
     let jobs = a.jobs.unwrap_or_else(cores).max(1);
     let shard = a.shard.unwrap_or(crate::sweep::Shard::ALL);
+    if a.dry_run {
+        let plan = crate::sweep::plan_sweep(&text, &a.experiment.display().to_string(), a.runs)?;
+        println!("{}: {} points, {} runs", spec.name, plan.points, plan.runs);
+        for (robots, s) in &plan.simulated_s_by_robots {
+            let ticks = s / spec.base.world.control_period;
+            println!("  {robots} robot(s): {s:.3e} simulated arena seconds ({ticks:.3e} ticks)");
+        }
+        if plan.function_evaluations > 0 {
+            println!("  {:.3e} function evaluations", plan.function_evaluations as f64);
+        }
+        return Ok(());
+    }
     let progress = SweepDisplay {
         quiet: a.quiet,
         todo: AtomicU64::new(0),

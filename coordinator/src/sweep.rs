@@ -544,6 +544,9 @@ fn run_one(spec: &SweepSpec, point: &Point, run: u32, dir: &Path) -> anyhow::Res
             }
             let summary = Summary::of(&result, "local", Vec::new());
             write_run(&out, &result, &summary)?;
+            // `coordinator run --config <this file>` redoes this very run.
+            let toml = toml::to_string(&config).context("encoding config.toml")?;
+            write_atomic(&out.join("config.toml"), toml.as_bytes())?;
             if let Some(b) = behaviour {
                 write_atomic(&out.join("behaviour.json"), &serde_json::to_vec(&b)?)?;
             }
@@ -632,6 +635,46 @@ fn claim(dir: &Path, spec: &SweepSpec, text: &str) -> anyhow::Result<()> {
         }
         Err(_) => write_atomic(&file, text.as_bytes()),
     }
+}
+
+/// The size of a sweep, before running it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// Points of the grid.
+    pub points: usize,
+    /// Runs in all (points × runs).
+    pub runs: usize,
+    /// Simulated arena seconds per robot count, learning and final test, all runs.
+    pub simulated_s_by_robots: std::collections::BTreeMap<usize, f64>,
+    /// Function evaluations in all (function experiments).
+    pub function_evaluations: u64,
+}
+
+/// What `text` would run with `runs` runs per point.
+pub fn plan_sweep(text: &str, origin: &str, runs: Option<u32>) -> anyhow::Result<Plan> {
+    let mut spec = SweepSpec::from_toml_str(text, origin)?;
+    if let Some(r) = runs {
+        spec.runs = r;
+    }
+    let points = spec.points()?;
+    let mut by_robots = std::collections::BTreeMap::new();
+    let mut evaluations = 0;
+    for p in &points {
+        if let Some(c) = &p.run {
+            let final_s = c.final_evaluations as f64 * c.final_span_s;
+            *by_robots.entry(c.robots).or_insert(0.0) +=
+                (c.wall_clock_evaluation_time_s() + final_s) * spec.runs as f64;
+        }
+        if let Some(pso) = &p.pso {
+            evaluations += pso.evaluations() * spec.runs as u64;
+        }
+    }
+    Ok(Plan {
+        points: points.len(),
+        runs: points.len() * spec.runs as usize,
+        simulated_s_by_robots: by_robots,
+        function_evaluations: evaluations,
+    })
 }
 
 /// Runs the sweep described by `text` (an experiment file) into `dir`: `runs` runs

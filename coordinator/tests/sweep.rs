@@ -99,6 +99,23 @@ fn a_resumed_sweep_redoes_only_the_missing_runs() {
 }
 
 #[test]
+fn any_single_run_can_be_redone_alone_from_its_folder() {
+    let dir = temp("alone");
+    run_sweep(TINY, "tiny", &dir, Some(2), 2, Shard::ALL, &Silent).unwrap();
+    let rows = read_rows(&dir).unwrap();
+    let row = rows.iter().find(|r| r.robots == Some(2) && r.run == 1).unwrap();
+    let folder = coordinator::sweep::run_dir(&dir, &row.point, row.run);
+    let mut config = coordinator::RunConfig::from_toml_file(&folder.join("config.toml")).unwrap();
+    config.validate().unwrap();
+    assert_eq!(config.seed, row.seed);
+    let options = coordinator::local::LocalOptions::default();
+    let again = coordinator::local::run_learning(&config, &options, &Silent);
+    let summary = coordinator::output::Summary::of(&again, "local", Vec::new());
+    assert_eq!(Some(summary.final_fitness_mean), row.final_fitness_mean);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn shards_merge_to_the_table_of_one_sweep() {
     let whole = temp("whole");
     run_sweep(TINY, "tiny", &whole, None, 2, Shard::ALL, &Silent).unwrap();

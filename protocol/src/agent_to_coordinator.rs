@@ -27,3 +27,26 @@ pub struct IterationReport {
     /// The personal bests of the particles it holds.
     pub particles: Vec<ParticleSummary>,
 }
+
+/// What one agent reports at the end of the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FinalReport {
+    /// Reporting robot.
+    pub robot: RobotId,
+    /// Particle whose personal best won (the same on every agent).
+    pub best_particle: ParticleId,
+    /// Its mean fitness.
+    pub best_fitness: f64,
+    /// Evaluations behind it.
+    pub best_evaluations: u32,
+    /// Its position, the learned controller.
+    pub best_weights: Vec<f64>,
+    /// This robot's final-test fitness values, in evaluation order.
+    pub final_fitness: Vec<f64>,
+    /// Particles this agent held at the end (its own and adopted ones).
+    pub particles: Vec<ParticleId>,
+    /// Evaluations this agent performed.
+    pub evaluations: u64,
+    /// Invalid messages it dropped.
+    pub dropped: u64,
+}

@@ -95,15 +95,37 @@ mod tests {
 
     proptest! {
         #[test]
-        fn observations_round_trip(tick: u64, robot: u16, r in prop::array::uniform9(finite())) {
-            round_trips(Observation { tick, robot, readings: r });
+        fn observations_round_trip(tick: u64, robot: u16, epoch: u64, r in prop::array::uniform9(finite()),
+                                   slot in prop::option::of((any::<u32>(), any::<u32>()))) {
+            round_trips(Observation { tick, robot, epoch, readings: r,
+                slot: slot.map(|(iteration, slot)| SlotId { iteration, slot }) });
         }
 
         #[test]
         fn commands_round_trip(tick: u64, robot: u16, left in finite(), right in finite(),
-                               place in prop::option::of((any::<u32>(), any::<u32>()))) {
-            round_trips(Command { tick, robot, left, right,
-                place: place.map(|(iteration, slot)| SlotId { iteration, slot }) });
+                               which in 0u8..4, iteration: u32, slot: u32) {
+            let s = SlotId { iteration, slot };
+            let intent = match which {
+                0 => Intent::Drive,
+                1 => Intent::Place(s),
+                2 => Intent::Wait { next: s },
+                _ => Intent::Done,
+            };
+            round_trips(Command { tick, robot, left, right, intent });
+        }
+
+        #[test]
+        fn final_reports_round_trip(robot: u16, best_particle: u32, best_fitness in finite(),
+                                    best_evaluations: u32, best_weights in vec24(), final_fitness in vec24(),
+                                    particles in prop::collection::vec(any::<u32>(), 0..10),
+                                    evaluations: u64, dropped: u64) {
+            round_trips(FinalReport { robot, best_particle, best_fitness, best_evaluations, best_weights,
+                final_fitness, particles, evaluations, dropped });
+        }
+
+        #[test]
+        fn experiments_round_trip(run in ".{0,20}", toml in ".{0,200}", eval_ticks: u64, final_ticks: u64) {
+            round_trips(Experiment { run, toml, eval_ticks, final_ticks });
         }
 
         #[test]
@@ -137,10 +159,7 @@ mod tests {
 
     #[test]
     fn wrong_version_is_rejected() {
-        let mut bytes = encode(&Observation {
-            tick: 1,
-            robot: 0,
-            readings: [0.0; 9],
+        let mut bytes = encode(&Observation { tick: 1, robot: 0, epoch: 0, slot: None, readings: [0.0; 9],
         });
         bytes[0] ^= 0xff;
         assert!(matches!(
@@ -151,10 +170,7 @@ mod tests {
 
     #[test]
     fn trailing_bytes_are_rejected() {
-        let mut bytes = encode(&Observation {
-            tick: 1,
-            robot: 0,
-            readings: [0.0; 9],
+        let mut bytes = encode(&Observation { tick: 1, robot: 0, epoch: 0, slot: None, readings: [0.0; 9],
         });
         bytes.push(0);
         assert_eq!(
@@ -165,10 +181,7 @@ mod tests {
 
     #[test]
     fn truncated_bytes_are_rejected() {
-        let bytes = encode(&Observation {
-            tick: 1,
-            robot: 0,
-            readings: [1.0; 9],
+        let bytes = encode(&Observation { tick: 1, robot: 0, epoch: 0, slot: None, readings: [1.0; 9],
         });
         assert!(matches!(
             decode::<Observation>(&bytes[..bytes.len() - 3]),

@@ -2,7 +2,8 @@
 //!
 //! Modules:
 //! - [`ids`]: robot, particle and evaluation-slot identifiers.
-//! - [`world_to_agent`], [`agent_to_world`], [`agent_to_agent`], [`agent_to_coordinator`]:
+//! - [`world_to_agent`], [`agent_to_world`], [`agent_to_agent`], [`agent_to_coordinator`],
+//!   [`coordinator_to_all`]:
 //!   the message types, grouped by direction.
 //! - [`keys`]: one documented function per zenoh key expression.
 //! - [`codec`]: the one `encode` / `decode` pair (versioned, rejects trailing bytes).
@@ -16,6 +17,7 @@
 pub mod agent_to_agent;
 pub mod agent_to_coordinator;
 pub mod agent_to_world;
+pub mod coordinator_to_all;
 pub mod codec;
 pub mod ids;
 pub mod keys;
@@ -24,8 +26,9 @@ pub mod validate;
 pub mod world_to_agent;
 
 pub use agent_to_agent::{ParticleBest, ParticleState};
-pub use agent_to_coordinator::{IterationReport, ParticleSummary};
-pub use agent_to_world::Command;
+pub use agent_to_coordinator::{FinalReport, IterationReport, ParticleSummary};
+pub use agent_to_world::{Command, Intent};
+pub use coordinator_to_all::Experiment;
 pub use codec::{decode, encode, DecodeError, PROTOCOL_VERSION};
 pub use ids::{ParticleId, RobotId, SlotId};
 pub use validate::{Invalid, Limits, Validate};

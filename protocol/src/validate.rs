@@ -2,7 +2,7 @@
 //! Faults). A message that fails is dropped and counted by the receiver; it never
 //! enters the swarm.
 
-use crate::{Command, IterationReport, Observation, ParticleBest, ParticleState};
+use crate::{Command, FinalReport, Intent, IterationReport, Observation, ParticleBest, ParticleState};
 
 /// The limits of one run that every message must respect.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -112,6 +112,9 @@ impl Validate for Observation {
     fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
         robot(self.robot, limits)?;
         finite(&self.readings, "readings")?;
+        if let Some(slot) = self.slot {
+            iteration(slot.iteration, limits.iterations + 1)?;
+        }
         if self.readings.iter().all(|r| (0.0..=4095.0).contains(r)) {
             Ok(())
         } else {
@@ -124,10 +127,12 @@ impl Validate for Command {
     fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
         robot(self.robot, limits)?;
         finite(&[self.left, self.right], "wheel speeds")?;
-        if let Some(slot) = self.place {
-            iteration(slot.iteration, limits.iterations + 1)?;
+        match self.intent {
+            Intent::Place(slot) | Intent::Wait { next: slot } => {
+                iteration(slot.iteration, limits.iterations + 1)
+            }
+            Intent::Drive | Intent::Done => Ok(()),
         }
-        Ok(())
     }
 }
 
@@ -166,6 +171,20 @@ impl Validate for IterationReport {
         for p in &self.particles {
             particle(p.particle, limits)?;
             finite(&[p.best_fitness], "fitness")?;
+        }
+        Ok(())
+    }
+}
+
+impl Validate for FinalReport {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        robot(self.robot, limits)?;
+        particle(self.best_particle, limits)?;
+        vector(&self.best_weights, limits, "best weights")?;
+        finite(&[self.best_fitness], "fitness")?;
+        finite(&self.final_fitness, "final fitness")?;
+        for p in &self.particles {
+            particle(*p, limits)?;
         }
         Ok(())
     }
@@ -218,10 +237,7 @@ mod tests {
 
     #[test]
     fn observations_outside_the_sensor_range_are_rejected() {
-        let mut o = Observation {
-            tick: 0,
-            robot: 1,
-            readings: [10.0; 9],
+        let mut o = Observation { tick: 0, robot: 1, epoch: 0, slot: None, readings: [10.0; 9],
         };
         assert_eq!(o.validate(&LIMITS), Ok(()));
         o.readings[2] = 5000.0;

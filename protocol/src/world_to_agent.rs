@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{RobotId, NUM_SENSORS};
+use crate::{RobotId, SlotId, NUM_SENSORS};
 
 /// The sensor readings of one robot at one control tick.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -11,6 +11,11 @@ pub struct Observation {
     pub tick: u64,
     /// Robot the readings belong to.
     pub robot: RobotId,
+    /// Which incarnation of the world sent it: changes when a world restarts, so
+    /// agents redo the evaluations in flight.
+    pub epoch: u64,
+    /// The evaluation slot in progress (placed at its start), if any.
+    pub slot: Option<SlotId>,
     /// Raw IR readings, in [0, 4095], sensors ir0..ir8 (SPEC §1).
     pub readings: [f64; NUM_SENSORS],
 }

@@ -6,12 +6,14 @@
 //! - [`sensors`]: the IR model: analytic rays against walls and discs, the
 //!   calibrated lookup table and its relative Gaussian noise.
 //! - [`world`]: [`World`], the deterministic arena stepped by wheel commands.
+//! - [`lockstep`]: [`lockstep::Lockstep`], the world side of the distributed schedule.
 //!
 //! The world is sans-IO: it takes seeds and commands and returns readings. The
 //! `sim-world` binary (issue 3) puts a zenoh edge around it.
 #![warn(missing_docs)]
 
 pub mod config;
+pub mod lockstep;
 pub mod sensors;
 pub mod world;
 

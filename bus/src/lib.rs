@@ -1,0 +1,155 @@
+//! The zenoh edge shared by the three binaries (sim-world, robot-agent,
+//! coordinator): the common session flags, the session configuration of
+//! ZENOH.md (peer mode, no multicast, gossip mesh, short lease), and decoding
+//! of received messages with validation and drop counters.
+//!
+//! This is the only crate besides the binaries' own edges that names zenoh; the
+//! logic crates stay free of it, and `protocol` of any async runtime.
+#![warn(missing_docs)]
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use anyhow::Context;
+use protocol::{decode, Limits, Validate};
+use serde::de::DeserializeOwned;
+
+/// Session flags every binary takes, as zenoh's own examples do.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ZenohArgs {
+    /// Endpoints to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Endpoints to listen on, e.g. tcp/0.0.0.0:0 on a robot (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// A zenoh configuration file (JSON5); the flags above are applied on top.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Liveliness lease in ms: how fast others notice that this process hung.
+    #[arg(long, default_value_t = 1000, value_name = "MS")]
+    pub lease_ms: u64,
+}
+
+/// The default endpoint of the world.
+pub const WORLD_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// Builds the session configuration: peer mode, multicast scouting off, gossip
+/// on with `greater-zid` between peers (one link per pair), the lease, and the
+/// endpoints (`default_listen` / `default_connect` when the flags give none).
+pub fn config(
+    args: &ZenohArgs,
+    default_listen: &[&str],
+    default_connect: &[&str],
+) -> anyhow::Result<zenoh::Config> {
+    let mut c = match &args.config {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(|| format!("reading zenoh configuration {}", path.display()))?,
+        None => zenoh::Config::default(),
+    };
+    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow::anyhow!("zenoh configuration `{key}` = {value}: {e}"))
+    };
+    set(&mut c, "mode", "\"peer\"".into())?;
+    set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    set(&mut c, "scouting/gossip/enabled", "true".into())?;
+    set(
+        &mut c,
+        "scouting/gossip/autoconnect_strategy",
+        r#"{ peer: { to_router: "always", to_peer: "greater-zid" } }"#.into(),
+    )?;
+    set(&mut c, "transport/link/tx/lease", args.lease_ms.to_string())?;
+    let list = |given: &[String], default: &[&str]| -> String {
+        let v: Vec<String> = if given.is_empty() {
+            default.iter().map(|s| s.to_string()).collect()
+        } else {
+            given.to_vec()
+        };
+        serde_json::to_string(&v).expect("strings encode")
+    };
+    set(&mut c, "listen/endpoints", list(&args.listen, default_listen))?;
+    set(&mut c, "connect/endpoints", list(&args.connect, default_connect))?;
+    Ok(c)
+}
+
+/// Opens a session with [`config`].
+pub async fn open(
+    args: &ZenohArgs,
+    default_listen: &[&str],
+    default_connect: &[&str],
+) -> anyhow::Result<zenoh::Session> {
+    let c = config(args, default_listen, default_connect)?;
+    zenoh::open(c)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("opening the zenoh session (is the endpoint free / reachable?)")
+}
+
+/// Counts of dropped messages by kind; each kind is logged once.
+#[derive(Debug, Default)]
+pub struct Drops {
+    counts: Mutex<BTreeMap<String, u64>>,
+}
+
+impl Drops {
+    /// Counts one drop of `kind` on `key`, logging the first of each kind.
+    pub fn count(&self, kind: &str, key: &str, why: &str) {
+        let mut c = self.counts.lock().expect("not poisoned");
+        let n = c.entry(kind.to_string()).or_insert(0);
+        *n += 1;
+        if *n == 1 {
+            tracing::warn!(kind, key, why, "dropped an invalid message (logged once per kind)");
+        }
+    }
+
+    /// The counts so far.
+    pub fn snapshot(&self) -> BTreeMap<String, u64> {
+        self.counts.lock().expect("not poisoned").clone()
+    }
+
+    /// Total drops.
+    pub fn total(&self) -> u64 {
+        self.snapshot().values().sum()
+    }
+}
+
+/// Decodes and validates a payload; an invalid one is counted and `None`.
+pub fn receive<T: DeserializeOwned + Validate>(
+    payload: &[u8],
+    key: &str,
+    limits: &Limits,
+    drops: &Drops,
+) -> Option<T> {
+    match decode::<T>(payload) {
+        Ok(m) => match m.validate(limits) {
+            Ok(()) => Some(m),
+            Err(e) => {
+                drops.count(e.kind(), key, &e.to_string());
+                None
+            }
+        },
+        Err(e) => {
+            let kind = match e {
+                protocol::DecodeError::Version { .. } => "version",
+                protocol::DecodeError::TrailingBytes(_) => "trailing-bytes",
+                _ => "malformed",
+            };
+            drops.count(kind, key, &e.to_string());
+            None
+        }
+    }
+}
+
+/// Decodes a payload that needs no run limits (the experiment itself).
+pub fn receive_unchecked<T: DeserializeOwned>(payload: &[u8], key: &str, drops: &Drops) -> Option<T> {
+    match decode::<T>(payload) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            drops.count("malformed", key, &e.to_string());
+            None
+        }
+    }
+}

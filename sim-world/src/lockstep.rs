@@ -1,0 +1,276 @@
+//! [`Lockstep`]: the world's side of the distributed schedule, sans-IO.
+//!
+//! Per control tick the world sends each live robot its readings and waits for
+//! each live robot's command for that tick. Commands carry an [`Intent`]:
+//! - if any agent is `Drive`-ing, the physics steps one period (the others' robots
+//!   stand still);
+//! - otherwise the lowest slot asked for with `Place` starts (every live robot is
+//!   placed at random for it, [`World::begin_slot`]) once no `Wait`-ing agent could
+//!   still ask for that slot or an earlier one;
+//! - otherwise nothing moves: the tick only passes, so agents can keep answering
+//!   while they wait for each other.
+//!
+//! Without faults every agent asks for the same slots at the same ticks, so the
+//! world runs exactly the steps of the local driver; after a fault, an agent that
+//! has more to do (an adopter) gets its slots while the others wait.
+
+use protocol::{Command, Intent, Observation, RobotId, SlotId};
+
+use crate::world::{Wheels, World};
+
+/// What one tick did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Advance {
+    /// The physics stepped.
+    Stepped,
+    /// A slot started.
+    Placed(SlotId),
+    /// Nothing moved.
+    Idle,
+}
+
+/// The world and the lockstep bookkeeping around it.
+pub struct Lockstep {
+    world: World,
+    epoch: u64,
+    tick: u64,
+    live: Vec<bool>,
+    commands: Vec<Option<Command>>,
+    slot: Option<SlotId>,
+    steps: u64,
+    slots: u64,
+}
+
+impl Lockstep {
+    /// Lockstep around `world`; `epoch` names this incarnation of the world.
+    pub fn new(world: World, epoch: u64) -> Lockstep {
+        let n = world.config().robots;
+        Lockstep {
+            world,
+            epoch,
+            tick: 0,
+            live: vec![false; n],
+            commands: vec![None; n],
+            slot: None,
+            steps: 0,
+            slots: 0,
+        }
+    }
+
+    /// The world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The current tick.
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// The slot in progress.
+    pub fn slot(&self) -> Option<SlotId> {
+        self.slot
+    }
+
+    /// Physics steps and slots started so far.
+    pub fn counts(&self) -> (u64, u64) {
+        (self.steps, self.slots)
+    }
+
+    /// Whether robot `r`'s agent is alive.
+    pub fn is_live(&self, r: usize) -> bool {
+        self.live.get(r).copied().unwrap_or(false)
+    }
+
+    /// Robots whose agent is alive.
+    pub fn live_count(&self) -> usize {
+        self.live.iter().filter(|l| **l).count()
+    }
+
+    /// An agent appeared (`true`) or died (`false`). A dead agent's robot stays
+    /// where it is as an obstacle and is no longer waited for.
+    pub fn set_live(&mut self, r: usize, live: bool) {
+        if r >= self.live.len() {
+            return;
+        }
+        self.live[r] = live;
+        self.world.set_alive(r, live);
+        if !live {
+            self.commands[r] = None;
+        }
+    }
+
+    /// The observations of the current tick, for every live robot.
+    pub fn observations(&self) -> Vec<Observation> {
+        let readings = self.world.readings();
+        (0..self.live.len())
+            .filter(|r| self.live[*r])
+            .map(|r| Observation {
+                tick: self.tick,
+                robot: r as RobotId,
+                epoch: self.epoch,
+                slot: self.slot,
+                readings: readings[r],
+            })
+            .collect()
+    }
+
+    /// The observation of one robot for the current tick (to send it again).
+    pub fn observation(&self, r: usize) -> Option<Observation> {
+        self.observations().into_iter().find(|o| o.robot as usize == r)
+    }
+
+    /// Takes a command; `false` if it is not for the current tick or its robot is
+    /// not live (it is then ignored).
+    pub fn on_command(&mut self, cmd: Command) -> bool {
+        let r = cmd.robot as usize;
+        if cmd.tick != self.tick || !self.is_live(r) {
+            return false;
+        }
+        self.commands[r] = Some(cmd);
+        true
+    }
+
+    /// Live robots whose command for this tick is missing.
+    pub fn missing(&self) -> Vec<usize> {
+        (0..self.live.len())
+            .filter(|r| self.live[*r] && self.commands[*r].is_none())
+            .collect()
+    }
+
+    /// Whether every live robot has answered this tick (and one at least is live).
+    pub fn ready(&self) -> bool {
+        self.live_count() > 0 && self.missing().is_empty()
+    }
+
+    /// Applies the tick's commands (call when [`Lockstep::ready`]) and moves to the
+    /// next tick.
+    pub fn advance(&mut self) -> Advance {
+        let cmds: Vec<&Command> = self.commands.iter().flatten().collect();
+        let driving = cmds.iter().any(|c| c.intent == Intent::Drive);
+        let result = if driving {
+            let wheels: Vec<Wheels> = self
+                .commands
+                .iter()
+                .map(|c| match c {
+                    Some(c) if c.intent == Intent::Drive => Wheels {
+                        left: c.left,
+                        right: c.right,
+                    },
+                    _ => Wheels::default(),
+                })
+                .collect();
+            self.world.step(&wheels);
+            self.steps += 1;
+            Advance::Stepped
+        } else {
+            let asked = cmds
+                .iter()
+                .filter_map(|c| match c.intent {
+                    Intent::Place(s) => Some(s),
+                    _ => None,
+                })
+                .min();
+            let earliest_wait = cmds
+                .iter()
+                .filter_map(|c| match c.intent {
+                    Intent::Wait { next } => Some(next),
+                    _ => None,
+                })
+                .min();
+            match asked {
+                Some(s) if earliest_wait.is_none_or(|w| s < w) => {
+                    self.world.begin_slot(s);
+                    self.slot = Some(s);
+                    self.slots += 1;
+                    Advance::Placed(s)
+                }
+                _ => Advance::Idle,
+            }
+        };
+        self.tick += 1;
+        self.commands.iter_mut().for_each(|c| *c = None);
+        result
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::WorldConfig;
+
+    fn lockstep(n: usize) -> Lockstep {
+        let c = WorldConfig {
+            robots: n,
+            ..WorldConfig::default()
+        };
+        let mut l = Lockstep::new(World::new(c, 1).unwrap(), 7);
+        for r in 0..n {
+            l.set_live(r, true);
+        }
+        l
+    }
+
+    fn cmd(l: &Lockstep, robot: u16, intent: Intent) -> Command {
+        Command {
+            tick: l.tick(),
+            robot,
+            left: 0.1,
+            right: 0.1,
+            intent,
+        }
+    }
+
+    const S0: SlotId = SlotId { iteration: 1, slot: 0 };
+    const S1: SlotId = SlotId { iteration: 1, slot: 1 };
+    const NEXT: SlotId = SlotId { iteration: 2, slot: 0 };
+
+    #[test]
+    fn the_world_waits_for_every_live_robot() {
+        let mut l = lockstep(2);
+        assert!(l.on_command(cmd(&l, 0, Intent::Place(S0))));
+        assert!(!l.ready());
+        assert_eq!(l.missing(), vec![1]);
+        // A command for another tick is ignored.
+        let mut late = cmd(&l, 1, Intent::Place(S0));
+        late.tick += 3;
+        assert!(!l.on_command(late));
+        assert!(l.on_command(cmd(&l, 1, Intent::Place(S0))));
+        assert!(l.ready());
+        assert_eq!(l.advance(), Advance::Placed(S0));
+        assert_eq!(l.observations()[0].slot, Some(S0));
+        assert_eq!(l.tick(), 1);
+    }
+
+    #[test]
+    fn the_lowest_slot_starts_and_a_waiting_agent_holds_back_its_own() {
+        let mut l = lockstep(3);
+        // Agent 0 lags (adopted work) in iteration 1; agent 1 is ahead; 2 waits for 2.0.
+        l.on_command(cmd(&l, 0, Intent::Place(S1)));
+        l.on_command(cmd(&l, 1, Intent::Place(NEXT)));
+        l.on_command(cmd(&l, 2, Intent::Wait { next: NEXT }));
+        assert_eq!(l.advance(), Advance::Placed(S1));
+        // Now two ask for the next iteration but one still waits for it: hold.
+        l.on_command(cmd(&l, 0, Intent::Place(NEXT)));
+        l.on_command(cmd(&l, 1, Intent::Place(NEXT)));
+        l.on_command(cmd(&l, 2, Intent::Wait { next: NEXT }));
+        assert_eq!(l.advance(), Advance::Idle);
+        for r in 0..3 {
+            l.on_command(cmd(&l, r, Intent::Place(NEXT)));
+        }
+        assert_eq!(l.advance(), Advance::Placed(NEXT));
+    }
+
+    #[test]
+    fn driving_steps_the_physics_and_a_dead_robot_is_not_waited_for() {
+        let mut l = lockstep(2);
+        l.on_command(cmd(&l, 0, Intent::Drive));
+        l.on_command(cmd(&l, 1, Intent::Place(S1)));
+        assert_eq!(l.advance(), Advance::Stepped);
+        l.set_live(1, false);
+        l.on_command(cmd(&l, 0, Intent::Drive));
+        assert!(l.ready());
+        assert_eq!(l.advance(), Advance::Stepped);
+        assert_eq!(l.observations().len(), 1);
+    }
+}
