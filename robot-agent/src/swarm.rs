@@ -218,6 +218,10 @@ pub enum Input {
     },
     /// A personal best published by another agent.
     PeerBest(ParticleBest),
+    /// Particles of a dead agent to carry on with, each from its last published
+    /// state (`None`: it never published one, so it starts from its initial
+    /// position). Evaluations the dead agent had in flight are redone here.
+    Adopt(Vec<(ParticleId, Option<ParticleState>)>),
 }
 
 /// Summary of one finished iteration of this agent's particles.
@@ -260,6 +264,14 @@ pub enum Rejected {
     /// A fitness that is NaN or infinite.
     #[error("non-finite fitness")]
     NotFinite,
+    /// An adopted state that does not fit where this swarm is.
+    #[error("cannot adopt particle {particle} at iteration {iteration}")]
+    Unadoptable {
+        /// Its particle.
+        particle: ParticleId,
+        /// The iteration of its state.
+        iteration: u32,
+    },
     /// A best from an iteration already past.
     #[error("best of particle {particle} from past iteration {iteration}")]
     Stale {
@@ -294,6 +306,8 @@ pub struct Swarm {
     phase: Phase,
     /// Bests from other agents, by (iteration, particle).
     peer_bests: BTreeMap<(u32, ParticleId), ParticleBest>,
+    /// Our own published bests of the last iterations, for adoption.
+    own_bests: BTreeMap<(u32, ParticleId), ParticleBest>,
     evaluations: u64,
 }
 
@@ -313,6 +327,7 @@ impl Swarm {
             iteration: 0,
             phase: Phase::WaitingForNeighbours,
             peer_bests: BTreeMap::new(),
+            own_bests: BTreeMap::new(),
             evaluations: 0,
         }
     }
@@ -391,6 +406,144 @@ impl Swarm {
                 fitness,
             } => self.evaluation_done(iteration, slot, fitness),
             Input::PeerBest(best) => self.peer_best(best),
+            Input::Adopt(states) => self.adopt(states),
+        }
+    }
+
+    /// The personal best of any particle after `iteration`, own or a peer's, if known.
+    fn best_at(&self, iteration: u32, j: ParticleId) -> Option<(&[f64], f64)> {
+        if let Some(b) = self.peer_bests.get(&(iteration, j)) {
+            return Some((b.position.as_slice(), b.fitness));
+        }
+        self.own_bests
+            .get(&(iteration, j))
+            .map(|b| (b.position.as_slice(), b.fitness))
+    }
+
+    fn adopt(
+        &mut self,
+        states: Vec<(ParticleId, Option<ParticleState>)>,
+    ) -> Result<Vec<Output>, Rejected> {
+        let n = self.params.population;
+        // This swarm is evaluating iteration k, or done with k and waiting.
+        let k = self.iteration.max(1);
+        let mut redo = Vec::new();
+        for (id, state) in states {
+            if id >= n || self.particles.contains_key(&id) {
+                continue;
+            }
+            let (particle, done_iteration) = match state {
+                Some(s) => (
+                    Particle {
+                        id,
+                        position: s.position,
+                        velocity: s.velocity,
+                        best_position: s.best_position,
+                        best_fitness: s.best_fitness,
+                        best_evaluations: s.best_evaluations,
+                    },
+                    s.iteration,
+                ),
+                None => (Self::initial(&self.params, self.seed, id), 0),
+            };
+            if done_iteration == k {
+                // It has done iteration k already: just carry it on.
+                self.particles.insert(id, particle);
+            } else if done_iteration + 1 == k {
+                redo.push((particle, done_iteration));
+            } else {
+                return Err(Rejected::Unadoptable {
+                    particle: id,
+                    iteration: done_iteration,
+                });
+            }
+        }
+        if redo.is_empty() {
+            return Ok(self.try_advance());
+        }
+        // Redo iteration k for these: move them as their old holder would have
+        // (same random stream, nbest from the bests after k − 1), then evaluate.
+        let mut moved = Vec::new();
+        for (mut p, done) in redo {
+            if done >= 1 {
+                let mut best: Option<(&[f64], f64)> = None;
+                for j in neighbourhood(n, p.id) {
+                    let cand = if j == p.id {
+                        Some((p.best_position.as_slice(), p.best_fitness))
+                    } else {
+                        self.best_at(done, j)
+                    };
+                    let Some(c) = cand else {
+                        return Err(Rejected::Unadoptable { particle: p.id, iteration: done });
+                    };
+                    if best.is_none_or(|(_, f)| c.1 > f) {
+                        best = Some(c);
+                    }
+                }
+                let nbest = best.expect("the neighbourhood is not empty").0.to_vec();
+                self.move_particle(&mut p, &nbest, k);
+            }
+            moved.push(p);
+        }
+        let base = self.slots_per_phase * (self.params.reevals + 1);
+        let (mut pending, results) = match std::mem::replace(&mut self.phase, Phase::Finished) {
+            Phase::Evaluating { pending, results } => (pending, results),
+            _ => (BTreeMap::new(), BTreeMap::new()),
+        };
+        let first_extra = pending.keys().next_back().map_or(base, |s| (s + 1).max(base));
+        let mut out = Vec::new();
+        for (m, p) in moved.into_iter().enumerate() {
+            for (i, job) in self.jobs_for(&p, k).into_iter().enumerate() {
+                let slot = first_extra + (m as u32) * (self.params.reevals + 1) + i as u32;
+                let job = Job { slot, ..job };
+                out.push(Output::StartEvaluation(job.clone()));
+                pending.insert(slot, job);
+            }
+            self.particles.insert(p.id, p);
+        }
+        self.iteration = k;
+        self.phase = Phase::Evaluating { pending, results };
+        Ok(out)
+    }
+
+    /// The jobs of iteration `it` for one particle, in evaluation order (slots unset).
+    fn jobs_for(&self, p: &Particle, it: u32) -> Vec<Job> {
+        let nre = self.params.reevals;
+        (0..=nre)
+            .map(|phase| {
+                let kind = match (it, phase) {
+                    (1, 0) => JobKind::Position,
+                    (1, _) => JobKind::PersonalBest,
+                    (_, ph) if ph < nre => JobKind::PersonalBest,
+                    _ => JobKind::Position,
+                };
+                let weights = match kind {
+                    JobKind::Position => p.position.clone(),
+                    JobKind::PersonalBest => p.best_position.clone(),
+                };
+                Job {
+                    iteration: it,
+                    slot: 0,
+                    particle: p.id,
+                    kind,
+                    weights,
+                }
+            })
+            .collect()
+    }
+
+    /// The velocity and position update of SPEC §5 for iteration `it`.
+    fn move_particle(&self, p: &mut Particle, nbest: &[f64], it: u32) {
+        let pr = &self.params;
+        let mut rng = seed::rng(self.seed, Stream::ParticleMove, &[p.id as u64, it as u64]);
+        for d in 0..pr.dim {
+            let r1: f64 = rng.random();
+            let r2: f64 = rng.random();
+            let v = pr.inertia * p.velocity[d]
+                + pr.personal_weight * r1 * (p.best_position[d] - p.position[d])
+                + pr.neighbour_weight * r2 * (nbest[d] - p.position[d]);
+            p.velocity[d] = v.clamp(-pr.vmax, pr.vmax);
+            p.position[d] += p.velocity[d];
         }
     }
 
@@ -422,8 +575,9 @@ impl Swarm {
 
     fn peer_best(&mut self, best: ParticleBest) -> Result<Vec<Output>, Rejected> {
         // A correct peer is never more than one iteration ahead (it needs our bests
-        // to move on), and bests from a finished iteration are of no more use.
-        if best.iteration < self.iteration.max(1) || best.iteration > self.iteration + 1 {
+        // to move on). Bests of the iteration before ours are kept too: an adopter
+        // needs them to redo that iteration's move for a dead agent's particles.
+        if best.iteration + 1 < self.iteration.max(1) || best.iteration > self.iteration + 1 {
             return Err(Rejected::Stale {
                 particle: best.particle,
                 iteration: best.iteration,
@@ -472,13 +626,15 @@ impl Swarm {
         }
         let mut out = Vec::new();
         for p in self.particles.values() {
-            out.push(Output::PublishBest(ParticleBest {
+            let best = ParticleBest {
                 iteration: self.iteration,
                 particle: p.id,
                 position: p.best_position.clone(),
                 fitness: p.best_fitness,
                 evaluations: p.best_evaluations,
-            }));
+            };
+            self.own_bests.insert((self.iteration, p.id), best.clone());
+            out.push(Output::PublishBest(best));
         }
         for p in self.particles.values() {
             out.push(Output::PublishState(ParticleState {
@@ -547,53 +703,29 @@ impl Swarm {
             }
         }
         let next = self.iteration + 1;
-        let pr = &self.params;
-        for (p, nbest) in self.particles.values_mut().zip(nbests) {
-            let mut rng = seed::rng(self.seed, Stream::ParticleMove, &[p.id as u64, next as u64]);
-            for d in 0..pr.dim {
-                let r1: f64 = rng.random();
-                let r2: f64 = rng.random();
-                let v = pr.inertia * p.velocity[d]
-                    + pr.personal_weight * r1 * (p.best_position[d] - p.position[d])
-                    + pr.neighbour_weight * r2 * (nbest[d] - p.position[d]);
-                p.velocity[d] = v.clamp(-pr.vmax, pr.vmax);
-                p.position[d] += p.velocity[d];
-            }
+        let mut particles = std::mem::take(&mut self.particles);
+        for (p, nbest) in particles.values_mut().zip(nbests) {
+            self.move_particle(p, &nbest, next);
         }
+        self.particles = particles;
+        // Keep the bests after the iteration just done: an adopter may need them to
+        // redo the next iteration of a dead agent's particles.
         let done = self.iteration;
-        self.peer_bests.retain(|(it, _), _| *it > done);
+        self.peer_bests.retain(|(it, _), _| *it >= done);
+        self.own_bests.retain(|(it, _), _| *it >= done);
         self.iteration = next;
         self.begin_evaluations()
     }
 
     /// Lays out the jobs of the current iteration and asks for them.
     fn begin_evaluations(&mut self) -> Vec<Output> {
-        let nre = self.params.reevals;
-        let k = self.slots_per_phase;
+        // After an adoption an agent may hold more particles than a phase has slots.
+        let k = self.slots_per_phase.max(self.particles.len() as u32);
         let mut pending = BTreeMap::new();
         for (j, p) in self.particles.values().enumerate() {
-            for phase in 0..=nre {
-                let kind = match (self.iteration, phase) {
-                    (1, 0) => JobKind::Position,
-                    (1, _) => JobKind::PersonalBest,
-                    (_, ph) if ph < nre => JobKind::PersonalBest,
-                    _ => JobKind::Position,
-                };
-                let weights = match kind {
-                    JobKind::Position => p.position.clone(),
-                    JobKind::PersonalBest => p.best_position.clone(),
-                };
-                let slot = phase * k + j as u32;
-                pending.insert(
-                    slot,
-                    Job {
-                        iteration: self.iteration,
-                        slot,
-                        particle: p.id,
-                        kind,
-                        weights,
-                    },
-                );
+            for (phase, job) in self.jobs_for(p, self.iteration).into_iter().enumerate() {
+                let slot = phase as u32 * k + j as u32;
+                pending.insert(slot, Job { slot, ..job });
             }
         }
         let out: Vec<Output> = pending
@@ -687,8 +819,13 @@ mod tests {
         assert_eq!(next.len(), 4);
         assert!(next.iter().all(|j| j.iteration == 2));
         // The bests of iteration 1 are stale now.
+        // Bests of the iteration just done are still kept (for adopters); far
+        // future ones are refused.
+        assert_eq!(s.handle(Input::PeerBest(best(3))), Ok(Vec::new()));
+        let mut future = best(3);
+        future.iteration = 9;
         assert!(matches!(
-            s.handle(Input::PeerBest(best(3))),
+            s.handle(Input::PeerBest(future)),
             Err(Rejected::Stale { .. })
         ));
     }
@@ -818,6 +955,96 @@ mod tests {
             Err(Rejected::NotFinite)
         );
         assert_eq!(s.evaluations(), 0);
+    }
+
+    /// Drives several swarms on the sphere, passing every best to every agent;
+    /// `kill` = (agent, iteration, results it applies before dying).
+    fn run_split(agents: u32, kill: Option<(usize, u32, usize)>) -> Vec<Particle> {
+        let params = small(10, 6, 1);
+        let k = slots_per_phase(10, agents);
+        let mut swarms: Vec<Swarm> =
+            (0..agents).map(|a| Swarm::new(params.clone(), 5, block(10, agents, a), k)).collect();
+        let mut alive = vec![true; agents as usize];
+        let mut jobs: Vec<Vec<Job>> = swarms.iter_mut().map(|s| jobs(&s.start())).collect();
+        let mut states: BTreeMap<u32, ParticleState> = BTreeMap::new();
+        let f = |w: &[f64]| -w.iter().map(|v| v * v).sum::<f64>();
+        let mut guard = 0;
+        while swarms.iter().zip(&alive).any(|(s, a)| *a && !s.is_finished()) {
+            guard += 1;
+            assert!(guard < 1000, "stuck");
+            let mut outs: Vec<(usize, Vec<Output>)> = Vec::new();
+            for a in 0..agents as usize {
+                if !alive[a] {
+                    continue;
+                }
+                let mine = std::mem::take(&mut jobs[a]);
+                for (n, j) in mine.iter().enumerate() {
+                    if kill.is_some_and(|(ka, it, done)| ka == a && it == j.iteration && n == done) {
+                        alive[a] = false;
+                        break;
+                    }
+                    let out = swarms[a]
+                        .handle(Input::EvaluationDone { iteration: j.iteration, slot: j.slot, fitness: f(&j.weights) })
+                        .unwrap();
+                    outs.push((a, out));
+                }
+                if !alive[a] {
+                    // Its ring successor adopts its particles from their last states.
+                    let held: Vec<u32> = swarms[a].particles().map(|p| p.id).collect();
+                    let next = (a + 1..a + agents as usize).map(|b| b % agents as usize).find(|b| alive[*b]).unwrap();
+                    let adopt = held.iter().map(|id| (*id, states.get(id).cloned())).collect();
+                    outs.push((next, swarms[next].handle(Input::Adopt(adopt)).unwrap()));
+                }
+            }
+            let mut queue = outs;
+            while let Some((from, out)) = queue.pop() {
+                for o in out {
+                    match o {
+                        Output::StartEvaluation(j) => jobs[from].push(j),
+                        Output::PublishState(s) => {
+                            states.insert(s.particle, s);
+                        }
+                        Output::PublishBest(b) => {
+                            for to in 0..agents as usize {
+                                if to != from && alive[to] {
+                                    if let Ok(o) = swarms[to].handle(Input::PeerBest(b.clone())) {
+                                        queue.push((to, o));
+                                    }
+                                }
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            for j in &mut jobs {
+                j.sort_by_key(|j| j.slot);
+            }
+        }
+        let mut all: Vec<Particle> = swarms
+            .iter()
+            .zip(&alive)
+            .filter(|(_, a)| **a)
+            .flat_map(|(s, _)| s.particles().cloned())
+            .collect();
+        all.sort_by_key(|p| p.id);
+        all
+    }
+
+    #[test]
+    fn an_adopter_redoes_the_dead_agents_iteration_and_the_run_is_unchanged() {
+        let whole = run_split(3, None);
+        assert_eq!(whole.len(), 10);
+        // Agent 1 dies in iteration 3 after 2 of its evaluations, and in iteration 1
+        // before it ever published a state.
+        for kill in [(1, 3, 2), (1, 1, 1), (2, 6, 3)] {
+            let healed = run_split(3, Some(kill));
+            for (a, b) in healed.iter().zip(&whole) {
+                assert_eq!(a.id, b.id);
+                assert!(a == b, "kill {kill:?}: particle {} differs: best {} ({} evals) vs {} ({})",
+                    a.id, a.best_fitness, a.best_evaluations, b.best_fitness, b.best_evaluations);
+            }
+        }
     }
 
     /// Runs a whole swarm held by one agent with fitness from `f`.
