@@ -70,8 +70,16 @@ pub fn config(
         };
         serde_json::to_string(&v).expect("strings encode")
     };
-    set(&mut c, "listen/endpoints", list(&args.listen, default_listen))?;
-    set(&mut c, "connect/endpoints", list(&args.connect, default_connect))?;
+    set(
+        &mut c,
+        "listen/endpoints",
+        list(&args.listen, default_listen),
+    )?;
+    set(
+        &mut c,
+        "connect/endpoints",
+        list(&args.connect, default_connect),
+    )?;
     Ok(c)
 }
 
@@ -101,7 +109,12 @@ impl Drops {
         let n = c.entry(kind.to_string()).or_insert(0);
         *n += 1;
         if *n == 1 {
-            tracing::warn!(kind, key, why, "dropped an invalid message (logged once per kind)");
+            tracing::warn!(
+                kind,
+                key,
+                why,
+                "dropped an invalid message (logged once per kind)"
+            );
         }
     }
 
@@ -144,7 +157,11 @@ pub fn receive<T: DeserializeOwned + Validate>(
 }
 
 /// Decodes a payload that needs no run limits (the experiment itself).
-pub fn receive_unchecked<T: DeserializeOwned>(payload: &[u8], key: &str, drops: &Drops) -> Option<T> {
+pub fn receive_unchecked<T: DeserializeOwned>(
+    payload: &[u8],
+    key: &str,
+    drops: &Drops,
+) -> Option<T> {
     match decode::<T>(payload) {
         Ok(m) => Some(m),
         Err(e) => {

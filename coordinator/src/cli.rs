@@ -608,7 +608,10 @@ fn cmd_sweep(a: SweepArgs) -> anyhow::Result<()> {
             println!("  {robots} robot(s): {s:.3e} simulated arena seconds ({ticks:.3e} ticks)");
         }
         if plan.function_evaluations > 0 {
-            println!("  {:.3e} function evaluations", plan.function_evaluations as f64);
+            println!(
+                "  {:.3e} function evaluations",
+                plan.function_evaluations as f64
+            );
         }
         return Ok(());
     }

@@ -154,6 +154,16 @@ impl RunConfig {
         Ok(())
     }
 
+    /// The experiment as handed out to the world and the agents.
+    pub fn experiment(&self) -> protocol::Experiment {
+        protocol::Experiment {
+            run: self.name.clone(),
+            toml: toml::to_string(self).expect("a run configuration encodes as TOML"),
+            eval_ticks: self.eval_ticks(),
+            final_ticks: self.final_ticks(),
+        }
+    }
+
     /// Control ticks of one learning evaluation.
     pub fn eval_ticks(&self) -> u64 {
         self.world.ticks_for(self.eval_span_s)

@@ -3,6 +3,7 @@
 //! Modules:
 //! - [`experiment`]: [`RunConfig`], one learning run as TOML and flags, validated once.
 //! - [`local`]: the local driver: every swarm and the world in one process.
+//! - [`lockstep_driver`]: the distributed protocol (world lockstep and agent cores) in one process.
 //! - [`functions`]: benchmark-function runs with the same swarm.
 //! - [`plan`]: the time-budget guidelines of SPEC §7.
 //! - [`bench_sim`]: the simulation benchmark.
@@ -22,6 +23,7 @@ pub mod cli;
 pub mod experiment;
 pub mod functions;
 pub mod local;
+pub mod lockstep_driver;
 pub mod output;
 pub mod plan;
 pub mod report;

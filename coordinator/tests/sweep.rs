@@ -103,7 +103,10 @@ fn any_single_run_can_be_redone_alone_from_its_folder() {
     let dir = temp("alone");
     run_sweep(TINY, "tiny", &dir, Some(2), 2, Shard::ALL, &Silent).unwrap();
     let rows = read_rows(&dir).unwrap();
-    let row = rows.iter().find(|r| r.robots == Some(2) && r.run == 1).unwrap();
+    let row = rows
+        .iter()
+        .find(|r| r.robots == Some(2) && r.run == 1)
+        .unwrap();
     let folder = coordinator::sweep::run_dir(&dir, &row.point, row.run);
     let mut config = coordinator::RunConfig::from_toml_file(&folder.join("config.toml")).unwrap();
     config.validate().unwrap();

@@ -159,7 +159,12 @@ mod tests {
 
     #[test]
     fn wrong_version_is_rejected() {
-        let mut bytes = encode(&Observation { tick: 1, robot: 0, epoch: 0, slot: None, readings: [0.0; 9],
+        let mut bytes = encode(&Observation {
+            tick: 1,
+            robot: 0,
+            epoch: 0,
+            slot: None,
+            readings: [0.0; 9],
         });
         bytes[0] ^= 0xff;
         assert!(matches!(
@@ -170,7 +175,12 @@ mod tests {
 
     #[test]
     fn trailing_bytes_are_rejected() {
-        let mut bytes = encode(&Observation { tick: 1, robot: 0, epoch: 0, slot: None, readings: [0.0; 9],
+        let mut bytes = encode(&Observation {
+            tick: 1,
+            robot: 0,
+            epoch: 0,
+            slot: None,
+            readings: [0.0; 9],
         });
         bytes.push(0);
         assert_eq!(
@@ -181,7 +191,12 @@ mod tests {
 
     #[test]
     fn truncated_bytes_are_rejected() {
-        let bytes = encode(&Observation { tick: 1, robot: 0, epoch: 0, slot: None, readings: [1.0; 9],
+        let bytes = encode(&Observation {
+            tick: 1,
+            robot: 0,
+            epoch: 0,
+            slot: None,
+            readings: [1.0; 9],
         });
         assert!(matches!(
             decode::<Observation>(&bytes[..bytes.len() - 3]),

@@ -2,7 +2,9 @@
 //! Faults). A message that fails is dropped and counted by the receiver; it never
 //! enters the swarm.
 
-use crate::{Command, FinalReport, Intent, IterationReport, Observation, ParticleBest, ParticleState};
+use crate::{
+    Command, FinalReport, Intent, IterationReport, Observation, ParticleBest, ParticleState,
+};
 
 /// The limits of one run that every message must respect.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -237,7 +239,12 @@ mod tests {
 
     #[test]
     fn observations_outside_the_sensor_range_are_rejected() {
-        let mut o = Observation { tick: 0, robot: 1, epoch: 0, slot: None, readings: [10.0; 9],
+        let mut o = Observation {
+            tick: 0,
+            robot: 1,
+            epoch: 0,
+            slot: None,
+            readings: [10.0; 9],
         };
         assert_eq!(o.validate(&LIMITS), Ok(()));
         o.readings[2] = 5000.0;

@@ -3,6 +3,7 @@
 //! computer, so it never depends on `rapier2d` or `sim-world`.
 //!
 //! Modules:
+//! - [`agent`]: [`agent::AgentCore`], one agent of the distributed swarm, sans-IO.
 //! - [`controller`]: the two-neuron recurrent controller of SPEC §3 (24 weights).
 //! - [`fitness`]: Floreano & Mondada's obstacle-avoidance fitness of SPEC §4.
 //! - [`evaluation`]: one evaluation in progress: controller plus fitness, tick by tick.
@@ -11,6 +12,7 @@
 //! - [`benchmark`]: the benchmark functions of SPEC §6.
 #![warn(missing_docs)]
 
+pub mod agent;
 pub mod benchmark;
 pub mod controller;
 pub mod evaluation;

@@ -474,7 +474,10 @@ impl Swarm {
                         self.best_at(done, j)
                     };
                     let Some(c) = cand else {
-                        return Err(Rejected::Unadoptable { particle: p.id, iteration: done });
+                        return Err(Rejected::Unadoptable {
+                            particle: p.id,
+                            iteration: done,
+                        });
                     };
                     if best.is_none_or(|(_, f)| c.1 > f) {
                         best = Some(c);
@@ -490,7 +493,10 @@ impl Swarm {
             Phase::Evaluating { pending, results } => (pending, results),
             _ => (BTreeMap::new(), BTreeMap::new()),
         };
-        let first_extra = pending.keys().next_back().map_or(base, |s| (s + 1).max(base));
+        let first_extra = pending
+            .keys()
+            .next_back()
+            .map_or(base, |s| (s + 1).max(base));
         let mut out = Vec::new();
         for (m, p) in moved.into_iter().enumerate() {
             for (i, job) in self.jobs_for(&p, k).into_iter().enumerate() {
@@ -962,14 +968,19 @@ mod tests {
     fn run_split(agents: u32, kill: Option<(usize, u32, usize)>) -> Vec<Particle> {
         let params = small(10, 6, 1);
         let k = slots_per_phase(10, agents);
-        let mut swarms: Vec<Swarm> =
-            (0..agents).map(|a| Swarm::new(params.clone(), 5, block(10, agents, a), k)).collect();
+        let mut swarms: Vec<Swarm> = (0..agents)
+            .map(|a| Swarm::new(params.clone(), 5, block(10, agents, a), k))
+            .collect();
         let mut alive = vec![true; agents as usize];
         let mut jobs: Vec<Vec<Job>> = swarms.iter_mut().map(|s| jobs(&s.start())).collect();
         let mut states: BTreeMap<u32, ParticleState> = BTreeMap::new();
         let f = |w: &[f64]| -w.iter().map(|v| v * v).sum::<f64>();
         let mut guard = 0;
-        while swarms.iter().zip(&alive).any(|(s, a)| *a && !s.is_finished()) {
+        while swarms
+            .iter()
+            .zip(&alive)
+            .any(|(s, a)| *a && !s.is_finished())
+        {
             guard += 1;
             assert!(guard < 1000, "stuck");
             let mut outs: Vec<(usize, Vec<Output>)> = Vec::new();
@@ -979,20 +990,31 @@ mod tests {
                 }
                 let mine = std::mem::take(&mut jobs[a]);
                 for (n, j) in mine.iter().enumerate() {
-                    if kill.is_some_and(|(ka, it, done)| ka == a && it == j.iteration && n == done) {
+                    if kill.is_some_and(|(ka, it, done)| ka == a && it == j.iteration && n == done)
+                    {
                         alive[a] = false;
                         break;
                     }
                     let out = swarms[a]
-                        .handle(Input::EvaluationDone { iteration: j.iteration, slot: j.slot, fitness: f(&j.weights) })
+                        .handle(Input::EvaluationDone {
+                            iteration: j.iteration,
+                            slot: j.slot,
+                            fitness: f(&j.weights),
+                        })
                         .unwrap();
                     outs.push((a, out));
                 }
                 if !alive[a] {
                     // Its ring successor adopts its particles from their last states.
                     let held: Vec<u32> = swarms[a].particles().map(|p| p.id).collect();
-                    let next = (a + 1..a + agents as usize).map(|b| b % agents as usize).find(|b| alive[*b]).unwrap();
-                    let adopt = held.iter().map(|id| (*id, states.get(id).cloned())).collect();
+                    let next = (a + 1..a + agents as usize)
+                        .map(|b| b % agents as usize)
+                        .find(|b| alive[*b])
+                        .unwrap();
+                    let adopt = held
+                        .iter()
+                        .map(|id| (*id, states.get(id).cloned()))
+                        .collect();
                     outs.push((next, swarms[next].handle(Input::Adopt(adopt)).unwrap()));
                 }
             }
@@ -1041,8 +1063,15 @@ mod tests {
             let healed = run_split(3, Some(kill));
             for (a, b) in healed.iter().zip(&whole) {
                 assert_eq!(a.id, b.id);
-                assert!(a == b, "kill {kill:?}: particle {} differs: best {} ({} evals) vs {} ({})",
-                    a.id, a.best_fitness, a.best_evaluations, b.best_fitness, b.best_evaluations);
+                assert!(
+                    a == b,
+                    "kill {kill:?}: particle {} differs: best {} ({} evals) vs {} ({})",
+                    a.id,
+                    a.best_fitness,
+                    a.best_evaluations,
+                    b.best_fitness,
+                    b.best_evaluations
+                );
             }
         }
     }

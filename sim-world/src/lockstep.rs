@@ -18,6 +18,27 @@ use protocol::{Command, Intent, Observation, RobotId, SlotId};
 
 use crate::world::{Wheels, World};
 
+/// The parts of the coordinator's run configuration the world reads.
+#[derive(serde::Deserialize)]
+struct RunView {
+    seed: u64,
+    robots: usize,
+    #[serde(default)]
+    world: crate::WorldConfig,
+}
+
+/// The world of the experiment handed out by the coordinator: (configuration, seed).
+pub fn world_from_experiment(
+    e: &protocol::Experiment,
+) -> Result<(crate::WorldConfig, u64), String> {
+    let v: RunView =
+        toml::from_str(&e.toml).map_err(|err| format!("experiment `{}`: {err}", e.run))?;
+    let mut c = v.world;
+    c.robots = v.robots;
+    c.validate().map_err(|err| err.to_string())?;
+    Ok((c, v.seed))
+}
+
 /// What one tick did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Advance {
@@ -117,7 +138,9 @@ impl Lockstep {
 
     /// The observation of one robot for the current tick (to send it again).
     pub fn observation(&self, r: usize) -> Option<Observation> {
-        self.observations().into_iter().find(|o| o.robot as usize == r)
+        self.observations()
+            .into_iter()
+            .find(|o| o.robot as usize == r)
     }
 
     /// Takes a command; `false` if it is not for the current tick or its robot is
@@ -221,9 +244,18 @@ mod tests {
         }
     }
 
-    const S0: SlotId = SlotId { iteration: 1, slot: 0 };
-    const S1: SlotId = SlotId { iteration: 1, slot: 1 };
-    const NEXT: SlotId = SlotId { iteration: 2, slot: 0 };
+    const S0: SlotId = SlotId {
+        iteration: 1,
+        slot: 0,
+    };
+    const S1: SlotId = SlotId {
+        iteration: 1,
+        slot: 1,
+    };
+    const NEXT: SlotId = SlotId {
+        iteration: 2,
+        slot: 0,
+    };
 
     #[test]
     fn the_world_waits_for_every_live_robot() {

@@ -1,0 +1,211 @@
+//! The distributed protocol in one process: the world's [`Lockstep`] and one
+//! [`AgentCore`] per robot exchange the very messages of the zenoh transport,
+//! each encoded and decoded with the protocol codec, in a fixed order.
+//!
+//! It is the reference that the multi-process run must match, and a test bed for
+//! faults: agents can be killed at chosen ticks, and the run must still finish
+//! with every particle held by a live agent.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use anyhow::bail;
+use protocol::{decode, encode, FinalReport, IterationReport, RobotId};
+use robot_agent::agent::{AgentConfig, AgentCore, Outgoing};
+use sim_world::lockstep::{world_from_experiment, Lockstep};
+use sim_world::World;
+
+use crate::experiment::RunConfig;
+use crate::local::IterationRow;
+
+/// An agent to kill: at the start of world tick `tick`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Kill {
+    /// Its robot.
+    pub robot: RobotId,
+    /// The world tick.
+    pub tick: u64,
+}
+
+/// What a lockstep run produced.
+#[derive(Debug, Clone)]
+pub struct LockstepResult {
+    /// The final reports of the agents alive at the end, by robot.
+    pub finals: BTreeMap<RobotId, FinalReport>,
+    /// One row per iteration, from the agents' reports.
+    pub iterations: Vec<IterationRow>,
+    /// World ticks, physics steps and slots.
+    pub ticks: u64,
+    /// Physics steps.
+    pub steps: u64,
+    /// Slots started.
+    pub slots: u64,
+}
+
+fn roundtrip<T: serde::Serialize + serde::de::DeserializeOwned>(m: &T) -> T {
+    decode(&encode(m)).expect("what we encode decodes")
+}
+
+/// Rows from iteration reports: an iteration's row is complete when the reports
+/// received for it cover the whole population.
+pub fn rows_from_reports(reports: &[IterationReport], population: u32) -> Vec<IterationRow> {
+    let mut by_iteration: BTreeMap<u32, Vec<&IterationReport>> = BTreeMap::new();
+    for r in reports {
+        by_iteration.entry(r.iteration).or_default().push(r);
+    }
+    let mut latest_evals: BTreeMap<RobotId, u64> = BTreeMap::new();
+    let mut rows = Vec::new();
+    for (it, rs) in by_iteration {
+        let mut fitness: BTreeMap<u32, f64> = BTreeMap::new();
+        for r in &rs {
+            latest_evals.insert(r.robot, r.evaluations);
+            for p in &r.particles {
+                fitness.insert(p.particle, p.best_fitness);
+            }
+        }
+        if fitness.len() != population as usize {
+            continue;
+        }
+        let v: Vec<f64> = fitness.values().copied().collect();
+        rows.push(IterationRow {
+            iteration: it,
+            evaluations: latest_evals.values().sum(),
+            best_fitness: v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            mean_fitness: v.iter().sum::<f64>() / v.len() as f64,
+            worst_fitness: v.iter().copied().fold(f64::INFINITY, f64::min),
+        });
+    }
+    rows
+}
+
+/// Runs `config` (validated) through the lockstep protocol in one process.
+pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<LockstepResult> {
+    let experiment = roundtrip(&config.experiment());
+    let (world_config, seed) =
+        world_from_experiment(&experiment).map_err(|e| anyhow::anyhow!(e))?;
+    let n = world_config.robots;
+    let mut lockstep = Lockstep::new(World::new(world_config, seed)?, 1);
+    let mut agents: Vec<Option<AgentCore>> = Vec::with_capacity(n);
+    let mut queue: VecDeque<(RobotId, Outgoing)> = VecDeque::new();
+    for r in 0..n as RobotId {
+        let cfg = AgentConfig::from_experiment(r, &experiment).map_err(|e| anyhow::anyhow!(e))?;
+        let (core, out) = AgentCore::new(cfg);
+        agents.push(Some(core));
+        queue.extend(out.into_iter().map(|o| (r, o)));
+        lockstep.set_live(r as usize, true);
+    }
+    let mut reports = Vec::new();
+    let mut finals = BTreeMap::new();
+    // A run needs at most every slot of every iteration plus waits; this bound only
+    // turns a protocol bug into an error instead of a hang.
+    let limit = 50
+        * (config.pso.evaluations() + config.final_evaluations as u64 + 10)
+        * (config.eval_ticks().max(config.final_ticks()) + 2);
+    loop {
+        deliver(
+            &mut agents,
+            &mut lockstep,
+            &mut queue,
+            &mut reports,
+            &mut finals,
+        );
+        let tick = lockstep.tick();
+        for k in kills.iter().filter(|k| k.tick == tick) {
+            if agents.get(k.robot as usize).is_some_and(Option::is_some) {
+                agents[k.robot as usize] = None;
+                lockstep.set_live(k.robot as usize, false);
+                for (r, a) in agents.iter_mut().enumerate() {
+                    if let Some(a) = a {
+                        queue.extend(
+                            a.on_agent_lost(k.robot)
+                                .into_iter()
+                                .map(|o| (r as RobotId, o)),
+                        );
+                    }
+                }
+                deliver(
+                    &mut agents,
+                    &mut lockstep,
+                    &mut queue,
+                    &mut reports,
+                    &mut finals,
+                );
+            }
+        }
+        if agents.iter().flatten().all(AgentCore::is_done) {
+            break;
+        }
+        if agents.iter().all(Option::is_none) {
+            bail!("every agent is dead");
+        }
+        for obs in lockstep.observations() {
+            let obs = roundtrip(&obs);
+            if let Some(a) = agents[obs.robot as usize].as_mut() {
+                queue.extend(a.on_observation(&obs).into_iter().map(|o| (obs.robot, o)));
+            }
+        }
+        deliver(
+            &mut agents,
+            &mut lockstep,
+            &mut queue,
+            &mut reports,
+            &mut finals,
+        );
+        if !lockstep.ready() {
+            bail!(
+                "tick {tick}: robots {:?} did not answer",
+                lockstep.missing()
+            );
+        }
+        lockstep.advance();
+        if lockstep.tick() > limit {
+            bail!("no end after {limit} ticks: the lockstep protocol is stuck");
+        }
+    }
+    let (steps, slots) = lockstep.counts();
+    Ok(LockstepResult {
+        finals,
+        iterations: rows_from_reports(&reports, config.pso.population),
+        ticks: lockstep.tick(),
+        steps,
+        slots,
+    })
+}
+
+fn deliver(
+    agents: &mut [Option<AgentCore>],
+    lockstep: &mut Lockstep,
+    queue: &mut VecDeque<(RobotId, Outgoing)>,
+    reports: &mut Vec<IterationReport>,
+    finals: &mut BTreeMap<RobotId, FinalReport>,
+) {
+    while let Some((from, o)) = queue.pop_front() {
+        match o {
+            Outgoing::Command(c) => {
+                lockstep.on_command(roundtrip(&c));
+            }
+            Outgoing::Best(b) => {
+                for (r, a) in agents.iter_mut().enumerate() {
+                    if r != from as usize {
+                        if let Some(a) = a {
+                            let out = a.on_best(roundtrip(&b));
+                            queue.extend(out.into_iter().map(|o| (r as RobotId, o)));
+                        }
+                    }
+                }
+            }
+            Outgoing::State(s) => {
+                for (r, a) in agents.iter_mut().enumerate() {
+                    if r != from as usize {
+                        if let Some(a) = a {
+                            a.on_state(roundtrip(&s));
+                        }
+                    }
+                }
+            }
+            Outgoing::Report(r) => reports.push(roundtrip(&r)),
+            Outgoing::Final(f) => {
+                finals.insert(from, roundtrip(&f));
+            }
+        }
+    }
+}
