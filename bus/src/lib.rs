@@ -14,6 +14,8 @@ use std::sync::Mutex;
 use anyhow::Context;
 use protocol::{decode, Limits, Validate};
 use serde::de::DeserializeOwned;
+/// The zenoh crate, so edges name one version of it.
+pub use zenoh;
 
 /// Session flags every binary takes, as zenoh's own examples do.
 #[derive(Debug, Clone, clap::Args)]
@@ -25,7 +27,7 @@ pub struct ZenohArgs {
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Vec<String>,
     /// A zenoh configuration file (JSON5); the flags above are applied on top.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long = "zenoh-config", id = "zenoh_config", value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Liveliness lease in ms: how fast others notice that this process hung.
     #[arg(long, default_value_t = 1000, value_name = "MS")]
@@ -168,5 +170,122 @@ pub fn receive_unchecked<T: DeserializeOwned>(
             drops.count("malformed", key, &e.to_string());
             None
         }
+    }
+}
+
+/// A received sample: its key and payload bytes.
+pub type Received = (String, Vec<u8>);
+
+/// Subscribes to `key`, forwarding every sample into a channel (the callback only
+/// copies bytes, so zenoh's receive thread never blocks on us).
+pub async fn subscribe(
+    session: &zenoh::Session,
+    key: &str,
+) -> anyhow::Result<(
+    zenoh::pubsub::Subscriber<()>,
+    tokio::sync::mpsc::UnboundedReceiver<Received>,
+)> {
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    let sub = session
+        .declare_subscriber(key)
+        .callback(move |s| {
+            let _ = tx.send((
+                s.key_expr().as_str().to_string(),
+                s.payload().to_bytes().into_owned(),
+            ));
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("subscribing to {key}"))?;
+    Ok((sub, rx))
+}
+
+/// A liveliness change: the token's key and whether it appeared (`true`) or went.
+pub type Alive = (String, bool);
+
+/// Watches the liveliness tokens under `key` (with the ones already there).
+pub async fn watch(
+    session: &zenoh::Session,
+    key: &str,
+) -> anyhow::Result<(
+    zenoh::pubsub::Subscriber<()>,
+    tokio::sync::mpsc::UnboundedReceiver<Alive>,
+)> {
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    let sub = session
+        .liveliness()
+        .declare_subscriber(key)
+        .history(true)
+        .callback(move |s| {
+            let put = s.kind() == zenoh::sample::SampleKind::Put;
+            let _ = tx.send((s.key_expr().as_str().to_string(), put));
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("watching liveliness of {key}"))?;
+    Ok((sub, rx))
+}
+
+/// The last chunk of a key as a number (`swarm/r/alive/agent/3` → 3).
+pub fn last_id(key: &str) -> Option<u32> {
+    key.rsplit('/').next()?.parse().ok()
+}
+
+/// A publisher for lockstep traffic: express, blocking, high priority (ZENOH.md).
+pub async fn fast_publisher(
+    session: &zenoh::Session,
+    key: String,
+) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+    session
+        .declare_publisher(key.clone())
+        .express(true)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .priority(zenoh::qos::Priority::InteractiveHigh)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("declaring a publisher on {key}"))
+}
+
+/// Puts `bytes` on `key` (reliable, blocking when congested).
+pub async fn put(session: &zenoh::Session, key: String, bytes: Vec<u8>) -> anyhow::Result<()> {
+    session
+        .put(key.clone(), bytes)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("publishing on {key}"))
+}
+
+/// Asks the coordinator for the experiment of `run`, again every 300 ms, until
+/// one answers or `patience` runs out.
+pub async fn fetch_experiment(
+    session: &zenoh::Session,
+    run: &str,
+    patience: std::time::Duration,
+) -> anyhow::Result<protocol::Experiment> {
+    let key = protocol::keys::config(run);
+    let deadline = tokio::time::Instant::now() + patience;
+    let drops = Drops::default();
+    loop {
+        let replies = session
+            .get(&key)
+            .timeout(std::time::Duration::from_millis(500))
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                let bytes = sample.payload().to_bytes();
+                if let Some(e) = receive_unchecked::<protocol::Experiment>(&bytes, &key, &drops) {
+                    return Ok(e);
+                }
+            }
+        }
+        if tokio::time::Instant::now() > deadline {
+            anyhow::bail!(
+                "no coordinator answered on {key} within {} s: start `coordinator run --transport zenoh --run {run}` (or launch/spawn.sh)",
+                patience.as_secs()
+            );
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
     }
 }

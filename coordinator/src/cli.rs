@@ -138,12 +138,34 @@ pub struct RunArgs {
     /// [default: all cores].
     #[arg(long, value_name = "J")]
     pub threads: Option<usize>,
-    /// Also record the final test's trajectories (DIR/trajectories.csv).
+    /// Also record the final test's trajectories (DIR/trajectories.csv; local only).
     #[arg(long)]
     pub trajectories: bool,
+    /// `local`: every robot in this process; `zenoh`: hand the experiment to a
+    /// `sim-world` and one `robot-agent` per robot over zenoh (see launch/spawn.sh).
+    #[arg(long, value_enum, default_value = "local")]
+    pub transport: Transport,
+    /// Run name on the bus (zenoh): the key prefix `swarm/<run>/` [default: the run's name].
+    #[arg(long = "run", value_name = "NAME")]
+    pub bus_run: Option<String>,
+    /// Seconds to wait for the world and the agents (zenoh).
+    #[arg(long, default_value_t = 60)]
+    pub patience: u64,
+    /// Zenoh session flags.
+    #[command(flatten)]
+    pub zenoh: bus::ZenohArgs,
     /// No progress display.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+/// How a run's robots are driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// In this process.
+    Local,
+    /// Separate processes over zenoh.
+    Zenoh,
 }
 
 /// Flags of `coordinator benchmark`.
@@ -378,12 +400,37 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
         );
     }
     let progress = display(a.quiet);
-    let options = LocalOptions {
-        threads,
-        record_final_trajectories: a.trajectories,
-    };
-    let result = run_learning(&config, &options, &progress);
-    let summary = Summary::of(&result, "local", Vec::new());
+    let summary;
+    let result;
+    match a.transport {
+        Transport::Local => {
+            let options = LocalOptions {
+                threads,
+                record_final_trajectories: a.trajectories,
+            };
+            result = run_learning(&config, &options, &progress);
+            summary = Summary::of(&result, "local", Vec::new());
+        }
+        Transport::Zenoh => {
+            let run = a.bus_run.clone().unwrap_or_else(|| config.name.clone());
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(1)
+                .enable_all()
+                .build()
+                .context("starting the async runtime")?;
+            let outcome = rt.block_on(crate::zenoh_driver::run_zenoh(
+                &config,
+                &run,
+                &a.zenoh,
+                std::time::Duration::from_secs(a.patience),
+                &progress,
+            ))?;
+            result = outcome.result;
+            let mut s = Summary::of(&result, "zenoh", outcome.faults);
+            s.dropped_messages = outcome.dropped;
+            summary = s;
+        }
+    }
     write_run(&out, &result, &summary)?;
     println!(
         "final fitness {:.4} ± {:.4} over {} evaluations (best during learning {:.4}, particle {}); \

@@ -12,6 +12,7 @@
 //! - [`behaviour`]: step lengths and turning angles of trajectories.
 //! - [`report`]: figures, tables and tests of a sweep, as markdown with images.
 //! - [`stats`]: mean/std, Mann-Whitney U and Kolmogorov-Smirnov tests.
+//! - [`zenoh_driver`]: the zenoh transport of `coordinator run`.
 //! - [`cli`]: the command line (the binary's `main` only calls [`cli::run`]).
 //!
 //! The coordinator never moves a particle: the swarms do.
@@ -29,5 +30,6 @@ pub mod plan;
 pub mod report;
 pub mod stats;
 pub mod sweep;
+pub mod zenoh_driver;
 
 pub use experiment::RunConfig;

@@ -78,6 +78,8 @@ pub struct Summary {
     pub messages: u64,
     /// Faults seen.
     pub faults: Vec<Fault>,
+    /// Invalid messages dropped (zenoh transport).
+    pub dropped_messages: u64,
     /// The whole configuration, to rerun it.
     pub config: RunConfig,
 }
@@ -113,6 +115,7 @@ impl Summary {
             wall_seconds: result.wall_seconds,
             messages: result.messages,
             faults,
+            dropped_messages: 0,
             config: c.clone(),
         }
     }

@@ -28,6 +28,11 @@ pub fn report(run: &str, robot: RobotId) -> String {
     format!("swarm/{run}/report/{robot}")
 }
 
+/// `swarm/<run>/final/<id>`: agent → coordinator, the end-of-run report.
+pub fn final_report(run: &str, robot: RobotId) -> String {
+    format!("swarm/{run}/final/{robot}")
+}
+
 /// `swarm/<run>/alive/<role>/<id>`: liveliness token of one process.
 pub fn alive(run: &str, role: &str, id: u32) -> String {
     format!("swarm/{run}/alive/{role}/{id}")

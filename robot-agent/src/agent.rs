@@ -151,6 +151,8 @@ pub struct AgentCore {
     final_values: Vec<f64>,
     reported: bool,
     rejected: u64,
+    /// The last command sent and the (epoch, tick) it answered.
+    last: Option<((u64, u64), Command)>,
 }
 
 impl AgentCore {
@@ -175,6 +177,7 @@ impl AgentCore {
             final_values: Vec::new(),
             reported: false,
             rejected: 0,
+            last: None,
         };
         let start = core.swarm.start();
         let out = core.process(start);
@@ -340,8 +343,23 @@ impl AgentCore {
         Intent::Done
     }
 
-    /// Answers one observation: exactly one command, plus what to publish.
+    /// Answers one observation: exactly one command, plus what to publish. An
+    /// observation seen before (the world sends it again when an answer is late)
+    /// gets the same command again and changes nothing.
     pub fn on_observation(&mut self, obs: &Observation) -> Vec<Outgoing> {
+        if let Some((seen, cmd)) = &self.last {
+            if *seen == (obs.epoch, obs.tick) {
+                return vec![Outgoing::Command(cmd.clone())];
+            }
+        }
+        let out = self.answer(obs);
+        if let Some(Outgoing::Command(c)) = out.iter().find(|o| matches!(o, Outgoing::Command(_))) {
+            self.last = Some(((obs.epoch, obs.tick), c.clone()));
+        }
+        out
+    }
+
+    fn answer(&mut self, obs: &Observation) -> Vec<Outgoing> {
         let mut out = Vec::new();
         if let Some(run) = &mut self.current {
             if obs.slot == Some(run.slot) && obs.epoch == run.epoch {
