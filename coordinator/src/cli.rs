@@ -31,7 +31,7 @@ pub struct Cli {
 pub enum Command {
     /// One learning run (robots sharing one arena) and the final test of the best
     /// controller; writes DIR/summary.json and DIR/iterations.csv.
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// Independent runs of the swarm on a benchmark function; writes DIR/runs.csv.
     Benchmark(BenchmarkArgs),
     /// The guidelines of the study: population and iterations for a time budget.
@@ -250,7 +250,7 @@ pub struct BenchSimArgs {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run(a) => cmd_run(a),
+        Command::Run(a) => cmd_run(*a),
         Command::Benchmark(a) => cmd_benchmark(a),
         Command::Plan(a) => cmd_plan(a),
         Command::BenchSim(a) => cmd_bench_sim(a),

@@ -92,3 +92,45 @@ fn killed_agents_leave_no_particle_behind_and_the_run_finishes() {
     assert!(dist.finals.values().all(|f| f.final_fitness.len() == 3));
     assert_eq!(dist.iterations.len(), 4, "a row for every iteration");
 }
+
+#[test]
+fn kills_at_any_moment_heal_even_when_adopters_are_still_redoing_work() {
+    // Three deaths close together or far apart, at many moments of a run: an
+    // adopter may have to wait for bests that another adopter is still redoing.
+    let mut c = small(8, 16);
+    c.pso.iterations = 10;
+    c.eval_span_s = 4.0;
+    c.validate().unwrap();
+    for first in (100..2500).step_by(197) {
+        for gap in [50u64, 300, 900] {
+            let kills = [
+                Kill {
+                    robot: 1,
+                    tick: first,
+                },
+                Kill {
+                    robot: 4,
+                    tick: first + gap,
+                },
+                Kill {
+                    robot: 6,
+                    tick: first + 2 * gap,
+                },
+            ];
+            let dist = run_lockstep(&c, &kills)
+                .unwrap_or_else(|e| panic!("kills at {first} + {gap}: {e}"));
+            let mut held: Vec<u32> = dist
+                .finals
+                .values()
+                .flat_map(|f| f.particles.clone())
+                .collect();
+            held.sort_unstable();
+            assert_eq!(
+                held,
+                (0..16).collect::<Vec<_>>(),
+                "kills at {first} + {gap}"
+            );
+            assert_eq!(dist.iterations.len(), 10);
+        }
+    }
+}

@@ -308,6 +308,9 @@ pub struct Swarm {
     peer_bests: BTreeMap<(u32, ParticleId), ParticleBest>,
     /// Our own published bests of the last iterations, for adoption.
     own_bests: BTreeMap<(u32, ParticleId), ParticleBest>,
+    /// Adopted particles waiting for their neighbours' bests before they can redo
+    /// their iteration, with the iteration their state ends.
+    orphans: Vec<(Particle, u32)>,
     evaluations: u64,
 }
 
@@ -328,6 +331,7 @@ impl Swarm {
             phase: Phase::WaitingForNeighbours,
             peer_bests: BTreeMap::new(),
             own_bests: BTreeMap::new(),
+            orphans: Vec::new(),
             evaluations: 0,
         }
     }
@@ -372,7 +376,7 @@ impl Swarm {
 
     /// Whether the last iteration is done.
     pub fn is_finished(&self) -> bool {
-        self.phase == Phase::Finished
+        self.phase == Phase::Finished && self.orphans.is_empty()
     }
 
     /// Particles this swarm needs bests of from other agents each iteration.
@@ -458,35 +462,56 @@ impl Swarm {
                 });
             }
         }
-        if redo.is_empty() {
-            return Ok(self.try_advance());
+        self.orphans.extend(redo);
+        Ok(self.retry_orphans())
+    }
+
+    /// Redoes iteration k for the adopted particles whose neighbours' bests after
+    /// k − 1 are all known: moves them as their old holder would have (same random
+    /// stream, same nbest) and queues their evaluations. The others wait for those
+    /// bests (their holders may still be redoing an earlier adoption).
+    fn retry_orphans(&mut self) -> Vec<Output> {
+        if self.orphans.is_empty() {
+            return self.try_advance();
         }
-        // Redo iteration k for these: move them as their old holder would have
-        // (same random stream, nbest from the bests after k − 1), then evaluate.
-        let mut moved = Vec::new();
-        for (mut p, done) in redo {
-            if done >= 1 {
-                let mut best: Option<(&[f64], f64)> = None;
-                for j in neighbourhood(n, p.id) {
-                    let cand = if j == p.id {
-                        Some((p.best_position.as_slice(), p.best_fitness))
-                    } else {
-                        self.best_at(done, j)
-                    };
-                    let Some(c) = cand else {
-                        return Err(Rejected::Unadoptable {
-                            particle: p.id,
-                            iteration: done,
-                        });
-                    };
-                    if best.is_none_or(|(_, f)| c.1 > f) {
-                        best = Some(c);
-                    }
-                }
-                let nbest = best.expect("the neighbourhood is not empty").0.to_vec();
-                self.move_particle(&mut p, &nbest, k);
+        let n = self.params.population;
+        let k = self.iteration.max(1);
+        let mut ready = Vec::new();
+        let mut waiting = Vec::new();
+        for (p, done) in std::mem::take(&mut self.orphans) {
+            if done == 0 {
+                ready.push(p);
+                continue;
             }
-            moved.push(p);
+            let mut best: Option<(Vec<f64>, f64)> = None;
+            let mut complete = true;
+            for j in neighbourhood(n, p.id) {
+                let cand = if j == p.id {
+                    Some((p.best_position.as_slice(), p.best_fitness))
+                } else {
+                    self.best_at(done, j)
+                };
+                match cand {
+                    Some((pos, f)) => {
+                        if best.as_ref().is_none_or(|(_, bf)| f > *bf) {
+                            best = Some((pos.to_vec(), f));
+                        }
+                    }
+                    None => complete = false,
+                }
+            }
+            if complete {
+                let mut p = p;
+                let nbest = best.expect("the neighbourhood is not empty").0;
+                self.move_particle(&mut p, &nbest, k);
+                ready.push(p);
+            } else {
+                waiting.push((p, done));
+            }
+        }
+        self.orphans = waiting;
+        if ready.is_empty() {
+            return Vec::new();
         }
         let base = self.slots_per_phase * (self.params.reevals + 1);
         let (mut pending, results) = match std::mem::replace(&mut self.phase, Phase::Finished) {
@@ -498,7 +523,7 @@ impl Swarm {
             .next_back()
             .map_or(base, |s| (s + 1).max(base));
         let mut out = Vec::new();
-        for (m, p) in moved.into_iter().enumerate() {
+        for (m, p) in ready.into_iter().enumerate() {
             for (i, job) in self.jobs_for(&p, k).into_iter().enumerate() {
                 let slot = first_extra + (m as u32) * (self.params.reevals + 1) + i as u32;
                 let job = Job { slot, ..job };
@@ -509,7 +534,7 @@ impl Swarm {
         }
         self.iteration = k;
         self.phase = Phase::Evaluating { pending, results };
-        Ok(out)
+        out
     }
 
     /// The jobs of iteration `it` for one particle, in evaluation order (slots unset).
@@ -597,7 +622,7 @@ impl Swarm {
         self.peer_bests
             .entry((best.iteration, best.particle))
             .or_insert(best);
-        Ok(self.try_advance())
+        Ok(self.retry_orphans())
     }
 
     /// Applies the results of the iteration in slot order, publishes, and moves on

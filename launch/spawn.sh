@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# Starts a distributed run on this machine: one sim-world, N robot-agents and the
+# coordinator, each a separate process talking over zenoh on loopback.
+#
+#   launch/spawn.sh N [--run NAME] [--out DIR] [coordinator run options...]
+#
+# With no options, N robots run the limited-time experiment of SPEC §7
+# (experiments/limited-time.toml: Np 24, Ni 30, te 20 s, Nre 1). Options after N are
+# passed to `coordinator run`, e.g. `launch/spawn.sh 8 --population 24 --iterations 10`.
+# One log per process goes to DIR/logs/. Kill any agent with `kill PID` (or -9)
+# while it runs: the swarm heals. Ctrl-C stops everything. The script exits with the
+# coordinator's status.
+set -euo pipefail
+
+usage() { sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+[[ $# -ge 1 ]] || usage
+[[ "$1" =~ ^[0-9]+$ && "$1" -ge 1 ]] || { echo "spawn.sh: N must be a number of robots ≥ 1, got '$1'" >&2; usage; }
+n=$1; shift
+root=$(cd "$(dirname "$0")/.." && pwd)
+run="spawn-$$"
+out=""
+pass=()
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --run) run=$2; shift 2 ;;
+    --out) out=$2; shift 2 ;;
+    -h|--help) usage ;;
+    *) pass+=("$1"); shift ;;
+  esac
+done
+out=${out:-runs/$run}
+bin=${SWARM_BIN:-$root/target/release}
+if [[ -z "${SWARM_BIN:-}" ]]; then
+  echo "building (release) if needed..." >&2
+  (cd "$root" && cargo build --release --quiet -p sim-world -p robot-agent -p coordinator)
+fi
+# A free port for the world, so several runs can share the machine.
+port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])' 2>/dev/null || echo 7447)
+endpoint="tcp/127.0.0.1:$port"
+mkdir -p "$out/logs"
+# Fewer zenoh threads per process: many processes share few cores.
+export ZENOH_RUNTIME=${ZENOH_RUNTIME:-'(rx: (handover: app), acc: (handover: app), tx: (handover: app))'}
+pids=()
+cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; }
+trap 'cleanup; exit 130' INT TERM
+trap cleanup EXIT
+
+"$bin/sim-world" --run "$run" --listen "$endpoint" >"$out/logs/world.log" 2>&1 &
+pids+=($!); echo "world     pid $! (log $out/logs/world.log)"
+for ((i = 0; i < n; i++)); do
+  "$bin/robot-agent" --run "$run" --id "$i" --connect "$endpoint" >"$out/logs/agent-$i.log" 2>&1 &
+  pids+=($!); echo "agent $i   pid $! (log $out/logs/agent-$i.log)"
+done
+if [[ ${#pass[@]} -eq 0 ]]; then
+  pass=(--config "$root/experiments/limited-time.toml")
+fi
+set +e
+"$bin/coordinator" run --transport zenoh --run "$run" --connect "$endpoint" --robots "$n" \
+  --out "$out" "${pass[@]}" 2> >(tee "$out/logs/coordinator.log" >&2)
+status=$?
+set -e
+exit $status

@@ -1,0 +1,353 @@
+//! The distributed system as users run it: the real `sim-world`, `robot-agent` and
+//! `coordinator` binaries as separate processes over zenoh on loopback, on
+//! ephemeral ports, each test bounded in time, every child killed at the end.
+//!
+//! The binaries are those `cargo test --workspace` builds next to this test.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin(name: &str) -> PathBuf {
+    let dir = std::env::current_exe()
+        .expect("the test knows where it is")
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>")
+        .to_path_buf();
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is not built: run `cargo test --workspace` (it builds every binary)",
+        path.display()
+    );
+    path
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// Children killed when dropped, so a failing test leaves no process behind.
+struct Procs(Vec<Child>);
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("e2e-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn spawn(name: &str, args: &[String], log: &Path) -> Child {
+    Command::new(bin(name))
+        .args(args)
+        .env(
+            "ZENOH_RUNTIME",
+            "(rx: (handover: app), acc: (handover: app), tx: (handover: app))",
+        )
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(log.with_extension("out")).unwrap())
+        .stderr(std::fs::File::create(log).unwrap())
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {name}: {e}"))
+}
+
+/// Starts a world and `robots` agents for run `run` on a fresh port.
+fn swarm(run: &str, robots: usize, dir: &Path) -> (Procs, String) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+    let mut procs = vec![spawn(
+        "sim-world",
+        &s(&["--run", run, "--listen", &endpoint, "--patience", "60"]),
+        &dir.join("world.log"),
+    )];
+    for i in 0..robots {
+        procs.push(spawn(
+            "robot-agent",
+            &s(&[
+                "--run",
+                run,
+                "--id",
+                &i.to_string(),
+                "--connect",
+                &endpoint,
+                "--patience",
+                "60",
+            ]),
+            &dir.join(format!("agent-{i}.log")),
+        ));
+    }
+    (Procs(procs), endpoint)
+}
+
+fn run_args(robots: usize, population: u32, iterations: u32, span: f64, out: &Path) -> Vec<String> {
+    vec![
+        "run".into(),
+        "-q".into(),
+        "--robots".into(),
+        robots.to_string(),
+        "--population".into(),
+        population.to_string(),
+        "--iterations".into(),
+        iterations.to_string(),
+        "--eval-span".into(),
+        span.to_string(),
+        "--final-evals".into(),
+        "3".into(),
+        "--final-span".into(),
+        "2".into(),
+        "--seed".into(),
+        "11".into(),
+        "--out".into(),
+        out.display().to_string(),
+    ]
+}
+
+fn wait(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        assert!(Instant::now() < deadline, "no end within {limit:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json"))
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn local(
+    robots: usize,
+    population: u32,
+    iterations: u32,
+    span: f64,
+    out: &Path,
+) -> serde_json::Value {
+    let status = Command::new(bin("coordinator"))
+        .args(run_args(robots, population, iterations, span, out))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    summary(out)
+}
+
+fn distributed(
+    run: &str,
+    robots: usize,
+    population: u32,
+    iterations: u32,
+    span: f64,
+    dir: &Path,
+    during: impl FnOnce(&mut Procs, &str),
+) -> serde_json::Value {
+    let (mut procs, endpoint) = swarm(run, robots, dir);
+    let out = dir.join("out");
+    let mut args = run_args(robots, population, iterations, span, &out);
+    args.extend(
+        [
+            "--transport",
+            "zenoh",
+            "--run",
+            run,
+            "--connect",
+            &endpoint,
+            "--patience",
+            "60",
+        ]
+        .map(String::from),
+    );
+    let mut coordinator = spawn("coordinator", &args, &dir.join("coordinator.log"));
+    during(&mut procs, &endpoint);
+    let status = wait(&mut coordinator, Duration::from_secs(240));
+    let log = std::fs::read_to_string(dir.join("coordinator.log")).unwrap_or_default();
+    assert!(status.success(), "coordinator failed: {log}");
+    // The world and the agents end by themselves once the run is over.
+    for c in &mut procs.0 {
+        let s = wait(c, Duration::from_secs(30));
+        let _ = s;
+    }
+    summary(&out)
+}
+
+#[test]
+fn zenoh_and_the_local_driver_give_bit_identical_results() {
+    let dir = temp("equal");
+    let z = distributed("eq", 3, 7, 3, 3.0, &dir, |_, _| {});
+    let l = local(3, 7, 3, 3.0, &dir.join("local"));
+    assert_eq!(z["transport"], "zenoh");
+    assert_eq!(z["best_weights"], l["best_weights"]);
+    assert_eq!(z["best_fitness"], l["best_fitness"]);
+    assert_eq!(z["final_fitness_mean"], l["final_fitness_mean"]);
+    assert_eq!(z["evaluations"], l["evaluations"]);
+    assert_eq!(z["faults"].as_array().unwrap().len(), 0);
+    let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
+    let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
+    assert_eq!(zi, li);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
+    let dir = temp("kill");
+    let z = distributed("kill", 8, 16, 10, 4.0, &dir, |procs, _| {
+        // SIGKILL agents 1, 4 and 6 at different moments (procs[0] is the world).
+        for (agent, after) in [(1usize, 1500u64), (4, 1500), (6, 1500)] {
+            std::thread::sleep(Duration::from_millis(after));
+            procs.0[agent + 1].kill().unwrap();
+        }
+    });
+    let faults = z["faults"].as_array().unwrap();
+    let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
+    assert_eq!(who, ["agent/1", "agent/4", "agent/6"], "{faults:?}");
+    for f in faults {
+        let what = f["what"].as_str().unwrap();
+        assert!(what.contains("adopted by agent"), "{what}");
+        assert!(f["iteration"].as_u64().unwrap() >= 1);
+    }
+    // Five robots ran the final test; learning used every evaluation.
+    assert_eq!(z["final_values"], 3 * 5);
+    assert_eq!(z["evaluations"], 16 * 10 * 2);
+    assert_eq!(z["best_weights"].as_array().unwrap().len(), 24);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_hostile_peer_changes_nothing_and_its_messages_are_counted() {
+    let dir = temp("hostile");
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let mut hostile: Option<std::thread::JoinHandle<u64>> = None;
+    let flag = stop.clone();
+    let z = distributed("hostile", 3, 7, 3, 3.0, &dir, |_, endpoint| {
+        let endpoint = endpoint.to_string();
+        hostile = Some(std::thread::spawn(move || {
+            attack("hostile", &endpoint, &flag)
+        }));
+    });
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = hostile.unwrap().join().unwrap();
+    assert!(sent > 50, "the hostile peer sent only {sent} messages");
+    let l = local(3, 7, 3, 3.0, &dir.join("local"));
+    assert_eq!(
+        z["best_weights"], l["best_weights"],
+        "the attack changed the run"
+    );
+    assert_eq!(z["final_fitness_mean"], l["final_fitness_mean"]);
+    assert!(
+        z["dropped_messages"].as_u64().unwrap() > 0,
+        "no drop was counted"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Publishes garbage and well-formed but invalid messages on every key of the run
+/// until told to stop; returns how many it sent.
+fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u64 {
+    use protocol::*;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let args = bus::ZenohArgs {
+            connect: vec![endpoint.to_string()],
+            listen: vec!["tcp/127.0.0.1:0".into()],
+            config: None,
+            lease_ms: 1000,
+        };
+        let session = bus::open(&args, &[], &[]).await.unwrap();
+        let best = |iteration, particle, dims, fitness| ParticleBest {
+            iteration,
+            particle,
+            position: vec![0.5; dims],
+            fitness,
+            evaluations: 1,
+        };
+        let mut wrong_version = encode(&best(1, 0, 24, 0.5));
+        wrong_version[0] ^= 0x7f;
+        let good = encode(&best(1, 0, 24, 0.5));
+        let payloads: Vec<(String, Vec<u8>)> = vec![
+            (keys::best(run, 0), vec![0xde, 0xad, 0xbe, 0xef]),
+            (keys::best(run, 1), wrong_version),
+            (keys::best(run, 2), good[..good.len() - 4].to_vec()),
+            (keys::best(run, 3), encode(&best(1, 3, 24, f64::NAN))),
+            (keys::best(run, 4), encode(&best(1, 4, 24, f64::INFINITY))),
+            (keys::best(run, 5), encode(&best(1, 5, 25, 0.5))),
+            (keys::best(run, 6), encode(&best(1, 700, 24, 0.5))),
+            (keys::best(run, 0), encode(&best(900_000, 0, 24, 0.5))),
+            (keys::state(run, 1), vec![1, 0, 9, 9, 9]),
+            (keys::report(run, 0), vec![1, 0, 255]),
+            (keys::final_report(run, 0), vec![1, 0]),
+            (
+                keys::observation(run, 0),
+                encode(&Observation {
+                    tick: 3,
+                    robot: 0,
+                    epoch: 1,
+                    slot: None,
+                    readings: [f64::NAN; 9],
+                }),
+            ),
+            (
+                keys::observation(run, 1),
+                encode(&Observation {
+                    tick: 3,
+                    robot: 99,
+                    epoch: 1,
+                    slot: None,
+                    readings: [7.0; 9],
+                }),
+            ),
+            (
+                keys::command(run, 2),
+                encode(&Command {
+                    tick: 0,
+                    robot: 2,
+                    left: f64::NAN,
+                    right: 0.0,
+                    intent: Intent::Drive,
+                }),
+            ),
+            (
+                keys::command(run, 0),
+                encode(&Command {
+                    tick: 0,
+                    robot: 77,
+                    left: 0.0,
+                    right: 0.0,
+                    intent: Intent::Place(SlotId {
+                        iteration: 1,
+                        slot: 0,
+                    }),
+                }),
+            ),
+            (keys::command(run, 1), vec![]),
+        ];
+        let mut sent = 0;
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) && sent < 200_000 {
+            for (k, p) in &payloads {
+                let _ = session.put(k.clone(), p.clone()).await;
+                sent += 1;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        sent
+    })
+}
