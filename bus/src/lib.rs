@@ -173,6 +173,18 @@ pub fn receive_unchecked<T: DeserializeOwned>(
     }
 }
 
+/// Logs to stderr at the level of `RUST_LOG` (default `default_level`); call once
+/// from `main`.
+pub fn init_tracing(default_level: &str) {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_level)),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
 /// A received sample: its key and payload bytes.
 pub type Received = (String, Vec<u8>);
 

@@ -133,6 +133,15 @@ pub fn point_stats(spec: &SweepSpec, rows: &[Row]) -> anyhow::Result<Vec<PointSt
     Ok(out)
 }
 
+/// The lower end of an error bar; on a log axis it stops at a tenth of the mean.
+fn bar_low(mean: f64, std: f64, log: bool) -> f64 {
+    if log {
+        (mean - std).max(mean * 0.1)
+    } else {
+        mean - std
+    }
+}
+
 fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow::anyhow!("drawing failed: {e:?}")
 }
@@ -241,14 +250,9 @@ fn draw_lines<DB: DrawingBackend>(
             });
         chart
             .draw_series(pts.iter().map(|p| {
-                let lo = if ly {
-                    (p.mean - p.std).max(p.mean * 0.1)
-                } else {
-                    p.mean - p.std
-                };
                 ErrorBar::new_vertical(
                     tr(p.x, lx),
-                    tr(lo, ly),
+                    tr(bar_low(p.mean, p.std, ly), ly),
                     tr(p.mean, ly),
                     tr(p.mean + p.std, ly),
                     color.filled(),
@@ -345,14 +349,9 @@ fn draw_bars<DB: DrawingBackend>(
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
         chart
             .draw_series(pts.iter().map(|(c, s)| {
-                let lo = if ly {
-                    (s.mean - s.std).max(s.mean * 0.1)
-                } else {
-                    s.mean - s.std
-                };
                 ErrorBar::new_vertical(
                     *c,
-                    tr(lo, ly),
+                    tr(bar_low(s.mean, s.std, ly), ly),
                     tr(s.mean, ly),
                     tr(s.mean + s.std, ly),
                     BLACK.filled(),

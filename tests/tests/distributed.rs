@@ -2,7 +2,7 @@
 //! `coordinator` binaries as separate processes over zenoh on loopback, on
 //! ephemeral ports, each test bounded in time, every child killed at the end.
 //!
-//! The binaries are those `cargo test --workspace` builds next to this test.
+//! The binaries are those `cargo build --workspace` puts next to this test's folder.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -18,7 +18,7 @@ fn bin(name: &str) -> PathBuf {
     let path = dir.join(name);
     assert!(
         path.exists(),
-        "{} is not built: run `cargo test --workspace` (it builds every binary)",
+        "{} is not built: run `cargo build --workspace` before the tests",
         path.display()
     );
     path
@@ -57,7 +57,7 @@ fn spawn(name: &str, args: &[String], log: &Path) -> Child {
             "ZENOH_RUNTIME",
             "(rx: (handover: app), acc: (handover: app), tx: (handover: app))",
         )
-        .env("RUST_LOG", "warn")
+        .env("RUST_LOG", "info,zenoh=warn")
         .stdin(Stdio::null())
         .stdout(std::fs::File::create(log.with_extension("out")).unwrap())
         .stderr(std::fs::File::create(log).unwrap())
@@ -206,10 +206,20 @@ fn zenoh_and_the_local_driver_give_bit_identical_results() {
 #[test]
 fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
     let dir = temp("kill");
+    let world_log = dir.join("world.log");
     let z = distributed("kill", 8, 16, 10, 4.0, &dir, |procs, _| {
-        // SIGKILL agents 1, 4 and 6 at different moments (procs[0] is the world).
-        for (agent, after) in [(1usize, 1500u64), (4, 1500), (6, 1500)] {
-            std::thread::sleep(Duration::from_millis(after));
+        // Once the run has started, SIGKILL agents 1, 4 and 6 at different moments
+        // (procs[0] is the world).
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while !std::fs::read_to_string(&world_log)
+            .unwrap_or_default()
+            .contains("starting")
+        {
+            assert!(Instant::now() < deadline, "the world never started");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        for agent in [1usize, 4, 6] {
+            std::thread::sleep(Duration::from_millis(700));
             procs.0[agent + 1].kill().unwrap();
         }
     });
