@@ -8,11 +8,13 @@
 # (experiments/limited-time.toml: Np 24, Ni 30, te 20 s, Nre 1). Options after N are
 # passed to `coordinator run`, e.g. `launch/spawn.sh 8 --population 24 --iterations 10`.
 # One log per process goes to DIR/logs/. Kill any agent with `kill PID` (or -9)
-# while it runs: the swarm heals. Ctrl-C stops everything. The script exits with the
-# coordinator's status.
+# while it runs: the swarm heals. Kill the world and start it again with the
+# command printed at the start: the run resumes. Kill the coordinator: learning goes
+# on, and the printed `coordinator attach` command collects the results. Ctrl-C
+# stops everything. The script exits with the coordinator's status.
 set -euo pipefail
 
-usage() { sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 [[ $# -ge 1 ]] || usage
 [[ "$1" =~ ^[0-9]+$ && "$1" -ge 1 ]] || { echo "spawn.sh: N must be a number of robots ≥ 1, got '$1'" >&2; usage; }
 n=$1; shift
@@ -47,16 +49,28 @@ trap cleanup EXIT
 
 "$bin/sim-world" --run "$run" --listen "$endpoint" >"$out/logs/world.log" 2>&1 &
 pids+=($!); echo "world     pid $! (log $out/logs/world.log)"
+agents=()
 for ((i = 0; i < n; i++)); do
   "$bin/robot-agent" --run "$run" --id "$i" --connect "$endpoint" >"$out/logs/agent-$i.log" 2>&1 &
-  pids+=($!); echo "agent $i   pid $! (log $out/logs/agent-$i.log)"
+  pids+=($!); agents+=($!); echo "agent $i   pid $! (log $out/logs/agent-$i.log)"
 done
 if [[ ${#pass[@]} -eq 0 ]]; then
   pass=(--config "$root/experiments/limited-time.toml")
 fi
 set +e
 "$bin/coordinator" run --transport zenoh --run "$run" --connect "$endpoint" --robots "$n" \
-  --out "$out" "${pass[@]}" 2> >(tee "$out/logs/coordinator.log" >&2)
+  --out "$out" "${pass[@]}" 2> >(tee "$out/logs/coordinator.log" >&2) &
+coordinator=$!
+pids+=($coordinator); echo "coordinator pid $coordinator (log $out/logs/coordinator.log)"
+echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint >>$out/logs/world.log 2>&1 &"
+echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out"
+wait $coordinator
 status=$?
+if [[ $status -ge 128 ]]; then
+  echo "spawn.sh: the coordinator died (status $status); learning goes on. Collect the results with" >&2
+  echo "  $bin/coordinator attach --run $run --connect $endpoint --out $out" >&2
+  echo "spawn.sh: waiting for the agents to finish (they wait for a coordinator, then leave)..." >&2
+  wait "${agents[@]}" 2>/dev/null
+fi
 set -e
 exit $status

@@ -64,6 +64,12 @@ pub fn config(
         r#"{ peer: { to_router: "always", to_peer: "greater-zid" } }"#.into(),
     )?;
     set(&mut c, "transport/link/tx/lease", args.lease_ms.to_string())?;
+    // Reconnect quickly to a restarted world (zenoh's default backs off to 4 s).
+    set(
+        &mut c,
+        "connect/retry",
+        "{ period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2 }".into(),
+    )?;
     let list = |given: &[String], default: &[&str]| -> String {
         let v: Vec<String> = if given.is_empty() {
             default.iter().map(|s| s.to_string()).collect()
@@ -268,6 +274,74 @@ pub async fn put(session: &zenoh::Session, key: String, bytes: Vec<u8>) -> anyho
         .with_context(|| format!("publishing on {key}"))
 }
 
+/// Serves `replies()` on `key`: every query gets each payload as one reply.
+pub async fn serve(
+    session: &zenoh::Session,
+    key: String,
+    replies: impl Fn() -> Vec<Vec<u8>> + Send + Sync + 'static,
+) -> anyhow::Result<zenoh::query::Queryable<()>> {
+    let reply_key = key.clone();
+    session
+        .declare_queryable(&key)
+        .callback(move |query| {
+            use zenoh::Wait;
+            for payload in replies() {
+                let _ = query.reply(reply_key.clone(), payload).wait();
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("declaring the queryable {key}"))
+}
+
+/// Every reply to a query on `key` (which may hold wildcards) within `timeout`:
+/// (key of the reply, payload).
+pub async fn query_all(
+    session: &zenoh::Session,
+    key: &str,
+    timeout: std::time::Duration,
+) -> anyhow::Result<Vec<Received>> {
+    let replies = session
+        .get(key)
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("querying {key}"))?;
+    let mut out = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            out.push((
+                sample.key_expr().as_str().to_string(),
+                sample.payload().to_bytes().into_owned(),
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// The liveliness tokens alive now under `key`.
+pub async fn tokens(
+    session: &zenoh::Session,
+    key: &str,
+    timeout: std::time::Duration,
+) -> anyhow::Result<Vec<String>> {
+    let replies = session
+        .liveliness()
+        .get(key)
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("asking for the liveliness tokens {key}"))?;
+    let mut out = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            out.push(sample.key_expr().as_str().to_string());
+        }
+    }
+    Ok(out)
+}
+
 /// Asks the coordinator for the experiment of `run`, again every 300 ms, until
 /// one answers or `patience` runs out.
 pub async fn fetch_experiment(
@@ -294,7 +368,8 @@ pub async fn fetch_experiment(
         }
         if tokio::time::Instant::now() > deadline {
             anyhow::bail!(
-                "no coordinator answered on {key} within {} s: start `coordinator run --transport zenoh --run {run}` (or launch/spawn.sh)",
+                "nobody answered on {key} within {} s: start `coordinator run --transport zenoh --run {run}` (or launch/spawn.sh); \
+                 once a run has started its agents answer too",
                 patience.as_secs()
             );
         }

@@ -32,12 +32,20 @@ pub enum Command {
     /// One learning run (robots sharing one arena) and the final test of the best
     /// controller; writes DIR/summary.json and DIR/iterations.csv.
     Run(Box<RunArgs>),
+    /// Re-attaches to a distributed run whose coordinator died: gets the
+    /// experiment and every report so far from the agents, follows the run to its
+    /// end and writes its results as `run --transport zenoh` would have.
+    Attach(AttachArgs),
     /// Independent runs of the swarm on a benchmark function; writes DIR/runs.csv.
     Benchmark(BenchmarkArgs),
     /// The guidelines of the study: population and iterations for a time budget.
     Plan(PlanArgs),
     /// The simulation's own speed: µs per control tick against bare Rapier.
     BenchSim(BenchSimArgs),
+    /// The distributed lockstep's speed: ticks/s of the real sim-world with N
+    /// robot-agents against a bare zenoh echo floor (starts the binaries next to
+    /// this one).
+    BenchLockstep(BenchLockstepArgs),
     /// Every point × run of an experiment (experiments/fig*.toml), resumable.
     Sweep(SweepArgs),
     /// Joins the folders of several shards of one sweep into one.
@@ -159,6 +167,26 @@ pub struct RunArgs {
     pub quiet: bool,
 }
 
+/// Flags of `coordinator attach`.
+#[derive(Debug, Args)]
+pub struct AttachArgs {
+    /// Run name on the bus, as given to `run --run` (launch/spawn.sh prints it).
+    #[arg(long = "run", value_name = "NAME")]
+    pub bus_run: String,
+    /// Output folder [default: runs/NAME-seedSEED of the run's configuration].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Seconds to wait for an agent of the run to answer.
+    #[arg(long, default_value_t = 30)]
+    pub patience: u64,
+    /// Zenoh session flags (connect to the run's world, tcp/127.0.0.1:7447 by default).
+    #[command(flatten)]
+    pub zenoh: bus::ZenohArgs,
+    /// No progress display.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
 /// How a run's robots are driven.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Transport {
@@ -247,13 +275,41 @@ pub struct BenchSimArgs {
     pub json: bool,
 }
 
+/// Flags of `coordinator bench-lockstep`.
+#[derive(Debug, Args)]
+pub struct BenchLockstepArgs {
+    /// Robot counts to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    pub robots: Vec<usize>,
+    /// Ticks of each floor measurement.
+    #[arg(long, default_value_t = 5000)]
+    pub floor_ticks: u64,
+    /// Particles per robot in the real run.
+    #[arg(long, default_value_t = 2)]
+    pub particles_per_robot: u32,
+    /// Iterations of the real run.
+    #[arg(long, default_value_t = 2)]
+    pub iterations: u32,
+    /// Evaluation span of the real run, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub eval_span: f64,
+    /// Folder for every process's log [default: a temporary folder].
+    #[arg(long, value_name = "DIR")]
+    pub logs: Option<PathBuf>,
+    /// Print a JSON array.
+    #[arg(long)]
+    pub json: bool,
+}
+
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Run(a) => cmd_run(*a),
+        Command::Attach(a) => cmd_attach(a),
         Command::Benchmark(a) => cmd_benchmark(a),
         Command::Plan(a) => cmd_plan(a),
         Command::BenchSim(a) => cmd_bench_sim(a),
+        Command::BenchLockstep(a) => cmd_bench_lockstep(a),
         Command::Sweep(a) => cmd_sweep(a),
         Command::Merge(a) => cmd_merge(a),
         Command::Report(a) => cmd_report(a),
@@ -413,12 +469,7 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
         }
         Transport::Zenoh => {
             let run = a.bus_run.clone().unwrap_or_else(|| config.name.clone());
-            let rt = tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(1)
-                .enable_all()
-                .build()
-                .context("starting the async runtime")?;
-            let outcome = rt.block_on(crate::zenoh_driver::run_zenoh(
+            let outcome = async_runtime()?.block_on(crate::zenoh_driver::run_zenoh(
                 &config,
                 &run,
                 &a.zenoh,
@@ -431,7 +482,39 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
             summary = s;
         }
     }
-    write_run(&out, &result, &summary)?;
+    finish_run(&out, &result, &summary)
+}
+
+fn cmd_attach(a: AttachArgs) -> anyhow::Result<()> {
+    let progress = display(a.quiet);
+    let (config, outcome) = async_runtime()?.block_on(crate::zenoh_driver::attach_zenoh(
+        &a.bus_run,
+        &a.zenoh,
+        std::time::Duration::from_secs(a.patience),
+        &progress,
+    ))?;
+    let out = a.out.clone().unwrap_or_else(|| default_out(&config));
+    let mut summary = Summary::of(&outcome.result, "zenoh", outcome.faults);
+    summary.dropped_messages = outcome.dropped;
+    finish_run(&out, &outcome.result, &summary)
+}
+
+/// The runtime of the zenoh transport (zenoh needs a multi-thread one).
+fn async_runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")
+}
+
+/// Writes a run's files and prints its outcome.
+fn finish_run(
+    out: &Path,
+    result: &crate::local::RunResult,
+    summary: &Summary,
+) -> anyhow::Result<()> {
+    write_run(out, result, summary)?;
     println!(
         "final fitness {:.4} ± {:.4} over {} evaluations (best during learning {:.4}, particle {}); \
          {:.1} s wall for {:.0} s simulated",
@@ -551,6 +634,53 @@ fn cmd_plan(a: PlanArgs) -> anyhow::Result<()> {
     }
     if a.robots > 1 && a.reevals == 0 {
         println!("note: with several robots sharing the arena the study advises --reevals 1");
+    }
+    Ok(())
+}
+
+fn cmd_bench_lockstep(a: BenchLockstepArgs) -> anyhow::Result<()> {
+    if a.robots.is_empty() || a.robots.contains(&0) {
+        bail!("`--robots` needs robot counts of at least 1, e.g. 1,2,4,8");
+    }
+    if a.floor_ticks == 0 || a.particles_per_robot == 0 || a.iterations == 0 {
+        bail!("`--floor-ticks`, `--particles-per-robot` and `--iterations` must be at least 1");
+    }
+    if !(a.eval_span.is_finite() && a.eval_span > 0.0) {
+        bail!("`--eval-span` must be positive");
+    }
+    let binaries = crate::bench_lockstep::Binaries::next_to_me()?;
+    let logs = a.logs.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("bench-lockstep-{}", std::process::id()))
+    });
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let real = crate::bench_lockstep::RealRun {
+        particles_per_robot: a.particles_per_robot,
+        iterations: a.iterations,
+        eval_span_s: a.eval_span,
+    };
+    if !a.json {
+        eprintln!("logs in {}", logs.display());
+        println!(
+            "{:>6} {:>16} {:>16} {:>8} {:>12}",
+            "robots", "floor ticks/s", "real ticks/s", "ratio", "real ticks"
+        );
+    }
+    let json = a.json;
+    let rows =
+        crate::bench_lockstep::bench(&binaries, &a.robots, a.floor_ticks, &real, &logs, |row| {
+            if !json {
+                println!(
+                    "{:>6} {:>16.0} {:>16.0} {:>8.2} {:>12}",
+                    row.robots,
+                    row.floor_ticks_per_s,
+                    row.real_ticks_per_s,
+                    row.ratio,
+                    row.real_ticks
+                );
+            }
+        })?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
     }
     Ok(())
 }

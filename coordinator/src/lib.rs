@@ -19,6 +19,7 @@
 #![warn(missing_docs)]
 
 pub mod behaviour;
+pub mod bench_lockstep;
 pub mod bench_sim;
 pub mod cli;
 pub mod experiment;

@@ -50,3 +50,15 @@ pub struct FinalReport {
     /// Invalid messages it dropped.
     pub dropped: u64,
 }
+
+/// Everything one agent has reported so far, served on its history queryable so
+/// that a coordinator attaching to a run in progress catches up.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct History {
+    /// Reporting robot.
+    pub robot: RobotId,
+    /// Its iteration reports, oldest first.
+    pub reports: Vec<IterationReport>,
+    /// Its final report, once the run is over for it.
+    pub final_report: Option<FinalReport>,
+}

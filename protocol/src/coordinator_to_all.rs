@@ -15,3 +15,11 @@ pub struct Experiment {
     /// Control ticks of one final-test evaluation.
     pub final_ticks: u64,
 }
+
+/// The coordinator has the final reports of these robots (and written the
+/// results): a finished agent that is listed may leave.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Collected {
+    /// Robots whose final report the coordinator holds.
+    pub robots: Vec<crate::RobotId>,
+}

@@ -38,9 +38,29 @@ pub fn alive(run: &str, role: &str, id: u32) -> String {
     format!("swarm/{run}/alive/{role}/{id}")
 }
 
-/// `swarm/<run>/config`: the coordinator's queryable holding the experiment.
+/// `swarm/<run>/config`: the queryable holding the experiment (served by the
+/// coordinator and, once they have it, by every agent, so that a restarted world
+/// or coordinator can get it with the coordinator gone).
 pub fn config(run: &str) -> String {
     format!("swarm/{run}/config")
+}
+
+/// `swarm/<run>/started/<id>`: liveliness token of an agent that has seen the
+/// world; a world that finds one is a restart and resumes the run in progress.
+pub fn started(run: &str, robot: RobotId) -> String {
+    format!("swarm/{run}/started/{robot}")
+}
+
+/// `swarm/<run>/history/<id>`: an agent's queryable with everything it reported
+/// ([`crate::History`]), for a coordinator that attaches to a run in progress.
+pub fn history(run: &str, robot: RobotId) -> String {
+    format!("swarm/{run}/history/{robot}")
+}
+
+/// `swarm/<run>/collected`: coordinator → agents, whose final reports it holds
+/// ([`crate::Collected`]); a finished agent waits for it before leaving.
+pub fn collected(run: &str) -> String {
+    format!("swarm/{run}/collected")
 }
 
 #[cfg(test)]
@@ -56,5 +76,8 @@ mod tests {
         assert_eq!(report("r1", 7), "swarm/r1/report/7");
         assert_eq!(alive("r1", "agent", 7), "swarm/r1/alive/agent/7");
         assert_eq!(config("r1"), "swarm/r1/config");
+        assert_eq!(started("r1", 2), "swarm/r1/started/2");
+        assert_eq!(history("r1", 2), "swarm/r1/history/2");
+        assert_eq!(collected("r1"), "swarm/r1/collected");
     }
 }

@@ -26,10 +26,10 @@ pub mod validate;
 pub mod world_to_agent;
 
 pub use agent_to_agent::{ParticleBest, ParticleState};
-pub use agent_to_coordinator::{FinalReport, IterationReport, ParticleSummary};
+pub use agent_to_coordinator::{FinalReport, History, IterationReport, ParticleSummary};
 pub use agent_to_world::{Command, Intent};
 pub use codec::{decode, encode, DecodeError, PROTOCOL_VERSION};
-pub use coordinator_to_all::Experiment;
+pub use coordinator_to_all::{Collected, Experiment};
 pub use ids::{ParticleId, RobotId, SlotId};
 pub use validate::{Invalid, Limits, Validate};
 pub use world_to_agent::Observation;

@@ -3,7 +3,8 @@
 //! enters the swarm.
 
 use crate::{
-    Command, FinalReport, Intent, IterationReport, Observation, ParticleBest, ParticleState,
+    Collected, Command, FinalReport, History, Intent, IterationReport, Observation, ParticleBest,
+    ParticleState,
 };
 
 /// The limits of one run that every message must respect.
@@ -187,6 +188,34 @@ impl Validate for FinalReport {
         finite(&self.final_fitness, "final fitness")?;
         for p in &self.particles {
             particle(*p, limits)?;
+        }
+        Ok(())
+    }
+}
+
+impl Validate for History {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        robot(self.robot, limits)?;
+        for r in &self.reports {
+            r.validate(limits)?;
+            if r.robot != self.robot {
+                return Err(Invalid::Robot(r.robot));
+            }
+        }
+        if let Some(f) = &self.final_report {
+            f.validate(limits)?;
+            if f.robot != self.robot {
+                return Err(Invalid::Robot(f.robot));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Validate for Collected {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        for r in &self.robots {
+            robot(*r, limits)?;
         }
         Ok(())
     }

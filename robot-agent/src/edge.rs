@@ -2,10 +2,18 @@
 //! the bus. Observations come from the world, bests and states from the other
 //! agents, deaths from liveliness; every received message is decoded, validated,
 //! and dropped and counted if invalid.
+//!
+//! The agent also serves the experiment and its own history (every report it
+//! sent), so a restarted world or a coordinator that attaches later can pick the
+//! run up; once finished it stays until a coordinator says it has collected its
+//! final report, or `--linger` runs out.
 
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use protocol::{encode, keys, Limits, Observation, ParticleBest, ParticleState, RobotId};
+use protocol::{
+    encode, keys, Collected, History, Limits, Observation, ParticleBest, ParticleState, RobotId,
+};
 use robot_agent::agent::{AgentConfig, AgentCore, Outgoing};
 
 /// One robot of the distributed swarm: runs its controller in its own body,
@@ -22,6 +30,11 @@ pub struct Args {
     /// Seconds to wait for the coordinator's experiment.
     #[arg(long, default_value_t = 60)]
     pub patience: u64,
+    /// Seconds a finished agent waits for a coordinator to collect its final
+    /// report (`coordinator attach` can do it if the coordinator died) before it
+    /// leaves anyway.
+    #[arg(long, default_value_t = 600, value_name = "SECONDS")]
+    pub linger: u64,
     /// Zenoh session flags (by default: connect to the world at
     /// tcp/127.0.0.1:7447, listen on tcp/127.0.0.1:0).
     #[command(flatten)]
@@ -48,7 +61,23 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let (_state_sub, mut states) =
         bus::subscribe(&session, &format!("swarm/{run}/pso/state/*")).await?;
     let (_alive_sub, mut alive) = bus::watch(&session, &format!("swarm/{run}/alive/**")).await?;
+    let (_collected_sub, mut collected) = bus::subscribe(&session, &keys::collected(&run)).await?;
     let commands = bus::fast_publisher(&session, keys::command(&run, args.id)).await?;
+    // Serve the experiment (for a restarted world or coordinator) and our history.
+    let experiment_bytes = encode(&experiment);
+    let _config_q = bus::serve(&session, keys::config(&run), move || {
+        vec![experiment_bytes.clone()]
+    })
+    .await?;
+    let history = Arc::new(Mutex::new(History {
+        robot: args.id,
+        ..History::default()
+    }));
+    let served = history.clone();
+    let _history_q = bus::serve(&session, keys::history(&run, args.id), move || {
+        history_chunks(&served.lock().expect("not poisoned"))
+    })
+    .await?;
     // The token last: when others see it, our subscribers are in place.
     let _token = session
         .liveliness()
@@ -57,16 +86,52 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let drops = bus::Drops::default();
     let (mut core, first) = AgentCore::new(cfg);
-    publish(&session, &run, &commands, first, &drops).await?;
+    let edge = Edge {
+        session: &session,
+        run: &run,
+        commands: &commands,
+        drops: &drops,
+        history: &history,
+    };
+    edge.publish(first).await?;
     tracing::info!(robot = args.id, run = %run, "agent ready");
-    let mut world_seen = false;
+    let mut started = None;
+    let mut leave_at: Option<tokio::time::Instant> = None;
     loop {
+        if core.is_done() && leave_at.is_none() {
+            tracing::info!(
+                robot = args.id,
+                "run over; waiting up to {} s for a coordinator to collect the results",
+                args.linger
+            );
+            leave_at = Some(tokio::time::Instant::now() + Duration::from_secs(args.linger));
+        }
         let out = tokio::select! {
             Some((key, bytes)) = observations.recv() => {
                 match bus::receive::<Observation>(&bytes, &key, &limits, &drops) {
-                    Some(obs) if obs.robot == args.id => core.on_observation(&obs),
+                    Some(obs) if obs.robot == args.id => {
+                        if started.is_none() {
+                            // Tells a restarted world that this run is in progress.
+                            started = Some(session.liveliness().declare_token(keys::started(&run, args.id)).await
+                                .map_err(|e| anyhow::anyhow!("{e}"))?);
+                        }
+                        core.on_observation(&obs)
+                    }
                     _ => Vec::new(),
                 }
+            }
+            Some((key, bytes)) = collected.recv() => {
+                if let Some(c) = bus::receive::<Collected>(&bytes, &key, &limits, &drops) {
+                    if core.is_done() && c.robots.contains(&args.id) {
+                        tracing::info!(robot = args.id, "the coordinator has our results; leaving");
+                        break;
+                    }
+                }
+                Vec::new()
+            }
+            _ = tokio::time::sleep_until(leave_at.unwrap_or_else(tokio::time::Instant::now)), if leave_at.is_some() => {
+                tracing::warn!(robot = args.id, "no coordinator collected the results within {} s; leaving", args.linger);
+                break;
             }
             Some((key, bytes)) = bests.recv() => {
                 match bus::receive::<ParticleBest>(&bytes, &key, &limits, &drops) {
@@ -84,12 +149,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 Vec::new()
             }
             Some((key, up)) = alive.recv() => {
-                let world = key.contains("/alive/world/");
-                if world {
-                    if up { world_seen = true; } else if world_seen && core.is_done() {
-                        tracing::info!(robot = args.id, "the world has finished; leaving");
-                        break;
-                    } else {
+                if key.contains("/alive/world/") {
+                    if !up && !core.is_done() {
                         tracing::warn!(robot = args.id, "world lost: pausing until it is back");
                     }
                     Vec::new()
@@ -107,36 +168,77 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
             }
             else => break,
         };
-        publish(&session, &run, &commands, out, &drops).await?;
+        edge.publish(out).await?;
     }
     tracing::info!(robot = args.id, dropped = drops.total(), kinds = ?drops.snapshot(), "agent done");
     Ok(())
 }
 
-async fn publish(
-    session: &bus::zenoh::Session,
-    run: &str,
-    commands: &bus::zenoh::pubsub::Publisher<'static>,
-    out: Vec<Outgoing>,
-    drops: &bus::Drops,
-) -> anyhow::Result<()> {
-    for o in out {
-        match o {
-            Outgoing::Command(c) => {
-                let _ = commands.put(encode(&c)).await;
-            }
-            Outgoing::Best(b) => bus::put(session, keys::best(run, b.particle), encode(&b)).await?,
-            Outgoing::State(s) => {
-                bus::put(session, keys::state(run, s.particle), encode(&s)).await?
-            }
-            Outgoing::Report(r) => {
-                bus::put(session, keys::report(run, r.robot), encode(&r)).await?
-            }
-            Outgoing::Final(mut f) => {
-                f.dropped += drops.total();
-                bus::put(session, keys::final_report(run, f.robot), encode(&f)).await?
+/// Where an agent's messages go.
+struct Edge<'a> {
+    session: &'a bus::zenoh::Session,
+    run: &'a str,
+    commands: &'a bus::zenoh::pubsub::Publisher<'static>,
+    drops: &'a bus::Drops,
+    history: &'a Mutex<History>,
+}
+
+impl Edge<'_> {
+    async fn publish(&self, out: Vec<Outgoing>) -> anyhow::Result<()> {
+        let (session, run) = (self.session, self.run);
+        for o in out {
+            match o {
+                Outgoing::Command(c) => {
+                    let _ = self.commands.put(encode(&c)).await;
+                }
+                Outgoing::Best(b) => {
+                    bus::put(session, keys::best(run, b.particle), encode(&b)).await?
+                }
+                Outgoing::State(s) => {
+                    bus::put(session, keys::state(run, s.particle), encode(&s)).await?
+                }
+                Outgoing::Report(r) => {
+                    let bytes = encode(&r);
+                    self.history
+                        .lock()
+                        .expect("not poisoned")
+                        .reports
+                        .push(r.clone());
+                    bus::put(session, keys::report(run, r.robot), bytes).await?
+                }
+                Outgoing::Final(mut f) => {
+                    f.dropped += self.drops.total();
+                    let bytes = encode(&f);
+                    self.history.lock().expect("not poisoned").final_report = Some(f.clone());
+                    bus::put(session, keys::final_report(run, f.robot), bytes).await?
+                }
             }
         }
+        Ok(())
     }
-    Ok(())
+}
+
+/// The history as replies that each stay well under the codec's size limit: the
+/// reports in order, a few per reply, and the final report in the last one.
+fn history_chunks(h: &History) -> Vec<Vec<u8>> {
+    const BUDGET: usize = protocol::codec::MAX_MESSAGE_BYTES / 2;
+    let mut chunks = Vec::new();
+    let mut chunk = History {
+        robot: h.robot,
+        ..History::default()
+    };
+    let mut size = 0;
+    for r in &h.reports {
+        let n = encode(r).len();
+        if !chunk.reports.is_empty() && size + n > BUDGET {
+            chunks.push(encode(&chunk));
+            chunk.reports.clear();
+            size = 0;
+        }
+        chunk.reports.push(r.clone());
+        size += n;
+    }
+    chunk.final_report = h.final_report.clone();
+    chunks.push(encode(&chunk));
+    chunks
 }

@@ -238,6 +238,120 @@ fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Waits until `log` contains `text`.
+fn wait_for_log(log: &Path, text: &str, limit: Duration) {
+    let deadline = Instant::now() + limit;
+    while !std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .contains(text)
+    {
+        assert!(
+            Instant::now() < deadline,
+            "`{text}` never appeared in {}",
+            log.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() {
+    let dir = temp("attach");
+    let (mut procs, endpoint) = swarm("attach", 3, &dir);
+    let mut args = run_args(3, 7, 12, 4.0, &dir.join("first"));
+    args.extend(
+        [
+            "--transport",
+            "zenoh",
+            "--run",
+            "attach",
+            "--connect",
+            &endpoint,
+        ]
+        .map(String::from),
+    );
+    let mut first = spawn("coordinator", &args, &dir.join("coordinator.log"));
+    wait_for_log(&dir.join("world.log"), "starting", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(800));
+    first.kill().unwrap();
+    let _ = first.wait();
+    // Learning goes on; a new coordinator picks the run up from the agents.
+    let out = dir.join("out");
+    let attach: Vec<String> = [
+        "attach",
+        "-q",
+        "--run",
+        "attach",
+        "--connect",
+        &endpoint,
+        "--out",
+        &out.display().to_string(),
+    ]
+    .map(String::from)
+    .to_vec();
+    let mut second = spawn("coordinator", &attach, &dir.join("attach.log"));
+    let status = wait(&mut second, Duration::from_secs(240));
+    let log = std::fs::read_to_string(dir.join("attach.log")).unwrap_or_default();
+    assert!(status.success(), "attach failed: {log}");
+    for c in &mut procs.0 {
+        wait(c, Duration::from_secs(30));
+    }
+    assert!(!dir.join("first/summary.json").exists());
+    let z = summary(&out);
+    let l = local(3, 7, 12, 4.0, &dir.join("local"));
+    assert_eq!(z["best_weights"], l["best_weights"]);
+    assert_eq!(z["best_fitness"], l["best_fitness"]);
+    assert_eq!(z["final_fitness_mean"], l["final_fitness_mean"]);
+    assert_eq!(z["evaluations"], l["evaluations"]);
+    let zi = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
+    assert_eq!(
+        zi, li,
+        "every iteration is in the attached coordinator's table"
+    );
+    let faults = z["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["who"], "coordinator/0");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_killed_world_restarted_resumes_the_run_and_changes_nothing() {
+    let dir = temp("world");
+    let world_log = dir.join("world.log");
+    let mut second_world = None;
+    let z = distributed("world", 3, 7, 12, 4.0, &dir, |procs, endpoint| {
+        wait_for_log(&world_log, "starting", Duration::from_secs(60));
+        std::thread::sleep(Duration::from_millis(1000));
+        procs.0[0].kill().unwrap();
+        let _ = procs.0[0].wait();
+        std::thread::sleep(Duration::from_millis(500));
+        let args: Vec<String> = ["--run", "world", "--listen", endpoint, "--patience", "60"]
+            .map(String::from)
+            .to_vec();
+        second_world = Some(spawn("sim-world", &args, &dir.join("world-2.log")));
+    });
+    let mut second_world = Procs(vec![second_world.expect("restarted")]);
+    wait(&mut second_world.0[0], Duration::from_secs(30));
+    let log = std::fs::read_to_string(dir.join("world-2.log")).unwrap();
+    assert!(log.contains("a run in progress"), "{log}");
+    let faults = z["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["who"], "world/0");
+    assert!(
+        faults[0]["what"].as_str().unwrap().contains("back after"),
+        "{faults:?}"
+    );
+    // Every slot is placed from its own seed, so the evaluations redone in the
+    // restarted world are those the first would have run.
+    let l = local(3, 7, 12, 4.0, &dir.join("local"));
+    assert_eq!(z["evaluations"], l["evaluations"]);
+    assert_eq!(z["final_values"], l["final_values"]);
+    assert_eq!(z["best_weights"], l["best_weights"]);
+    assert_eq!(z["final_fitness_mean"], l["final_fitness_mean"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_hostile_peer_changes_nothing_and_its_messages_are_counted() {
     let dir = temp("hostile");
@@ -305,6 +419,11 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
             (keys::state(run, 1), vec![1, 0, 9, 9, 9]),
             (keys::report(run, 0), vec![1, 0, 255]),
             (keys::final_report(run, 0), vec![1, 0]),
+            (keys::collected(run), vec![1, 0, 200]),
+            (
+                keys::collected(run),
+                encode(&Collected { robots: vec![500] }),
+            ),
             (
                 keys::observation(run, 0),
                 encode(&Observation {
@@ -360,4 +479,40 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
         }
         sent
     })
+}
+
+#[test]
+fn bench_lockstep_measures_the_floor_and_the_real_system() {
+    let dir = temp("bench");
+    let out = Command::new(bin("coordinator"))
+        .args([
+            "bench-lockstep",
+            "--robots",
+            "2",
+            "--floor-ticks",
+            "300",
+            "--iterations",
+            "1",
+            "--eval-span",
+            "1",
+            "--json",
+            "--logs",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let row = &rows[0];
+    assert_eq!(row["robots"], 2);
+    // 1 iteration × 2 slots × (Nre + 1) × (1 s / 32 ms + the placing tick), plus the final test.
+    assert!(row["real_ticks"].as_u64().unwrap() >= 4 * 32, "{row}");
+    for k in ["floor_ticks_per_s", "real_ticks_per_s", "ratio"] {
+        assert!(row[k].as_f64().unwrap() > 0.0, "{k}: {row}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

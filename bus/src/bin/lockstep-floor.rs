@@ -1,0 +1,187 @@
+//! `lockstep-floor`: the bare zenoh lockstep, to compare the real world against.
+//!
+//! `lockstep-floor hub --robots N` plays the world without physics: per tick it
+//! publishes an observation to each of N robots and waits for each one's
+//! command. `lockstep-floor echo --id K` plays an agent without a controller:
+//! it answers every observation with a command for the same tick. Both use the
+//! session, keys, publishers, codec and validation of the real binaries, so the
+//! messages and their sizes are the same; only the simulation and the learning
+//! are missing. The hub prints one JSON line: robots, ticks, seconds, ticks_per_s.
+//! `coordinator bench-lockstep` runs it for several N next to the real system.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Parser;
+use protocol::{encode, keys, Command, Intent, Limits, Observation};
+
+#[derive(Debug, Parser)]
+#[command(name = "lockstep-floor", version)]
+struct Cli {
+    #[command(subcommand)]
+    role: Role,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Role {
+    /// The world's side: publishes observations, waits for every command.
+    Hub {
+        /// Robots (echo processes) to wait for.
+        #[arg(long)]
+        robots: u16,
+        /// Ticks to measure.
+        #[arg(long, default_value_t = 5000)]
+        ticks: u64,
+        /// Ticks before the measurement starts.
+        #[arg(long, default_value_t = 200)]
+        warmup: u64,
+        /// Run name: the key prefix `swarm/<run>/`.
+        #[arg(long, default_value = "floor")]
+        run: String,
+        #[command(flatten)]
+        zenoh: bus::ZenohArgs,
+    },
+    /// An agent's side: answers every observation.
+    Echo {
+        /// Robot id.
+        #[arg(long)]
+        id: u16,
+        /// Run name: the key prefix `swarm/<run>/`.
+        #[arg(long, default_value = "floor")]
+        run: String,
+        #[command(flatten)]
+        zenoh: bus::ZenohArgs,
+    },
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 1)]
+async fn main() -> std::process::ExitCode {
+    bus::init_tracing("warn");
+    let result = match Cli::parse().role {
+        Role::Hub {
+            robots,
+            ticks,
+            warmup,
+            run,
+            zenoh,
+        } => hub(robots, ticks, warmup, &run, &zenoh).await,
+        Role::Echo { id, run, zenoh } => echo(id, &run, &zenoh).await,
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn limits(robots: u16) -> Limits {
+    Limits {
+        robots,
+        population: u32::MAX,
+        dim: 0,
+        iterations: u32::MAX - 1,
+    }
+}
+
+async fn hub(
+    robots: u16,
+    ticks: u64,
+    warmup: u64,
+    run: &str,
+    zargs: &bus::ZenohArgs,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(robots >= 1, "--robots must be at least 1");
+    let session = bus::open(zargs, &[bus::WORLD_ENDPOINT], &[]).await?;
+    let _token = session
+        .liveliness()
+        .declare_token(keys::alive(run, "world", 0))
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (_c, mut commands) = bus::subscribe(&session, &format!("swarm/{run}/robot/*/cmd")).await?;
+    let (_a, mut alive) = bus::watch(&session, &format!("swarm/{run}/alive/agent/*")).await?;
+    let mut publishers = Vec::new();
+    for r in 0..robots {
+        publishers.push(bus::fast_publisher(&session, keys::observation(run, r)).await?);
+    }
+    let mut seen = vec![false; robots as usize];
+    while !seen.iter().all(|s| *s) {
+        let (key, up) = alive.recv().await.context("liveliness stream closed")?;
+        if let Some(r) = bus::last_id(&key).filter(|r| *r < robots as u32) {
+            seen[r as usize] = up;
+        }
+    }
+    let drops = bus::Drops::default();
+    let limits = limits(robots);
+    let mut started = Instant::now();
+    for tick in 0..warmup + ticks {
+        if tick == warmup {
+            started = Instant::now();
+        }
+        for (r, p) in publishers.iter().enumerate() {
+            let obs = Observation {
+                tick,
+                robot: r as u16,
+                epoch: 1,
+                slot: None,
+                readings: [100.0; protocol::NUM_SENSORS],
+            };
+            let _ = p.put(encode(&obs)).await;
+        }
+        let mut answered = vec![false; robots as usize];
+        let mut left = robots as usize;
+        while left > 0 {
+            let (key, bytes) = tokio::time::timeout(Duration::from_secs(5), commands.recv())
+                .await
+                .context("an echo stopped answering")?
+                .context("command stream closed")?;
+            if let Some(c) = bus::receive::<Command>(&bytes, &key, &limits, &drops) {
+                if c.tick == tick && !answered[c.robot as usize] {
+                    answered[c.robot as usize] = true;
+                    left -= 1;
+                }
+            }
+        }
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    println!(
+        "{}",
+        serde_json::json!({
+            "robots": robots,
+            "ticks": ticks,
+            "seconds": seconds,
+            "ticks_per_s": ticks as f64 / seconds,
+        })
+    );
+    Ok(())
+}
+
+async fn echo(id: u16, run: &str, zargs: &bus::ZenohArgs) -> anyhow::Result<()> {
+    let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
+    let (_o, mut observations) = bus::subscribe(&session, &keys::observation(run, id)).await?;
+    let (_a, mut alive) = bus::watch(&session, &format!("swarm/{run}/alive/world/*")).await?;
+    let publisher = bus::fast_publisher(&session, keys::command(run, id)).await?;
+    let _token = session
+        .liveliness()
+        .declare_token(keys::alive(run, "agent", id as u32))
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let drops = bus::Drops::default();
+    let limits = limits(id + 1);
+    let mut hub_seen = false;
+    loop {
+        tokio::select! {
+            Some((key, bytes)) = observations.recv() => {
+                if let Some(o) = bus::receive::<Observation>(&bytes, &key, &limits, &drops) {
+                    let c = Command { tick: o.tick, robot: id, left: 0.01, right: 0.01, intent: Intent::Drive };
+                    let _ = publisher.put(encode(&c)).await;
+                }
+            }
+            Some((_, up)) = alive.recv() => {
+                if up { hub_seen = true; } else if hub_seen { return Ok(()); }
+            }
+            else => return Ok(()),
+        }
+    }
+}
