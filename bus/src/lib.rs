@@ -34,6 +34,18 @@ pub struct ZenohArgs {
     pub lease_ms: u64,
 }
 
+impl ZenohArgs {
+    /// These flags with `file` as the zenoh configuration, if given (for binaries
+    /// whose `--config` names the zenoh file).
+    pub fn with_config(&self, file: Option<&std::path::Path>) -> ZenohArgs {
+        let mut z = self.clone();
+        if let Some(f) = file {
+            z.config = Some(f.to_path_buf());
+        }
+        z
+    }
+}
+
 /// The default endpoint of the world.
 pub const WORLD_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 

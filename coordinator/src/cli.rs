@@ -479,6 +479,7 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
             result = outcome.result;
             let mut s = Summary::of(&result, "zenoh", outcome.faults);
             s.dropped_messages = outcome.dropped;
+            s.holders = holders(&outcome.holders);
             summary = s;
         }
     }
@@ -496,7 +497,16 @@ fn cmd_attach(a: AttachArgs) -> anyhow::Result<()> {
     let out = a.out.clone().unwrap_or_else(|| default_out(&config));
     let mut summary = Summary::of(&outcome.result, "zenoh", outcome.faults);
     summary.dropped_messages = outcome.dropped;
+    summary.holders = holders(&outcome.holders);
     finish_run(&out, &outcome.result, &summary)
+}
+
+fn holders(
+    h: &std::collections::BTreeMap<u16, Vec<u32>>,
+) -> std::collections::BTreeMap<String, Vec<u32>> {
+    h.iter()
+        .map(|(r, ps)| (r.to_string(), ps.clone()))
+        .collect()
 }
 
 /// The runtime of the zenoh transport (zenoh needs a multi-thread one).

@@ -80,6 +80,9 @@ pub struct Summary {
     pub faults: Vec<Fault>,
     /// Invalid messages dropped (zenoh transport).
     pub dropped_messages: u64,
+    /// The particles each agent held at the end, its own and adopted ones (zenoh
+    /// transport): together they are the whole population, each once.
+    pub holders: std::collections::BTreeMap<String, Vec<u32>>,
     /// The whole configuration, to rerun it.
     pub config: RunConfig,
 }
@@ -116,6 +119,7 @@ impl Summary {
             messages: result.messages,
             faults,
             dropped_messages: 0,
+            holders: Default::default(),
             config: c.clone(),
         }
     }

@@ -25,6 +25,8 @@ pub struct ZenohOutcome {
     pub faults: Vec<Fault>,
     /// Invalid messages dropped, by the coordinator and (in total) by the agents.
     pub dropped: u64,
+    /// The particles each agent held at the end.
+    pub holders: BTreeMap<RobotId, Vec<u32>>,
 }
 
 /// Runs `config` (validated) over zenoh as run `run`.
@@ -125,10 +127,12 @@ pub async fn attach_zenoh(
     });
     for r in 0..f.robots {
         if !f.agents[r] && !f.finals.contains_key(&(r as RobotId)) {
+            // Its last report, heard by the others, says when.
+            let last = f.reports.iter().filter(|x| x.robot as usize == r);
             f.faults.push(Fault {
                 who: format!("agent/{r}"),
-                what: "died".into(),
-                iteration: 0,
+                what: "died before the coordinator re-attached".into(),
+                iteration: last.map(|x| x.iteration).max().unwrap_or(0) + 1,
                 at_s: 0.0,
             });
         }
@@ -401,10 +405,16 @@ impl Follower {
             messages: self.reports.len() as u64,
             trajectories: Vec::new(),
         };
+        let holders = self
+            .finals
+            .iter()
+            .map(|(r, f)| (*r, f.particles.clone()))
+            .collect();
         Ok(ZenohOutcome {
             result,
             faults: self.faults,
             dropped,
+            holders,
         })
     }
 }

@@ -51,13 +51,15 @@ pub struct FinalReport {
     pub dropped: u64,
 }
 
-/// Everything one agent has reported so far, served on its history queryable so
-/// that a coordinator attaching to a run in progress catches up.
+/// What one agent knows of the run's bookkeeping, served on its history
+/// queryable so that a coordinator attaching to a run in progress catches up:
+/// every iteration report it sent or heard (so those of agents that died since
+/// are kept too) and its own final report.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct History {
     /// Reporting robot.
     pub robot: RobotId,
-    /// Its iteration reports, oldest first.
+    /// Iteration reports of every agent, in the order this one had them.
     pub reports: Vec<IterationReport>,
     /// Its final report, once the run is over for it.
     pub final_report: Option<FinalReport>,

@@ -198,9 +198,6 @@ impl Validate for History {
         robot(self.robot, limits)?;
         for r in &self.reports {
             r.validate(limits)?;
-            if r.robot != self.robot {
-                return Err(Invalid::Robot(r.robot));
-            }
         }
         if let Some(f) = &self.final_report {
             f.validate(limits)?;

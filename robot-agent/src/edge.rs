@@ -12,7 +12,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use protocol::{
-    encode, keys, Collected, History, Limits, Observation, ParticleBest, ParticleState, RobotId,
+    encode, keys, Collected, History, IterationReport, Limits, Observation, ParticleBest,
+    ParticleState, RobotId,
 };
 use robot_agent::agent::{AgentConfig, AgentCore, Outgoing};
 
@@ -39,11 +40,19 @@ pub struct Args {
     /// tcp/127.0.0.1:7447, listen on tcp/127.0.0.1:0).
     #[command(flatten)]
     pub zenoh: bus::ZenohArgs,
+    /// A zenoh configuration file (JSON5): the same as `--zenoh-config`.
+    #[arg(long, value_name = "FILE", conflicts_with = "zenoh_config")]
+    pub config: Option<std::path::PathBuf>,
 }
 
 /// Runs the agent until its run is over.
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let session = bus::open(&args.zenoh, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
+    let session = bus::open(
+        &args.zenoh.with_config(args.config.as_deref()),
+        &["tcp/127.0.0.1:0"],
+        &[bus::WORLD_ENDPOINT],
+    )
+    .await?;
     let run = args.run.clone();
     let experiment =
         bus::fetch_experiment(&session, &run, Duration::from_secs(args.patience)).await?;
@@ -62,6 +71,10 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         bus::subscribe(&session, &format!("swarm/{run}/pso/state/*")).await?;
     let (_alive_sub, mut alive) = bus::watch(&session, &format!("swarm/{run}/alive/**")).await?;
     let (_collected_sub, mut collected) = bus::subscribe(&session, &keys::collected(&run)).await?;
+    // Every agent keeps every report, so a coordinator that attaches later gets
+    // those of agents that have died since.
+    let (_report_sub, mut reports) =
+        bus::subscribe(&session, &format!("swarm/{run}/report/*")).await?;
     let commands = bus::fast_publisher(&session, keys::command(&run, args.id)).await?;
     // Serve the experiment (for a restarted world or coordinator) and our history.
     let experiment_bytes = encode(&experiment);
@@ -96,15 +109,21 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     edge.publish(first).await?;
     tracing::info!(robot = args.id, run = %run, "agent ready");
     let mut started = None;
-    let mut leave_at: Option<tokio::time::Instant> = None;
+    // Armed once the run is over for us.
+    let mut lingering = false;
+    let linger = tokio::time::sleep(Duration::from_secs(365 * 24 * 3600));
+    tokio::pin!(linger);
     loop {
-        if core.is_done() && leave_at.is_none() {
+        if core.is_done() && !lingering {
             tracing::info!(
                 robot = args.id,
                 "run over; waiting up to {} s for a coordinator to collect the results",
                 args.linger
             );
-            leave_at = Some(tokio::time::Instant::now() + Duration::from_secs(args.linger));
+            lingering = true;
+            linger
+                .as_mut()
+                .reset(tokio::time::Instant::now() + Duration::from_secs(args.linger));
         }
         let out = tokio::select! {
             Some((key, bytes)) = observations.recv() => {
@@ -120,6 +139,14 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                     _ => Vec::new(),
                 }
             }
+            Some((key, bytes)) = reports.recv() => {
+                if let Some(r) = bus::receive::<IterationReport>(&bytes, &key, &limits, &drops) {
+                    if r.robot != args.id && bus::last_id(&key) == Some(r.robot as u32) {
+                        history.lock().expect("not poisoned").reports.push(r);
+                    }
+                }
+                Vec::new()
+            }
             Some((key, bytes)) = collected.recv() => {
                 if let Some(c) = bus::receive::<Collected>(&bytes, &key, &limits, &drops) {
                     if core.is_done() && c.robots.contains(&args.id) {
@@ -129,7 +156,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 }
                 Vec::new()
             }
-            _ = tokio::time::sleep_until(leave_at.unwrap_or_else(tokio::time::Instant::now)), if leave_at.is_some() => {
+            _ = &mut linger, if lingering => {
                 tracing::warn!(robot = args.id, "no coordinator collected the results within {} s; leaving", args.linger);
                 break;
             }

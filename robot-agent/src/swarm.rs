@@ -158,6 +158,22 @@ pub fn slots_per_phase(population: u32, agents: u32) -> u32 {
     population.div_ceil(agents.max(1))
 }
 
+/// The best personal best among `ids` (the first of equal ones), or `None` if
+/// `lookup` does not know one of them yet.
+fn best_of<'a>(
+    ids: [u32; 3],
+    mut lookup: impl FnMut(u32) -> Option<(&'a [f64], f64)>,
+) -> Option<(Vec<f64>, f64)> {
+    let mut best: Option<(&[f64], f64)> = None;
+    for j in ids {
+        let (pos, fit) = lookup(j)?;
+        if best.is_none_or(|(_, f)| fit > f) {
+            best = Some((pos, fit));
+        }
+    }
+    best.map(|(p, f)| (p.to_vec(), f))
+}
+
 /// The ring neighbourhood of particle i: {i−1, i, i+1} mod Np, in that order.
 pub fn neighbourhood(population: u32, i: u32) -> [u32; 3] {
     [(i + population - 1) % population, i, (i + 1) % population]
@@ -483,30 +499,20 @@ impl Swarm {
                 ready.push(p);
                 continue;
             }
-            let mut best: Option<(Vec<f64>, f64)> = None;
-            let mut complete = true;
-            for j in neighbourhood(n, p.id) {
-                let cand = if j == p.id {
+            let best = best_of(neighbourhood(n, p.id), |j| {
+                if j == p.id {
                     Some((p.best_position.as_slice(), p.best_fitness))
                 } else {
                     self.best_at(done, j)
-                };
-                match cand {
-                    Some((pos, f)) => {
-                        if best.as_ref().is_none_or(|(_, bf)| f > *bf) {
-                            best = Some((pos.to_vec(), f));
-                        }
-                    }
-                    None => complete = false,
                 }
-            }
-            if complete {
-                let mut p = p;
-                let nbest = best.expect("the neighbourhood is not empty").0;
-                self.move_particle(&mut p, &nbest, k);
-                ready.push(p);
-            } else {
-                waiting.push((p, done));
+            });
+            match best {
+                Some((nbest, _)) => {
+                    let mut p = p;
+                    self.move_particle(&mut p, &nbest, k);
+                    ready.push(p);
+                }
+                None => waiting.push((p, done)),
             }
         }
         self.orphans = waiting;
@@ -703,20 +709,13 @@ impl Swarm {
     /// The best (position, fitness) among `ids`, local or from peers, for the
     /// iteration just finished; `None` if a peer's best is missing.
     fn best_among(&self, ids: [u32; 3]) -> Option<(Vec<f64>, f64)> {
-        let mut best: Option<(&[f64], f64)> = None;
-        for j in ids {
-            let (pos, fit) = match self.particles.get(&j) {
-                Some(p) => (p.best_position.as_slice(), p.best_fitness),
-                None => {
-                    let b = self.peer_bests.get(&(self.iteration, j))?;
-                    (b.position.as_slice(), b.fitness)
-                }
-            };
-            if best.is_none_or(|(_, f)| fit > f) {
-                best = Some((pos, fit));
-            }
-        }
-        best.map(|(p, f)| (p.to_vec(), f))
+        best_of(ids, |j| match self.particles.get(&j) {
+            Some(p) => Some((p.best_position.as_slice(), p.best_fitness)),
+            None => self
+                .peer_bests
+                .get(&(self.iteration, j))
+                .map(|b| (b.position.as_slice(), b.fitness)),
+        })
     }
 
     /// When waiting and every neighbour's best is in: moves every particle and

@@ -35,11 +35,19 @@ pub struct Args {
     /// Zenoh session flags (the world listens on tcp/127.0.0.1:7447 by default).
     #[command(flatten)]
     pub zenoh: bus::ZenohArgs,
+    /// A zenoh configuration file (JSON5): the same as `--zenoh-config`.
+    #[arg(long, value_name = "FILE", conflicts_with = "zenoh_config")]
+    pub config: Option<std::path::PathBuf>,
 }
 
 /// Runs the world until every live agent is done.
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let session = bus::open(&args.zenoh, &[bus::WORLD_ENDPOINT], &[]).await?;
+    let session = bus::open(
+        &args.zenoh.with_config(args.config.as_deref()),
+        &[bus::WORLD_ENDPOINT],
+        &[],
+    )
+    .await?;
     let _token = session
         .liveliness()
         .declare_token(keys::alive(&args.run, "world", 0))

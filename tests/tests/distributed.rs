@@ -231,6 +231,21 @@ fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
         assert!(what.contains("adopted by agent"), "{what}");
         assert!(f["iteration"].as_u64().unwrap() >= 1);
     }
+    // The five survivors hold the whole population, each particle once.
+    let mut held: Vec<u64> = z["holders"]
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
+        .collect();
+    assert_eq!(
+        z["holders"].as_object().unwrap().len(),
+        5,
+        "{}",
+        z["holders"]
+    );
+    held.sort();
+    assert_eq!(held, (0..16).collect::<Vec<u64>>(), "{}", z["holders"]);
     // Five robots ran the final test; learning used every evaluation.
     assert_eq!(z["final_values"], 3 * 5);
     assert_eq!(z["evaluations"], 16 * 10 * 2);
@@ -312,6 +327,72 @@ fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() 
     let faults = z["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{faults:?}");
     assert_eq!(faults[0]["who"], "coordinator/0");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn attach_after_an_agent_died_still_counts_every_evaluation_and_particle() {
+    let dir = temp("attach-kill");
+    let (mut procs, endpoint) = swarm("attachkill", 4, &dir);
+    let mut args = run_args(4, 8, 12, 4.0, &dir.join("first"));
+    args.extend(
+        [
+            "--transport",
+            "zenoh",
+            "--run",
+            "attachkill",
+            "--connect",
+            &endpoint,
+        ]
+        .map(String::from),
+    );
+    let mut first = spawn("coordinator", &args, &dir.join("coordinator.log"));
+    wait_for_log(&dir.join("world.log"), "starting", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_millis(700));
+    procs.0[2].kill().unwrap(); // agent 1
+    std::thread::sleep(Duration::from_millis(700));
+    first.kill().unwrap();
+    let _ = first.wait();
+    let out = dir.join("out");
+    let attach: Vec<String> = [
+        "attach",
+        "-q",
+        "--run",
+        "attachkill",
+        "--connect",
+        &endpoint,
+        "--out",
+        &out.display().to_string(),
+    ]
+    .map(String::from)
+    .to_vec();
+    let mut second = spawn("coordinator", &attach, &dir.join("attach.log"));
+    let status = wait(&mut second, Duration::from_secs(240));
+    let log = std::fs::read_to_string(dir.join("attach.log")).unwrap_or_default();
+    assert!(status.success(), "attach failed: {log}");
+    let z = summary(&out);
+    // The dead agent's reports reached the attached coordinator through the others.
+    assert_eq!(z["evaluations"], 8 * 12 * 2);
+    let rows = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 1 + 12, "{rows}");
+    let mut held: Vec<u64> = z["holders"]
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
+        .collect();
+    held.sort();
+    assert_eq!(held, (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
+    let faults = z["faults"].as_array().unwrap();
+    let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
+    assert_eq!(who, ["coordinator/0", "agent/1"], "{faults:?}");
+    let what = faults[1]["what"].as_str().unwrap();
+    assert!(
+        what.contains("particles [2, 3] adopted by agent 2"),
+        "{what}"
+    );
+    assert!(faults[1]["iteration"].as_u64().unwrap() >= 1);
+    assert_eq!(z["final_values"], 3 * 3);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
