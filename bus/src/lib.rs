@@ -46,6 +46,44 @@ impl ZenohArgs {
     }
 }
 
+/// Notices that this process was stopped (SIGSTOP, a frozen machine) for longer
+/// than twice the liveliness lease: by then the others have declared it dead
+/// and gone on without it, so it must not carry on as if nothing happened.
+/// (Twice, because a busy machine can hold a process's runtime for about one
+/// lease without anyone declaring it dead.) Poll [`PauseGuard::tick`] from the
+/// event loop it guards, first in a biased `select!`.
+pub struct PauseGuard {
+    interval: tokio::time::Interval,
+    last: Option<tokio::time::Instant>,
+    limit: std::time::Duration,
+}
+
+impl PauseGuard {
+    /// A guard for a process announcing `lease_ms`.
+    pub fn new(lease_ms: u64) -> PauseGuard {
+        let mut interval = tokio::time::interval(std::time::Duration::from_millis(100));
+        interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        PauseGuard {
+            interval,
+            last: None,
+            limit: std::time::Duration::from_millis(2 * lease_ms.max(100)),
+        }
+    }
+
+    /// Completes every 100 ms: `Err(gap)` if the process was away for longer than
+    /// the limit since the last tick. The first call only starts the clock.
+    pub async fn tick(&mut self) -> Result<(), std::time::Duration> {
+        self.interval.tick().await;
+        let now = tokio::time::Instant::now();
+        let gap = self.last.map(|l| now.saturating_duration_since(l));
+        self.last = Some(now);
+        match gap {
+            Some(g) if g > self.limit => Err(g),
+            _ => Ok(()),
+        }
+    }
+}
+
 /// The default endpoint of the world.
 pub const WORLD_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 

@@ -135,6 +135,7 @@ pub async fn attach_zenoh(
                 iteration: last.map(|x| x.iteration).max().unwrap_or(0) + 1,
                 at_s: 0.0,
             });
+            f.dead[r] = true;
         }
     }
     f.follow(&mut bus, progress).await?;
@@ -194,6 +195,8 @@ struct Follower {
     finals: BTreeMap<RobotId, FinalReport>,
     faults: Vec<Fault>,
     rows_seen: usize,
+    /// Agents declared dead: they are not waited for again, even if they reappear.
+    dead: Vec<bool>,
 }
 
 impl Follower {
@@ -222,6 +225,7 @@ impl Follower {
             finals: BTreeMap::new(),
             faults: Vec::new(),
             rows_seen: 0,
+            dead: vec![false; robots],
         }
     }
 
@@ -270,6 +274,14 @@ impl Follower {
                         iteration: self.iteration_under_way(),
                         at_s: self.started.elapsed().as_secs_f64(),
                     });
+                    self.dead[r] = true;
+                }
+                if up && self.dead[r] {
+                    tracing::warn!(
+                        robot = r,
+                        "a dead agent reappeared: its particles are adopted; ignored"
+                    );
+                    return;
                 }
                 self.agents[r] = up;
             }

@@ -109,6 +109,11 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     edge.publish(first).await?;
     tracing::info!(robot = args.id, run = %run, "agent ready");
     let mut started = None;
+    let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
+    // A live world sends a live agent an observation at least every 200 ms.
+    const ABANDONED: Duration = Duration::from_secs(10);
+    let mut last_observation = tokio::time::Instant::now();
+    let mut world_up = false;
     // Armed once the run is over for us.
     let mut lingering = false;
     let linger = tokio::time::sleep(Duration::from_secs(365 * 24 * 3600));
@@ -126,9 +131,30 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 .reset(tokio::time::Instant::now() + Duration::from_secs(args.linger));
         }
         let out = tokio::select! {
+            // The pause check first: after a stop, nothing else may run before it.
+            biased;
+            tick = pause.tick() => {
+                if let Err(gap) = tick {
+                    anyhow::bail!(
+                        "this agent was stopped for {:.1} s, longer than its lease: the others have declared it \
+                         dead and adopted its particles; leaving",
+                        gap.as_secs_f64()
+                    );
+                }
+                let silent = last_observation.elapsed();
+                if world_up && started.is_some() && !core.is_done() && silent > ABANDONED {
+                    anyhow::bail!(
+                        "the world has sent this agent nothing for {:.0} s although it is alive: it has \
+                         declared this agent dead (and the others adopted its particles); leaving",
+                        silent.as_secs_f64()
+                    );
+                }
+                Vec::new()
+            }
             Some((key, bytes)) = observations.recv() => {
                 match bus::receive::<Observation>(&bytes, &key, &limits, &drops) {
                     Some(obs) if obs.robot == args.id => {
+                        last_observation = tokio::time::Instant::now();
                         if started.is_none() {
                             // Tells a restarted world that this run is in progress.
                             started = Some(session.liveliness().declare_token(keys::started(&run, args.id)).await
@@ -177,6 +203,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
             }
             Some((key, up)) = alive.recv() => {
                 if key.contains("/alive/world/") {
+                    world_up = up;
+                    last_observation = tokio::time::Instant::now();
                     if !up && !core.is_done() {
                         tracing::warn!(robot = args.id, "world lost: pausing until it is back");
                     }

@@ -93,6 +93,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     );
     let mut last_intents: Vec<Option<Intent>> = vec![None; robots];
     let started = std::time::Instant::now();
+    let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
     let resend_every = Duration::from_millis(200);
     let mut resend =
         tokio::time::interval_at(tokio::time::Instant::now() + resend_every, resend_every);
@@ -105,6 +106,15 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         resend.reset();
         while !lockstep.ready() {
             tokio::select! {
+                // The pause check first: after a stop, nothing else may run before it.
+                biased;
+                Err(gap) = pause.tick() => {
+                    anyhow::bail!(
+                        "the world was stopped for {:.1} s, longer than its lease: the agents have paused; \
+                         start it again (sim-world --run {} ...) and it resumes the run",
+                        gap.as_secs_f64(), args.run
+                    );
+                }
                 Some((key, bytes)) = commands.recv() => {
                     if let Some(cmd) = bus::receive::<Command>(&bytes, &key, &limits, &drops) {
                         let (r, intent) = (cmd.robot as usize, cmd.intent);

@@ -397,6 +397,47 @@ fn attach_after_an_agent_died_still_counts_every_evaluation_and_particle() {
 }
 
 #[test]
+fn a_hung_agent_is_declared_dead_after_its_lease_and_leaves_when_it_wakes() {
+    let dir = temp("hung");
+    let world_log = dir.join("world.log");
+    let z = distributed("hung", 4, 8, 12, 4.0, &dir, |procs, _| {
+        wait_for_log(&world_log, "starting", Duration::from_secs(60));
+        std::thread::sleep(Duration::from_millis(700));
+        let pid = procs.0[3].id().to_string(); // agent 2
+        let signal = |s: &str| {
+            assert!(Command::new("kill")
+                .args([s, &pid])
+                .status()
+                .unwrap()
+                .success())
+        };
+        signal("-STOP");
+        std::thread::sleep(Duration::from_millis(3000));
+        signal("-CONT");
+        let status = wait(&mut procs.0[3], Duration::from_secs(30));
+        assert!(
+            !status.success(),
+            "the woken agent should leave with an error"
+        );
+    });
+    let log = std::fs::read_to_string(dir.join("agent-2.log")).unwrap();
+    assert!(log.contains("longer than its lease"), "{log}");
+    let faults = z["faults"].as_array().unwrap();
+    let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
+    assert_eq!(who, ["agent/2"], "{faults:?}");
+    assert_eq!(z["evaluations"], 8 * 12 * 2);
+    let mut held: Vec<u64> = z["holders"]
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
+        .collect();
+    held.sort();
+    assert_eq!(held, (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_killed_world_restarted_resumes_the_run_and_changes_nothing() {
     let dir = temp("world");
     let world_log = dir.join("world.log");
