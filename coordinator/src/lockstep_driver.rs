@@ -171,6 +171,18 @@ pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<Lockst
     })
 }
 
+/// The live agents other than `from`, in id order.
+fn others(
+    agents: &mut [Option<AgentCore>],
+    from: RobotId,
+) -> impl Iterator<Item = (RobotId, &mut AgentCore)> {
+    agents
+        .iter_mut()
+        .enumerate()
+        .filter(move |(r, _)| *r != from as usize)
+        .filter_map(|(r, a)| a.as_mut().map(|a| (r as RobotId, a)))
+}
+
 fn deliver(
     agents: &mut [Option<AgentCore>],
     lockstep: &mut Lockstep,
@@ -184,22 +196,14 @@ fn deliver(
                 lockstep.on_command(roundtrip(&c));
             }
             Outgoing::Best(b) => {
-                for (r, a) in agents.iter_mut().enumerate() {
-                    if r != from as usize {
-                        if let Some(a) = a {
-                            let out = a.on_best(roundtrip(&b));
-                            queue.extend(out.into_iter().map(|o| (r as RobotId, o)));
-                        }
-                    }
+                for (r, a) in others(agents, from) {
+                    let out = a.on_best(roundtrip(&b));
+                    queue.extend(out.into_iter().map(|o| (r, o)));
                 }
             }
             Outgoing::State(s) => {
-                for (r, a) in agents.iter_mut().enumerate() {
-                    if r != from as usize {
-                        if let Some(a) = a {
-                            a.on_state(roundtrip(&s));
-                        }
-                    }
+                for (_, a) in others(agents, from) {
+                    a.on_state(roundtrip(&s));
                 }
             }
             Outgoing::Report(r) => reports.push(roundtrip(&r)),

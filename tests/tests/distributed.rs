@@ -232,20 +232,13 @@ fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
         assert!(f["iteration"].as_u64().unwrap() >= 1);
     }
     // The five survivors hold the whole population, each particle once.
-    let mut held: Vec<u64> = z["holders"]
-        .as_object()
-        .unwrap()
-        .values()
-        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
-        .collect();
     assert_eq!(
         z["holders"].as_object().unwrap().len(),
         5,
         "{}",
         z["holders"]
     );
-    held.sort();
-    assert_eq!(held, (0..16).collect::<Vec<u64>>(), "{}", z["holders"]);
+    assert_eq!(held(&z), (0..16).collect::<Vec<u64>>(), "{}", z["holders"]);
     // Five robots ran the final test; learning used every evaluation.
     assert_eq!(z["final_values"], 3 * 5);
     assert_eq!(z["evaluations"], 16 * 10 * 2);
@@ -269,42 +262,43 @@ fn wait_for_log(log: &Path, text: &str, limit: Duration) {
     }
 }
 
-#[test]
-fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() {
-    let dir = temp("attach");
-    let (mut procs, endpoint) = swarm("attach", 3, &dir);
-    let mut args = run_args(3, 7, 12, 4.0, &dir.join("first"));
-    args.extend(
-        [
-            "--transport",
-            "zenoh",
-            "--run",
-            "attach",
-            "--connect",
-            &endpoint,
-        ]
-        .map(String::from),
-    );
+/// Starts a run of `robots` agents (Np `population`, Ni 12, te 4 s), calls
+/// `before` once the world has started, SIGKILLs the coordinator, and collects
+/// the run with `coordinator attach`; returns the swarm and the summary.
+fn kill_the_coordinator_and_attach(
+    run: &str,
+    robots: usize,
+    population: u32,
+    dir: &Path,
+    before: impl FnOnce(&mut Procs),
+) -> (Procs, serde_json::Value) {
+    let (mut procs, endpoint) = swarm(run, robots, dir);
+    let mut args = run_args(robots, population, 12, 4.0, &dir.join("first"));
+    args.extend(["--transport", "zenoh", "--run", run, "--connect", &endpoint].map(String::from));
     let mut first = spawn("coordinator", &args, &dir.join("coordinator.log"));
     wait_for_log(&dir.join("world.log"), "starting", Duration::from_secs(60));
-    std::thread::sleep(Duration::from_millis(800));
+    before(&mut procs);
+    std::thread::sleep(Duration::from_millis(700));
     first.kill().unwrap();
     let _ = first.wait();
     // Learning goes on; a new coordinator picks the run up from the agents.
     let out = dir.join("out");
-    let attach: Vec<String> = [
+    let out_arg = out.display().to_string();
+    let attach = [
         "attach",
         "-q",
         "--run",
-        "attach",
+        run,
         "--connect",
         &endpoint,
         "--out",
-        &out.display().to_string(),
-    ]
-    .map(String::from)
-    .to_vec();
-    let mut second = spawn("coordinator", &attach, &dir.join("attach.log"));
+        &out_arg,
+    ];
+    let mut second = spawn(
+        "coordinator",
+        &attach.map(String::from),
+        &dir.join("attach.log"),
+    );
     let status = wait(&mut second, Duration::from_secs(240));
     let log = std::fs::read_to_string(dir.join("attach.log")).unwrap_or_default();
     assert!(status.success(), "attach failed: {log}");
@@ -312,13 +306,31 @@ fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() 
         wait(c, Duration::from_secs(30));
     }
     assert!(!dir.join("first/summary.json").exists());
-    let z = summary(&out);
+    (procs, summary(&out))
+}
+
+/// Every particle the agents held at the end, sorted.
+fn held(z: &serde_json::Value) -> Vec<u64> {
+    let mut held: Vec<u64> = z["holders"]
+        .as_object()
+        .expect("holders")
+        .values()
+        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
+        .collect();
+    held.sort();
+    held
+}
+
+#[test]
+fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() {
+    let dir = temp("attach");
+    let (_procs, z) = kill_the_coordinator_and_attach("attach", 3, 7, &dir, |_| {});
     let l = local(3, 7, 12, 4.0, &dir.join("local"));
     assert_eq!(z["best_weights"], l["best_weights"]);
     assert_eq!(z["best_fitness"], l["best_fitness"]);
     assert_eq!(z["final_fitness_mean"], l["final_fitness_mean"]);
     assert_eq!(z["evaluations"], l["evaluations"]);
-    let zi = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
     let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
     assert_eq!(
         zi, li,
@@ -333,56 +345,15 @@ fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() 
 #[test]
 fn attach_after_an_agent_died_still_counts_every_evaluation_and_particle() {
     let dir = temp("attach-kill");
-    let (mut procs, endpoint) = swarm("attachkill", 4, &dir);
-    let mut args = run_args(4, 8, 12, 4.0, &dir.join("first"));
-    args.extend(
-        [
-            "--transport",
-            "zenoh",
-            "--run",
-            "attachkill",
-            "--connect",
-            &endpoint,
-        ]
-        .map(String::from),
-    );
-    let mut first = spawn("coordinator", &args, &dir.join("coordinator.log"));
-    wait_for_log(&dir.join("world.log"), "starting", Duration::from_secs(60));
-    std::thread::sleep(Duration::from_millis(700));
-    procs.0[2].kill().unwrap(); // agent 1
-    std::thread::sleep(Duration::from_millis(700));
-    first.kill().unwrap();
-    let _ = first.wait();
-    let out = dir.join("out");
-    let attach: Vec<String> = [
-        "attach",
-        "-q",
-        "--run",
-        "attachkill",
-        "--connect",
-        &endpoint,
-        "--out",
-        &out.display().to_string(),
-    ]
-    .map(String::from)
-    .to_vec();
-    let mut second = spawn("coordinator", &attach, &dir.join("attach.log"));
-    let status = wait(&mut second, Duration::from_secs(240));
-    let log = std::fs::read_to_string(dir.join("attach.log")).unwrap_or_default();
-    assert!(status.success(), "attach failed: {log}");
-    let z = summary(&out);
+    let (_procs, z) = kill_the_coordinator_and_attach("attachkill", 4, 8, &dir, |procs| {
+        std::thread::sleep(Duration::from_millis(700));
+        procs.0[2].kill().unwrap(); // agent 1
+    });
     // The dead agent's reports reached the attached coordinator through the others.
     assert_eq!(z["evaluations"], 8 * 12 * 2);
-    let rows = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    let rows = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
     assert_eq!(rows.lines().count(), 1 + 12, "{rows}");
-    let mut held: Vec<u64> = z["holders"]
-        .as_object()
-        .unwrap()
-        .values()
-        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
-        .collect();
-    held.sort();
-    assert_eq!(held, (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
+    assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
     let faults = z["faults"].as_array().unwrap();
     let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
     assert_eq!(who, ["coordinator/0", "agent/1"], "{faults:?}");
@@ -426,14 +397,7 @@ fn a_hung_agent_is_declared_dead_after_its_lease_and_leaves_when_it_wakes() {
     let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
     assert_eq!(who, ["agent/2"], "{faults:?}");
     assert_eq!(z["evaluations"], 8 * 12 * 2);
-    let mut held: Vec<u64> = z["holders"]
-        .as_object()
-        .unwrap()
-        .values()
-        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
-        .collect();
-    held.sort();
-    assert_eq!(held, (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
+    assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
