@@ -82,7 +82,15 @@ pub async fn attach_zenoh(
 ) -> anyhow::Result<(RunConfig, ZenohOutcome)> {
     let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
     let mut bus = Channels::open(&session, run).await?;
-    let experiment = bus::fetch_experiment(&session, run, patience).await?;
+    let experiment = bus::fetch_experiment(&session, run, patience)
+        .await
+        .map_err(|_| {
+            anyhow::anyhow!(
+                "no agent of run `{run}` answered within {} s: is the run still going (finished agents \
+                 wait `--linger` s for a coordinator), and does --connect reach its world?",
+                patience.as_secs()
+            )
+        })?;
     let mut config = RunConfig::from_toml_str(&experiment.toml, &format!("run {run} on the bus"))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     config.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -97,6 +105,8 @@ pub async fn attach_zenoh(
         f.on_alive(&key, up);
     }
     let mut histories = 0;
+    // Every agent saw the same world outages: take the longest list.
+    let mut outages: Vec<protocol::Outage> = Vec::new();
     for (key, bytes) in bus::query_all(
         &session,
         &format!("swarm/{run}/history/*"),
@@ -106,6 +116,9 @@ pub async fn attach_zenoh(
     {
         if let Some(h) = bus::receive::<History>(&bytes, &key, &f.limits, &f.drops) {
             histories += 1;
+            if h.outages.len() > outages.len() {
+                outages = h.outages;
+            }
             for r in h.reports {
                 f.add_report(r);
             }
@@ -119,6 +132,14 @@ pub async fn attach_zenoh(
         bail!("no agent of run `{run}` answered: is it still running, and is --connect right?");
     }
     tracing::info!(live, histories, reports = f.reports.len(), "attached");
+    for o in outages {
+        f.faults.push(Fault {
+            who: "world/0".into(),
+            what: format!("lost; back after {:.1} s", o.seconds),
+            iteration: o.iteration,
+            at_s: 0.0,
+        });
+    }
     f.faults.push(Fault {
         who: "coordinator/0".into(),
         what: "re-attached after the coordinator was lost".into(),

@@ -63,4 +63,15 @@ pub struct History {
     pub reports: Vec<IterationReport>,
     /// Its final report, once the run is over for it.
     pub final_report: Option<FinalReport>,
+    /// The times the world was gone while this agent was learning.
+    pub outages: Vec<Outage>,
+}
+
+/// A time the world was gone, as one agent saw it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Outage {
+    /// The agent's iteration under way when the world went.
+    pub iteration: u32,
+    /// Seconds until it was back.
+    pub seconds: f64,
 }

@@ -205,6 +205,13 @@ impl Validate for History {
                 return Err(Invalid::Robot(f.robot));
             }
         }
+        for o in &self.outages {
+            iteration(o.iteration.max(1), limits.iterations + 1)?;
+            finite(&[o.seconds], "outage")?;
+            if o.seconds < 0.0 {
+                return Err(Invalid::Range("outage"));
+            }
+        }
         Ok(())
     }
 }
@@ -261,6 +268,40 @@ mod tests {
         let mut b = best();
         b.position[5] = f64::INFINITY;
         assert_eq!(b.validate(&LIMITS).unwrap_err().kind(), "not-finite");
+    }
+
+    #[test]
+    fn a_history_is_checked_report_by_report_and_outage_by_outage() {
+        let report = IterationReport {
+            robot: 2,
+            iteration: 3,
+            evaluations: 6,
+            particles: vec![crate::ParticleSummary {
+                particle: 4,
+                best_fitness: 0.5,
+                best_evaluations: 2,
+            }],
+        };
+        let mut h = History {
+            robot: 1,
+            reports: vec![report.clone()],
+            final_report: None,
+            outages: vec![crate::Outage {
+                iteration: 3,
+                seconds: 1.5,
+            }],
+        };
+        assert_eq!(h.validate(&LIMITS), Ok(()));
+        h.outages[0].seconds = f64::NAN;
+        assert_eq!(h.validate(&LIMITS).unwrap_err().kind(), "not-finite");
+        h.outages[0].seconds = -1.0;
+        assert_eq!(h.validate(&LIMITS), Err(Invalid::Range("outage")));
+        h.outages.clear();
+        h.reports[0].particles[0].particle = 10;
+        assert_eq!(h.validate(&LIMITS).unwrap_err().kind(), "particle-id");
+        h.reports[0] = report;
+        h.robot = 4;
+        assert_eq!(h.validate(&LIMITS), Err(Invalid::Robot(4)));
     }
 
     #[test]

@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use protocol::{
-    encode, keys, Collected, History, IterationReport, Limits, Observation, ParticleBest,
+    encode, keys, Collected, History, IterationReport, Limits, Observation, Outage, ParticleBest,
     ParticleState, RobotId,
 };
 use robot_agent::agent::{AgentConfig, AgentCore, Outgoing};
@@ -114,6 +114,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     const ABANDONED: Duration = Duration::from_secs(10);
     let mut last_observation = tokio::time::Instant::now();
     let mut world_up = false;
+    // Since when, and in which iteration, the world has been gone.
+    let mut outage: Option<(tokio::time::Instant, u32)> = None;
     // Armed once the run is over for us.
     let mut lingering = false;
     let linger = tokio::time::sleep(Duration::from_secs(365 * 24 * 3600));
@@ -203,6 +205,17 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
             }
             Some((key, up)) = alive.recv() => {
                 if key.contains("/alive/world/") {
+                    if !up && world_up && started.is_some() && !core.is_done() {
+                        outage = Some((tokio::time::Instant::now(), core.swarm().iteration() + 1));
+                    }
+                    if let Some((since, iteration)) = outage.filter(|_| up) {
+                        outage = None;
+                        tracing::info!(robot = args.id, "world back after {:.1} s", since.elapsed().as_secs_f64());
+                        history.lock().expect("not poisoned").outages.push(Outage {
+                            iteration: iteration.min(limits.iterations + 1),
+                            seconds: since.elapsed().as_secs_f64(),
+                        });
+                    }
                     world_up = up;
                     last_observation = tokio::time::Instant::now();
                     if !up && !core.is_done() {
@@ -274,7 +287,8 @@ impl Edge<'_> {
 }
 
 /// The history as replies that each stay well under the codec's size limit: the
-/// reports in order, a few per reply, and the final report in the last one.
+/// reports in order, a few per reply, and the final report and the outages in
+/// the last one.
 fn history_chunks(h: &History) -> Vec<Vec<u8>> {
     const BUDGET: usize = protocol::codec::MAX_MESSAGE_BYTES / 2;
     let mut chunks = Vec::new();
@@ -294,6 +308,7 @@ fn history_chunks(h: &History) -> Vec<Vec<u8>> {
         size += n;
     }
     chunk.final_report = h.final_report.clone();
+    chunk.outages = h.outages.clone();
     chunks.push(encode(&chunk));
     chunks
 }

@@ -270,14 +270,14 @@ fn kill_the_coordinator_and_attach(
     robots: usize,
     population: u32,
     dir: &Path,
-    before: impl FnOnce(&mut Procs),
+    before: impl FnOnce(&mut Procs, &str),
 ) -> (Procs, serde_json::Value) {
     let (mut procs, endpoint) = swarm(run, robots, dir);
     let mut args = run_args(robots, population, 12, 4.0, &dir.join("first"));
     args.extend(["--transport", "zenoh", "--run", run, "--connect", &endpoint].map(String::from));
     let mut first = spawn("coordinator", &args, &dir.join("coordinator.log"));
     wait_for_log(&dir.join("world.log"), "starting", Duration::from_secs(60));
-    before(&mut procs);
+    before(&mut procs, &endpoint);
     std::thread::sleep(Duration::from_millis(700));
     first.kill().unwrap();
     let _ = first.wait();
@@ -324,7 +324,7 @@ fn held(z: &serde_json::Value) -> Vec<u64> {
 #[test]
 fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() {
     let dir = temp("attach");
-    let (_procs, z) = kill_the_coordinator_and_attach("attach", 3, 7, &dir, |_| {});
+    let (_procs, z) = kill_the_coordinator_and_attach("attach", 3, 7, &dir, |_, _| {});
     let l = local(3, 7, 12, 4.0, &dir.join("local"));
     assert_eq!(z["best_weights"], l["best_weights"]);
     assert_eq!(z["best_fitness"], l["best_fitness"]);
@@ -343,11 +343,19 @@ fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() 
 }
 
 #[test]
-fn attach_after_an_agent_died_still_counts_every_evaluation_and_particle() {
+fn attach_after_an_agent_and_the_world_died_still_counts_every_evaluation_and_fault() {
     let dir = temp("attach-kill");
-    let (_procs, z) = kill_the_coordinator_and_attach("attachkill", 4, 8, &dir, |procs| {
+    let world_log = dir.join("world-2.log");
+    let (_procs, z) = kill_the_coordinator_and_attach("attachkill", 4, 8, &dir, |procs, ep| {
         std::thread::sleep(Duration::from_millis(700));
         procs.0[2].kill().unwrap(); // agent 1
+        std::thread::sleep(Duration::from_millis(500));
+        procs.0[0].kill().unwrap(); // the world, restarted on the same port
+        let _ = procs.0[0].wait();
+        std::thread::sleep(Duration::from_millis(300));
+        let args = ["--run", "attachkill", "--listen", ep].map(String::from);
+        procs.0.push(spawn("sim-world", &args, &world_log));
+        wait_for_log(&world_log, "starting", Duration::from_secs(30));
     });
     // The dead agent's reports reached the attached coordinator through the others.
     assert_eq!(z["evaluations"], 8 * 12 * 2);
@@ -356,13 +364,16 @@ fn attach_after_an_agent_died_still_counts_every_evaluation_and_particle() {
     assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
     let faults = z["faults"].as_array().unwrap();
     let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
-    assert_eq!(who, ["coordinator/0", "agent/1"], "{faults:?}");
-    let what = faults[1]["what"].as_str().unwrap();
+    // The world's outage, seen by the first coordinator only, came from the agents.
+    assert_eq!(who, ["world/0", "coordinator/0", "agent/1"], "{faults:?}");
+    let outage = faults[0]["what"].as_str().unwrap();
+    assert!(outage.contains("back after"), "{outage}");
+    let what = faults[2]["what"].as_str().unwrap();
     assert!(
         what.contains("particles [2, 3] adopted by agent 2"),
         "{what}"
     );
-    assert!(faults[1]["iteration"].as_u64().unwrap() >= 1);
+    assert!(faults[2]["iteration"].as_u64().unwrap() >= 1);
     assert_eq!(z["final_values"], 3 * 3);
     let _ = std::fs::remove_dir_all(&dir);
 }
