@@ -40,7 +40,7 @@ pub struct Args {
     pub config: Option<std::path::PathBuf>,
 }
 
-/// Runs the world until every live agent is done.
+/// Runs the world until every live agent is done and has left.
 pub async fn run(args: Args) -> anyhow::Result<()> {
     let session = bus::open(
         &args.zenoh.with_config(args.config.as_deref()),
