@@ -456,57 +456,55 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
         );
     }
     let progress = display(a.quiet);
-    let summary;
-    let result;
     match a.transport {
         Transport::Local => {
             let options = LocalOptions {
                 threads,
                 record_final_trajectories: a.trajectories,
             };
-            result = run_learning(&config, &options, &progress);
-            summary = Summary::of(&result, "local", Vec::new());
+            let result = run_learning(&config, &options, &progress);
+            finish_run(&out, &result, &Summary::of(&result, "local", Vec::new()))
         }
         Transport::Zenoh => {
             let run = a.bus_run.clone().unwrap_or_else(|| config.name.clone());
-            let outcome = async_runtime()?.block_on(crate::zenoh_driver::run_zenoh(
+            async_runtime()?.block_on(crate::zenoh_driver::run_zenoh(
                 &config,
                 &run,
                 &a.zenoh,
                 std::time::Duration::from_secs(a.patience),
                 &progress,
+                &|_, outcome| save_zenoh(&out, outcome),
             ))?;
-            result = outcome.result;
-            let mut s = Summary::of(&result, "zenoh", outcome.faults);
-            s.dropped_messages = outcome.dropped;
-            s.holders = holders(&outcome.holders);
-            summary = s;
+            Ok(())
         }
     }
-    finish_run(&out, &result, &summary)
 }
 
 fn cmd_attach(a: AttachArgs) -> anyhow::Result<()> {
     let progress = display(a.quiet);
-    let (config, outcome) = async_runtime()?.block_on(crate::zenoh_driver::attach_zenoh(
+    async_runtime()?.block_on(crate::zenoh_driver::attach_zenoh(
         &a.bus_run,
         &a.zenoh,
         std::time::Duration::from_secs(a.patience),
         &progress,
+        &|config, outcome| {
+            let out = a.out.clone().unwrap_or_else(|| default_out(config));
+            save_zenoh(&out, outcome)
+        },
     ))?;
-    let out = a.out.clone().unwrap_or_else(|| default_out(&config));
-    let mut summary = Summary::of(&outcome.result, "zenoh", outcome.faults);
-    summary.dropped_messages = outcome.dropped;
-    summary.holders = holders(&outcome.holders);
-    finish_run(&out, &outcome.result, &summary)
+    Ok(())
 }
 
-fn holders(
-    h: &std::collections::BTreeMap<u16, Vec<u32>>,
-) -> std::collections::BTreeMap<String, Vec<u32>> {
-    h.iter()
+/// Writes and prints the outcome of a run over zenoh.
+fn save_zenoh(out: &Path, outcome: &crate::zenoh_driver::ZenohOutcome) -> anyhow::Result<()> {
+    let mut summary = Summary::of(&outcome.result, "zenoh", outcome.faults.clone());
+    summary.dropped_messages = outcome.dropped;
+    summary.holders = outcome
+        .holders
+        .iter()
         .map(|(r, ps)| (r.to_string(), ps.clone()))
-        .collect()
+        .collect();
+    finish_run(out, &outcome.result, &summary)
 }
 
 /// The runtime of the zenoh transport (zenoh needs a multi-thread one).

@@ -29,13 +29,19 @@ pub struct ZenohOutcome {
     pub holders: BTreeMap<RobotId, Vec<u32>>,
 }
 
-/// Runs `config` (validated) over zenoh as run `run`.
+/// Writes a finished run's results. It is called before the agents are told
+/// their results are collected (after which they leave), so a coordinator that
+/// dies before it has written anything leaves the agents waiting for `attach`.
+pub type Save<'a> = &'a dyn Fn(&RunConfig, &ZenohOutcome) -> anyhow::Result<()>;
+
+/// Runs `config` (validated) over zenoh as run `run`; `save` writes the results.
 pub async fn run_zenoh(
     config: &RunConfig,
     run: &str,
     zargs: &bus::ZenohArgs,
     patience: Duration,
     progress: &dyn Progress,
+    save: Save<'_>,
 ) -> anyhow::Result<ZenohOutcome> {
     let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
     let mut bus = Channels::open(&session, run).await?;
@@ -67,18 +73,22 @@ pub async fn run_zenoh(
         }
     }
     f.follow(&mut bus, progress).await?;
+    let outcome = f.outcome(config)?;
+    save(config, &outcome)?;
     f.release(&session, &mut bus).await;
-    f.outcome(config)
+    Ok(outcome)
 }
 
 /// Re-attaches to run `run`, whose coordinator died: takes the experiment and
 /// every report so far from the agents, follows the run to its end and builds
-/// the result as [`run_zenoh`] would have. Returns the run's configuration too.
+/// the result as [`run_zenoh`] would have; `save` writes it. Returns the run's
+/// configuration too.
 pub async fn attach_zenoh(
     run: &str,
     zargs: &bus::ZenohArgs,
     patience: Duration,
     progress: &dyn Progress,
+    save: Save<'_>,
 ) -> anyhow::Result<(RunConfig, ZenohOutcome)> {
     let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
     let mut bus = Channels::open(&session, run).await?;
@@ -160,8 +170,9 @@ pub async fn attach_zenoh(
         }
     }
     f.follow(&mut bus, progress).await?;
-    f.release(&session, &mut bus).await;
     let outcome = f.outcome(&config)?;
+    save(&config, &outcome)?;
+    f.release(&session, &mut bus).await;
     Ok((config, outcome))
 }
 
@@ -374,13 +385,10 @@ impl Follower {
         }
     }
 
-    fn outcome(mut self, config: &RunConfig) -> anyhow::Result<ZenohOutcome> {
+    fn outcome(&mut self, config: &RunConfig) -> anyhow::Result<ZenohOutcome> {
+        let mut faults = std::mem::take(&mut self.faults);
         // Who adopted what: where each dead agent's first block ended up.
-        for f in self
-            .faults
-            .iter_mut()
-            .filter(|f| f.who.starts_with("agent/"))
-        {
+        for f in faults.iter_mut().filter(|f| f.who.starts_with("agent/")) {
             let r: u32 = f.who[6..].parse().expect("we wrote it");
             let own = block(config.pso.population, self.robots as u32, r);
             let text: Vec<String> = self
@@ -445,7 +453,7 @@ impl Follower {
             .collect();
         Ok(ZenohOutcome {
             result,
-            faults: self.faults,
+            faults,
             dropped,
             holders,
         })
