@@ -241,6 +241,18 @@ pub fn init_tracing(default_level: &str) {
         .init();
 }
 
+/// The exit code of a binary's `main`: success, or the error printed with its
+/// causes and failure.
+pub fn exit_code(result: anyhow::Result<()>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// A received sample: its key and payload bytes.
 pub type Received = (String, Vec<u8>);
 

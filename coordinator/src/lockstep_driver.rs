@@ -85,50 +85,31 @@ pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<Lockst
     let n = world_config.robots;
     let mut lockstep = Lockstep::new(World::new(world_config, seed)?, 1);
     let mut agents: Vec<Option<AgentCore>> = Vec::with_capacity(n);
-    let mut queue: VecDeque<(RobotId, Outgoing)> = VecDeque::new();
+    let mut mail = Mail::default();
     for r in 0..n as RobotId {
         let cfg = AgentConfig::from_experiment(r, &experiment).map_err(|e| anyhow::anyhow!(e))?;
         let (core, out) = AgentCore::new(cfg);
         agents.push(Some(core));
-        queue.extend(out.into_iter().map(|o| (r, o)));
+        mail.queue.extend(out.into_iter().map(|o| (r, o)));
         lockstep.set_live(r as usize, true);
     }
-    let mut reports = Vec::new();
-    let mut finals = BTreeMap::new();
     // A run needs at most every slot of every iteration plus waits; this bound only
     // turns a protocol bug into an error instead of a hang.
     let limit = 50
         * (config.pso.evaluations() + config.final_evaluations as u64 + 10)
         * (config.eval_ticks().max(config.final_ticks()) + 2);
     loop {
-        deliver(
-            &mut agents,
-            &mut lockstep,
-            &mut queue,
-            &mut reports,
-            &mut finals,
-        );
+        deliver(&mut agents, &mut lockstep, &mut mail);
         let tick = lockstep.tick();
         for k in kills.iter().filter(|k| k.tick == tick) {
             if agents.get(k.robot as usize).is_some_and(Option::is_some) {
                 agents[k.robot as usize] = None;
                 lockstep.set_live(k.robot as usize, false);
-                for (r, a) in agents.iter_mut().enumerate() {
-                    if let Some(a) = a {
-                        queue.extend(
-                            a.on_agent_lost(k.robot)
-                                .into_iter()
-                                .map(|o| (r as RobotId, o)),
-                        );
-                    }
+                for (r, a) in others(&mut agents, k.robot) {
+                    let out = a.on_agent_lost(k.robot);
+                    mail.queue.extend(out.into_iter().map(|o| (r, o)));
                 }
-                deliver(
-                    &mut agents,
-                    &mut lockstep,
-                    &mut queue,
-                    &mut reports,
-                    &mut finals,
-                );
+                deliver(&mut agents, &mut lockstep, &mut mail);
             }
         }
         if agents.iter().flatten().all(AgentCore::is_done) {
@@ -140,16 +121,11 @@ pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<Lockst
         for obs in lockstep.observations() {
             let obs = roundtrip(&obs);
             if let Some(a) = agents[obs.robot as usize].as_mut() {
-                queue.extend(a.on_observation(&obs).into_iter().map(|o| (obs.robot, o)));
+                let out = a.on_observation(&obs);
+                mail.queue.extend(out.into_iter().map(|o| (obs.robot, o)));
             }
         }
-        deliver(
-            &mut agents,
-            &mut lockstep,
-            &mut queue,
-            &mut reports,
-            &mut finals,
-        );
+        deliver(&mut agents, &mut lockstep, &mut mail);
         if !lockstep.ready() {
             bail!(
                 "tick {tick}: robots {:?} did not answer",
@@ -163,8 +139,8 @@ pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<Lockst
     }
     let (steps, slots) = lockstep.counts();
     Ok(LockstepResult {
-        finals,
-        iterations: rows_from_reports(&reports, config.pso.population),
+        iterations: rows_from_reports(&mail.reports, config.pso.population),
+        finals: mail.finals,
         ticks: lockstep.tick(),
         steps,
         slots,
@@ -183,13 +159,21 @@ fn others(
         .filter_map(|(r, a)| a.as_mut().map(|a| (r as RobotId, a)))
 }
 
-fn deliver(
-    agents: &mut [Option<AgentCore>],
-    lockstep: &mut Lockstep,
-    queue: &mut VecDeque<(RobotId, Outgoing)>,
-    reports: &mut Vec<IterationReport>,
-    finals: &mut BTreeMap<RobotId, FinalReport>,
-) {
+/// Messages on their way, and what reached the coordinator.
+#[derive(Default)]
+struct Mail {
+    queue: VecDeque<(RobotId, Outgoing)>,
+    reports: Vec<IterationReport>,
+    finals: BTreeMap<RobotId, FinalReport>,
+}
+
+/// Delivers every queued message (and those it causes), in order.
+fn deliver(agents: &mut [Option<AgentCore>], lockstep: &mut Lockstep, mail: &mut Mail) {
+    let Mail {
+        queue,
+        reports,
+        finals,
+    } = mail;
     while let Some((from, o)) = queue.pop_front() {
         match o {
             Outgoing::Command(c) => {

@@ -68,14 +68,8 @@ fn killed_agents_leave_no_particle_behind_and_the_run_finishes() {
     ];
     let dist = run_lockstep(&c, &kills).unwrap();
     assert_eq!(dist.finals.len(), 5);
-    let mut held: Vec<u32> = dist
-        .finals
-        .values()
-        .flat_map(|f| f.particles.clone())
-        .collect();
-    held.sort_unstable();
     assert_eq!(
-        held,
+        held(&dist),
         (0..20).collect::<Vec<_>>(),
         "every particle held exactly once"
     );
@@ -119,18 +113,23 @@ fn kills_at_any_moment_heal_even_when_adopters_are_still_redoing_work() {
             ];
             let dist = run_lockstep(&c, &kills)
                 .unwrap_or_else(|e| panic!("kills at {first} + {gap}: {e}"));
-            let mut held: Vec<u32> = dist
-                .finals
-                .values()
-                .flat_map(|f| f.particles.clone())
-                .collect();
-            held.sort_unstable();
             assert_eq!(
-                held,
+                held(&dist),
                 (0..16).collect::<Vec<_>>(),
                 "kills at {first} + {gap}"
             );
             assert_eq!(dist.iterations.len(), 10);
         }
     }
+}
+
+/// Every particle the surviving agents held at the end, sorted.
+fn held(dist: &coordinator::lockstep_driver::LockstepResult) -> Vec<u32> {
+    let mut held: Vec<u32> = dist
+        .finals
+        .values()
+        .flat_map(|f| f.particles.clone())
+        .collect();
+    held.sort_unstable();
+    held
 }

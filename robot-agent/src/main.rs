@@ -7,11 +7,5 @@ use clap::Parser;
 #[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> std::process::ExitCode {
     bus::init_tracing("info,zenoh=warn");
-    match edge::run(edge::Args::parse()).await {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    bus::exit_code(edge::run(edge::Args::parse()).await)
 }

@@ -67,13 +67,7 @@ async fn main() -> std::process::ExitCode {
         } => hub(robots, ticks, warmup, &run, &zenoh).await,
         Role::Echo { id, run, zenoh } => echo(id, &run, &zenoh).await,
     };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    bus::exit_code(result)
 }
 
 fn limits(robots: u16) -> Limits {
