@@ -5,7 +5,7 @@
 use std::time::Instant;
 
 use protocol::SlotId;
-use robot_agent::{braitenberg_weights, Evaluation, FitnessVariant};
+use robot_agent::{Evaluation, FitnessConfig};
 use serde::Serialize;
 use sim_world::{ConfigError, Wheels, World, WorldConfig};
 
@@ -39,7 +39,12 @@ fn scene(robots: usize, arena: f64, shortcut: bool) -> WorldConfig {
 }
 
 /// Runs the full world for `ticks`; returns (seconds, commands sent, Rapier fraction).
-fn full_run(config: WorldConfig, ticks: u64, seed: u64) -> (f64, Vec<Wheels>, f64) {
+fn full_run(
+    config: WorldConfig,
+    weights: &[f64],
+    ticks: u64,
+    seed: u64,
+) -> (f64, Vec<Wheels>, f64) {
     let n = config.robots;
     let max = config.robot.max_wheel_speed;
     let mut world = World::new(config, seed).expect("bench scene is valid");
@@ -47,17 +52,18 @@ fn full_run(config: WorldConfig, ticks: u64, seed: u64) -> (f64, Vec<Wheels>, f6
         iteration: 1,
         slot: 0,
     });
-    let weights = braitenberg_weights();
     let mut evals: Vec<Evaluation> = (0..n)
-        .map(|_| Evaluation::new(&weights, max, FitnessVariant::MeanTerms))
+        .map(|_| Evaluation::new(weights, max, FitnessConfig::default()))
         .collect();
     let mut wheels = vec![Wheels::default(); n];
     let mut sent = Vec::with_capacity(ticks as usize * n);
     let start = Instant::now();
     for _ in 0..ticks {
         let readings = world.readings();
+        let measured = world.wheel_speeds();
         for (r, e) in evals.iter_mut().enumerate() {
-            let (left, right) = e.tick(&readings[r]);
+            let m = measured[r];
+            let (left, right) = e.tick(&readings[r], [m.left, m.right]);
             wheels[r] = Wheels { left, right };
         }
         world.step(&wheels);
@@ -69,12 +75,19 @@ fn full_run(config: WorldConfig, ticks: u64, seed: u64) -> (f64, Vec<Wheels>, f6
 }
 
 /// Benchmarks `robots` robots in an arena of side `arena` for `seconds` simulated.
-pub fn bench(robots: usize, arena: f64, seconds: f64, seed: u64) -> Result<SimBench, ConfigError> {
+/// Every robot runs the controller `weights`.
+pub fn bench(
+    robots: usize,
+    arena: f64,
+    seconds: f64,
+    seed: u64,
+    weights: &[f64],
+) -> Result<SimBench, ConfigError> {
     let fast = scene(robots, arena, true);
     fast.validate()?;
     let ticks = fast.ticks_for(seconds).max(1);
-    let (full_s, _, fraction) = full_run(fast, ticks, seed);
-    let (every_s, commands, _) = full_run(scene(robots, arena, false), ticks, seed);
+    let (full_s, _, fraction) = full_run(fast, weights, ticks, seed);
+    let (every_s, commands, _) = full_run(scene(robots, arena, false), weights, ticks, seed);
 
     // The bare step replays the commands of the Rapier-every-step run: the very same
     // motion, without sensors or controllers.

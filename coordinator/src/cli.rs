@@ -458,12 +458,25 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
     let progress = display(a.quiet);
     match a.transport {
         Transport::Local => {
+            // The final test is always recorded, to measure what the robots did;
+            // trajectories.csv is written only when asked for.
             let options = LocalOptions {
                 threads,
-                record_final_trajectories: a.trajectories,
+                record_final_trajectories: true,
             };
-            let result = run_learning(&config, &options, &progress);
-            finish_run(&out, &result, &Summary::of(&result, "local", Vec::new()))
+            let mut result = run_learning(&config, &options, &progress);
+            let behaviour = crate::behaviour::behaviour_of(&result, 1.0);
+            if !a.trajectories {
+                result.trajectories.clear();
+            }
+            let mut summary = Summary::of(&result, "local", Vec::new());
+            summary.behaviour = Some(behaviour.measures);
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            write_atomic(
+                &out.join("behaviour.json"),
+                &serde_json::to_vec(&behaviour)?,
+            )?;
+            finish_run(&out, &result, &summary)
         }
         Transport::Zenoh => {
             let run = a.bus_run.clone().unwrap_or_else(|| config.name.clone());
@@ -534,6 +547,12 @@ fn finish_run(
         summary.wall_seconds,
         summary.simulated_seconds
     );
+    if let Some(m) = &summary.behaviour {
+        println!("{}", m.line());
+        if let Some(w) = m.warning() {
+            println!("{w}");
+        }
+    }
     println!("wrote {}/summary.json and iterations.csv", out.display());
     Ok(())
 }
@@ -702,8 +721,14 @@ fn cmd_bench_sim(a: BenchSimArgs) -> anyhow::Result<()> {
     }
     let mut rows = Vec::new();
     for &n in &a.robots {
-        let row = crate::bench_sim::bench(n, a.arena, a.seconds, a.seed)
-            .with_context(|| format!("{n} robots in a {} m arena", a.arena))?;
+        let row = crate::bench_sim::bench(
+            n,
+            a.arena,
+            a.seconds,
+            a.seed,
+            &robot_agent::braitenberg_weights(),
+        )
+        .with_context(|| format!("{n} robots in a {} m arena", a.arena))?;
         if !a.json {
             if rows.is_empty() {
                 println!(

@@ -1,7 +1,7 @@
 //! The description of one learning run: read from TOML, overridden by flags,
 //! validated once. Every default is the study's baseline (SPEC §5 table).
 
-use robot_agent::{FitnessVariant, PsoParams};
+use robot_agent::{FitnessConfig, PsoParams};
 use serde::{Deserialize, Serialize};
 use sim_world::WorldConfig;
 
@@ -21,8 +21,9 @@ pub struct RunConfig {
     pub final_evaluations: u32,
     /// Span of each final-test evaluation, s.
     pub final_span_s: f64,
-    /// How the fitness terms are combined.
-    pub fitness: FitnessVariant,
+    /// How the fitness is computed: `variant` (how the terms combine) and
+    /// `speed_source` (measured or commanded wheel speeds).
+    pub fitness: FitnessConfig,
     /// Optimiser parameters.
     pub pso: PsoParams,
     /// Arena and robot model (`world.robots` is set from `robots`).
@@ -38,7 +39,7 @@ impl Default for RunConfig {
             eval_span_s: 150.0,
             final_evaluations: 40,
             final_span_s: 30.0,
-            fitness: FitnessVariant::MeanTerms,
+            fitness: FitnessConfig::default(),
             pso: PsoParams::obstacle_avoidance(),
             world: WorldConfig::default(),
         }

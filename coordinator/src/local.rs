@@ -299,10 +299,12 @@ fn run_slot(
             rec.push(world.poses().to_vec());
         }
         let readings = world.readings();
+        let measured = world.wheel_speeds();
         for (r, e) in evals.iter_mut().enumerate() {
             wheels[r] = match e {
                 Some(e) => {
-                    let (left, right) = e.tick(&readings[r]);
+                    let m = measured[r];
+                    let (left, right) = e.tick(&readings[r], [m.left, m.right]);
                     Wheels { left, right }
                 }
                 None => Wheels::default(),

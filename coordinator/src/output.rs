@@ -76,6 +76,9 @@ pub struct Summary {
     pub wall_seconds: f64,
     /// Personal bests passed between agents.
     pub messages: u64,
+    /// What the robots did in the final test (local runs; over zenoh the poses
+    /// stay in the world).
+    pub behaviour: Option<crate::behaviour::Measures>,
     /// Faults seen.
     pub faults: Vec<Fault>,
     /// Invalid messages dropped (zenoh transport).
@@ -117,6 +120,7 @@ impl Summary {
             simulated_seconds: result.simulated_seconds,
             wall_seconds: result.wall_seconds,
             messages: result.messages,
+            behaviour: None,
             faults,
             dropped_messages: 0,
             holders: Default::default(),

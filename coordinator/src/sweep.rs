@@ -19,7 +19,7 @@ use anyhow::{bail, Context};
 use robot_agent::{Function, PsoParams};
 use serde::{Deserialize, Serialize};
 
-use crate::behaviour::{analyse, Behaviour};
+use crate::behaviour::behaviour_of;
 use crate::experiment::RunConfig;
 use crate::functions::minimise;
 use crate::local::{run_learning, LocalOptions, Silent};
@@ -438,6 +438,15 @@ pub struct Row {
     pub final_fitness_std: Option<f64>,
     /// Best f (function experiments).
     pub best_value: Option<f64>,
+    /// Final test: mean displacement over 1 s, m (robot experiments).
+    #[serde(default)]
+    pub displacement_1s_m: Option<f64>,
+    /// Final test: direction reversals per 30 s.
+    #[serde(default)]
+    pub reversals_per_30s: Option<f64>,
+    /// Final test: share of the arena's 10 × 10 cells visited per evaluation.
+    #[serde(default)]
+    pub grid_coverage: Option<f64>,
     /// Wall time of the run, s.
     pub wall_seconds: f64,
 }
@@ -527,29 +536,32 @@ fn run_one(spec: &SweepSpec, point: &Point, run: u32, dir: &Path) -> anyhow::Res
         (Some(base), _, _) => {
             let mut config = base.clone();
             config.seed = seed;
+            // Every robot run's behaviour is measured, so that any figure can show
+            // whether its robots move; `behaviour = true` adds the distributions
+            // and pictures to the report.
             let options = LocalOptions {
                 threads: 1,
-                record_final_trajectories: spec.behaviour,
+                record_final_trajectories: true,
             };
             let mut result = run_learning(&config, &options, &Silent);
-            let behaviour: Option<Behaviour> = spec.behaviour.then(|| {
-                let interval = config.world.ticks_for(spec.behaviour_interval_s).max(1) as usize;
-                analyse(&result.trajectories, interval)
-            });
+            let behaviour = behaviour_of(&result, spec.behaviour_interval_s);
             // Keep one picture's worth of trajectories per point: run 0's first evaluation.
             if run == 0 {
                 result.trajectories.truncate(1);
             } else {
                 result.trajectories.clear();
             }
-            let summary = Summary::of(&result, "local", Vec::new());
+            let mut summary = Summary::of(&result, "local", Vec::new());
+            summary.behaviour = Some(behaviour.measures);
             write_run(&out, &result, &summary)?;
             // `coordinator run --config <this file>` redoes this very run.
             let toml = toml::to_string(&config).context("encoding config.toml")?;
             write_atomic(&out.join("config.toml"), toml.as_bytes())?;
-            if let Some(b) = behaviour {
-                write_atomic(&out.join("behaviour.json"), &serde_json::to_vec(&b)?)?;
-            }
+            write_atomic(
+                &out.join("behaviour.json"),
+                &serde_json::to_vec(&behaviour)?,
+            )?;
+            let m = behaviour.measures;
             Row {
                 experiment: spec.name.clone(),
                 series: point.series.clone(),
@@ -571,6 +583,9 @@ fn run_one(spec: &SweepSpec, point: &Point, run: u32, dir: &Path) -> anyhow::Res
                 final_fitness_mean: Some(summary.final_fitness_mean),
                 final_fitness_std: Some(summary.final_fitness_std),
                 best_value: None,
+                displacement_1s_m: Some(m.displacement_1s_m),
+                reversals_per_30s: Some(m.reversals_per_30s),
+                grid_coverage: Some(m.grid_coverage),
                 wall_seconds: summary.wall_seconds,
             }
         }
@@ -606,6 +621,9 @@ fn run_one(spec: &SweepSpec, point: &Point, run: u32, dir: &Path) -> anyhow::Res
                 best_fitness: None,
                 final_fitness_mean: None,
                 final_fitness_std: None,
+                displacement_1s_m: None,
+                reversals_per_30s: None,
+                grid_coverage: None,
                 best_value: Some(best_value),
                 wall_seconds: started.elapsed().as_secs_f64(),
             }

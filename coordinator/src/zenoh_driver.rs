@@ -243,6 +243,7 @@ impl Follower {
                 population: config.pso.population,
                 dim: config.pso.dim,
                 iterations: config.pso.iterations,
+                max_wheel_speed: config.world.robot.max_wheel_speed,
             },
             drops: bus::Drops::default(),
             started: Instant::now(),

@@ -8,7 +8,7 @@
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the wire format; bump it on any change of a message type.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Upper bound on a decoded message, so hostile input cannot make us allocate much.
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
@@ -96,8 +96,9 @@ mod tests {
     proptest! {
         #[test]
         fn observations_round_trip(tick: u64, robot: u16, epoch: u64, r in prop::array::uniform9(finite()),
+                                   w in prop::array::uniform2(finite()),
                                    slot in prop::option::of((any::<u32>(), any::<u32>()))) {
-            round_trips(Observation { tick, robot, epoch, readings: r,
+            round_trips(Observation { tick, robot, epoch, readings: r, wheel_speeds: w,
                 slot: slot.map(|(iteration, slot)| SlotId { iteration, slot }) });
         }
 
@@ -165,6 +166,7 @@ mod tests {
             epoch: 0,
             slot: None,
             readings: [0.0; 9],
+            wheel_speeds: [0.0; 2],
         });
         bytes[0] ^= 0xff;
         assert!(matches!(
@@ -181,6 +183,7 @@ mod tests {
             epoch: 0,
             slot: None,
             readings: [0.0; 9],
+            wheel_speeds: [0.0; 2],
         });
         bytes.push(0);
         assert_eq!(
@@ -197,6 +200,7 @@ mod tests {
             epoch: 0,
             slot: None,
             readings: [1.0; 9],
+            wheel_speeds: [0.1, -0.1],
         });
         assert!(matches!(
             decode::<Observation>(&bytes[..bytes.len() - 3]),

@@ -7,8 +7,12 @@ use crate::{
     ParticleState,
 };
 
+/// How far above the top wheel speed a measured wheel speed may be, relative to
+/// it: wheel encoders on a real robot overshoot the set point a little.
+pub const WHEEL_SPEED_TOLERANCE: f64 = 0.05;
+
 /// The limits of one run that every message must respect.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
     /// Number of robots: robot ids are below it.
     pub robots: u16,
@@ -19,6 +23,9 @@ pub struct Limits {
     /// Iterations of the run: iteration numbers are in 1..=iterations
     /// (observations and commands may also carry the final-test iteration, one more).
     pub iterations: u32,
+    /// Top wheel speed, m/s: measured wheel speeds are within it, give or take
+    /// [`WHEEL_SPEED_TOLERANCE`].
+    pub max_wheel_speed: f64,
 }
 
 /// Why a message was rejected; the variant names the kind for counting.
@@ -115,14 +122,18 @@ impl Validate for Observation {
     fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
         robot(self.robot, limits)?;
         finite(&self.readings, "readings")?;
+        finite(&self.wheel_speeds, "wheel speeds")?;
         if let Some(slot) = self.slot {
             iteration(slot.iteration, limits.iterations + 1)?;
         }
-        if self.readings.iter().all(|r| (0.0..=4095.0).contains(r)) {
-            Ok(())
-        } else {
-            Err(Invalid::Range("readings"))
+        if !self.readings.iter().all(|r| (0.0..=4095.0).contains(r)) {
+            return Err(Invalid::Range("readings"));
         }
+        let top = limits.max_wheel_speed * (1.0 + WHEEL_SPEED_TOLERANCE);
+        if !self.wheel_speeds.iter().all(|v| v.abs() <= top) {
+            return Err(Invalid::Range("wheel speeds"));
+        }
+        Ok(())
     }
 }
 
@@ -234,6 +245,7 @@ mod tests {
         population: 10,
         dim: 24,
         iterations: 5,
+        max_wheel_speed: 0.25,
     };
 
     fn best() -> ParticleBest {
@@ -305,6 +317,26 @@ mod tests {
     }
 
     #[test]
+    fn measured_wheel_speeds_beyond_the_top_speed_or_not_finite_are_rejected() {
+        let mut o = Observation {
+            tick: 0,
+            robot: 1,
+            epoch: 0,
+            slot: None,
+            readings: [10.0; 9],
+            wheel_speeds: [0.26, -0.26],
+        };
+        // Within the encoders' tolerance of 5 %.
+        assert_eq!(o.validate(&LIMITS), Ok(()));
+        o.wheel_speeds[1] = -0.27;
+        assert_eq!(o.validate(&LIMITS), Err(Invalid::Range("wheel speeds")));
+        o.wheel_speeds[1] = f64::NAN;
+        assert_eq!(o.validate(&LIMITS), Err(Invalid::NotFinite("wheel speeds")));
+        o.wheel_speeds = [f64::INFINITY, 0.0];
+        assert_eq!(o.validate(&LIMITS).unwrap_err().kind(), "not-finite");
+    }
+
+    #[test]
     fn observations_outside_the_sensor_range_are_rejected() {
         let mut o = Observation {
             tick: 0,
@@ -312,6 +344,7 @@ mod tests {
             epoch: 0,
             slot: None,
             readings: [10.0; 9],
+            wheel_speeds: [0.25, -0.25],
         };
         assert_eq!(o.validate(&LIMITS), Ok(()));
         o.readings[2] = 5000.0;

@@ -18,4 +18,9 @@ pub struct Observation {
     pub slot: Option<SlotId>,
     /// Raw IR readings, in [0, 4095], sensors ir0..ir8 (SPEC §1).
     pub readings: [f64; NUM_SENSORS],
+    /// Measured wheel speeds `[left, right]`, m/s: what the wheels turned at during
+    /// the period that ended with these readings (0 in the first observation after
+    /// a placement). The world's motor model gives them in simulation, the wheel
+    /// encoders on a robot (SPEC §1, Motors and wheel encoders).
+    pub wheel_speeds: [f64; 2],
 }

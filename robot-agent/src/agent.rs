@@ -21,7 +21,7 @@ use protocol::{
 use serde::{Deserialize, Serialize};
 
 use crate::swarm::{block, slots_per_phase, Input, Job, Output};
-use crate::{Evaluation, FitnessVariant, PsoParams, Swarm};
+use crate::{Evaluation, FitnessConfig, PsoParams, Swarm};
 
 /// What an agent needs to know of the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -42,8 +42,8 @@ pub struct AgentConfig {
     pub final_ticks: u64,
     /// Top wheel speed, m/s.
     pub max_wheel_speed: f64,
-    /// Fitness variant.
-    pub fitness: FitnessVariant,
+    /// How the fitness is computed.
+    pub fitness: FitnessConfig,
 }
 
 /// The parts of the coordinator's run configuration an agent reads.
@@ -52,7 +52,7 @@ struct RunView {
     seed: u64,
     robots: u16,
     #[serde(default)]
-    fitness: FitnessVariant,
+    fitness: FitnessConfig,
     pso: PsoParams,
     final_evaluations: u32,
     world: WorldView,
@@ -363,7 +363,7 @@ impl AgentCore {
         let mut out = Vec::new();
         if let Some(run) = &mut self.current {
             if obs.slot == Some(run.slot) && obs.epoch == run.epoch {
-                let (left, right) = run.eval.tick(&obs.readings);
+                let (left, right) = run.eval.tick(&obs.readings, obs.wheel_speeds);
                 run.ticks += 1;
                 let finished = run.ticks >= run.total;
                 out.push(self.command(obs, left, right, Intent::Drive));
@@ -396,7 +396,7 @@ impl AgentCore {
                 };
                 let mut eval =
                     Evaluation::new(&weights, self.cfg.max_wheel_speed, self.cfg.fitness);
-                let (left, right) = eval.tick(&obs.readings);
+                let (left, right) = eval.tick(&obs.readings, obs.wheel_speeds);
                 self.current = Some(Running {
                     slot: s,
                     epoch: obs.epoch,

@@ -62,6 +62,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         population: cfg.pso.population,
         dim: cfg.pso.dim,
         iterations: cfg.pso.iterations,
+        max_wheel_speed: cfg.max_wheel_speed,
     };
     let (_obs_sub, mut observations) =
         bus::subscribe(&session, &keys::observation(&run, args.id)).await?;

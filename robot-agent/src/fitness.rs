@@ -1,5 +1,10 @@
 //! Floreano & Mondada's obstacle-avoidance fitness (SPEC §4), accumulated per
 //! control tick and computed at the end of an evaluation.
+//!
+//! The wheel speeds it scores are, by default, the **measured** ones that arrive
+//! with each observation (a simulator's motor model or a robot's encoders): the
+//! fitness scores what the wheels did, so a controller that flips its command
+//! every tick cannot pass for one that drives.
 
 use protocol::NUM_SENSORS;
 use serde::{Deserialize, Serialize};
@@ -15,6 +20,29 @@ pub enum FitnessVariant {
     MeanTerms,
     /// The per-step product averaged over time (a known variant).
     PerStepProduct,
+}
+
+/// Which wheel speeds V and Δv are computed from (SPEC §4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SpeedSource {
+    /// The measured wheel speeds of each observation (the study's intent: what the
+    /// robot did).
+    #[default]
+    Measured,
+    /// The commanded speeds after clamping: what the controller asked for. An
+    /// oscillation in place can max this out; kept as an ablation.
+    Commanded,
+}
+
+/// How the fitness of an evaluation is computed: `[fitness]` of an experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FitnessConfig {
+    /// How the three terms are combined.
+    pub variant: FitnessVariant,
+    /// Which wheel speeds V and Δv come from.
+    pub speed_source: SpeedSource,
 }
 
 /// The fitness accumulator of one evaluation.
@@ -43,8 +71,8 @@ impl Fitness {
         }
     }
 
-    /// Adds one tick: the commanded speeds (after clamping) and the readings the
-    /// controller saw.
+    /// Adds one tick: the wheel speeds (measured or commanded, m/s) and the
+    /// readings of the same tick.
     pub fn add(&mut self, left: f64, right: f64, readings: &[f64; NUM_SENSORS]) {
         let v = (left.abs() + right.abs()) / (2.0 * self.max_speed);
         let dv = (left - right).abs() / (2.0 * self.max_speed);

@@ -22,5 +22,5 @@ pub mod swarm;
 pub use benchmark::Function;
 pub use controller::{braitenberg_weights, Controller, WEIGHTS};
 pub use evaluation::Evaluation;
-pub use fitness::{Fitness, FitnessVariant};
+pub use fitness::{Fitness, FitnessConfig, FitnessVariant, SpeedSource};
 pub use swarm::{Input, Job, JobKind, Output, PsoParams, Swarm};

@@ -47,6 +47,12 @@ pub struct KheperaConfig {
     pub axle_length: f64,
     /// Maximum wheel speed, m/s; commands are clamped to ±this.
     pub max_wheel_speed: f64,
+    /// Maximum wheel acceleration, m/s² (SPEC §1, Motors and wheel encoders): each
+    /// wheel's speed moves towards its command by at most this times the control
+    /// period per tick. The default is the Webots Khepera III motor (0.057 N·m on a
+    /// 0.0212 m wheel carrying half of 0.69 kg); a very large value gives wheels
+    /// that follow their command at once.
+    pub max_wheel_acceleration: f64,
     /// IR range, m: nothing seen beyond it.
     pub sensor_range: f64,
     /// Direction set of the sensors.
@@ -124,6 +130,7 @@ impl Default for KheperaConfig {
             mass: 0.69,
             axle_length: 0.0916,
             max_wheel_speed: 0.25,
+            max_wheel_acceleration: 7.8,
             sensor_range: 0.4455,
             sensor_layout: SensorLayout::Study,
             table: default_table(),
@@ -203,6 +210,10 @@ impl WorldConfig {
         positive("robot.mass", self.robot.mass)?;
         positive("robot.axle_length", self.robot.axle_length)?;
         positive("robot.max_wheel_speed", self.robot.max_wheel_speed)?;
+        positive(
+            "robot.max_wheel_acceleration",
+            self.robot.max_wheel_acceleration,
+        )?;
         positive("robot.sensor_range", self.robot.sensor_range)?;
         if self.robots == 0 || self.robots > u16::MAX as usize {
             return Err(ConfigError {
@@ -284,6 +295,19 @@ mod tests {
             ..WorldConfig::default()
         };
         assert_eq!(c.validate().unwrap_err().field, "robots");
+    }
+
+    #[test]
+    fn a_wheel_acceleration_that_is_not_a_positive_number_names_the_field() {
+        for a in [0.0, -7.8, f64::NAN, f64::INFINITY] {
+            let mut c = WorldConfig::default();
+            c.robot.max_wheel_acceleration = a;
+            assert_eq!(
+                c.validate().unwrap_err().field,
+                "robot.max_wheel_acceleration",
+                "{a}"
+            );
+        }
     }
 
     #[test]

@@ -66,6 +66,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         population: u32::MAX,
         dim: 0, // commands carry no vectors
         iterations,
+        max_wheel_speed: config.robot.max_wheel_speed,
     };
     // A new epoch for every start, so agents notice a restarted world.
     let epoch = std::time::SystemTime::now()

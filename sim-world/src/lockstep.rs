@@ -124,6 +124,7 @@ impl Lockstep {
     /// The observations of the current tick, for every live robot.
     pub fn observations(&self) -> Vec<Observation> {
         let readings = self.world.readings();
+        let wheels = self.world.wheel_speeds();
         (0..self.live.len())
             .filter(|r| self.live[*r])
             .map(|r| Observation {
@@ -132,6 +133,7 @@ impl Lockstep {
                 epoch: self.epoch,
                 slot: self.slot,
                 readings: readings[r],
+                wheel_speeds: [wheels[r].left, wheels[r].right],
             })
             .collect()
     }

@@ -50,7 +50,10 @@ pub struct World {
     poses: Vec<Pose>,
     noise: Vec<ChaCha8Rng>,
     readings: Vec<[f64; NUM_SENSORS]>,
-    /// Commanded (v, ω) of each robot for the current step.
+    /// Each robot's measured wheel speeds: what its wheels turned at during the
+    /// last step (SPEC §1, Motors and wheel encoders); 0 at placement.
+    wheels: Vec<Wheels>,
+    /// (v, ω) of each robot for the current step, from its wheel speeds.
     velocity: Vec<(f64, f64)>,
     /// Poses moved by free motion that the Rapier bodies do not have yet.
     physics_stale: bool,
@@ -74,6 +77,7 @@ impl World {
                 .map(|r| seed::rng(seed, Stream::SensorNoise, &[0, 0, r as u64]))
                 .collect(),
             readings: vec![[0.0; NUM_SENSORS]; n],
+            wheels: vec![Wheels::default(); n],
             velocity: vec![(0.0, 0.0); n],
             physics_stale: false,
             contact_steps: 0,
@@ -109,6 +113,13 @@ impl World {
         &self.readings
     }
 
+    /// The measured wheel speeds of the last step (0 after a placement), in robot
+    /// id order: what a robot's wheel encoders would read. The readings of
+    /// [`World::readings`] and these belong to the same period.
+    pub fn wheel_speeds(&self) -> &[Wheels] {
+        &self.wheels
+    }
+
     /// Whether robot `r` is still driven; a dead robot stands as an obstacle.
     pub fn is_alive(&self, r: usize) -> bool {
         self.alive.get(r).copied().unwrap_or(false)
@@ -120,6 +131,7 @@ impl World {
             return;
         }
         self.alive[r] = alive;
+        self.wheels[r] = Wheels::default();
         let body_type = if alive {
             RigidBodyType::Dynamic
         } else {
@@ -134,7 +146,8 @@ impl World {
 
     /// Starts an evaluation slot: fresh physics, every live robot placed at random
     /// (uniform position and heading, overlapping no wall and no robot) from the
-    /// slot's stream, fresh sensor-noise streams; returns the first readings.
+    /// slot's stream, every wheel at rest, fresh sensor-noise streams; returns the
+    /// first readings.
     pub fn begin_slot(&mut self, slot: SlotId) -> &[[f64; NUM_SENSORS]] {
         let mut rng = seed::rng(
             self.seed,
@@ -146,6 +159,7 @@ impl World {
                 self.poses[r] = self.free_pose(r, &mut rng);
             }
         }
+        self.wheels.iter_mut().for_each(|w| *w = Wheels::default());
         for (r, noise) in self.noise.iter_mut().enumerate() {
             *noise = seed::rng(
                 self.seed,
@@ -180,12 +194,14 @@ impl World {
         self.set_pose(robot, pose);
     }
 
-    /// Puts robot `r` at `pose` (for scenarios and tests), at rest; re-reads the sensors.
+    /// Puts robot `r` at `pose` (for scenarios and tests), at rest with its wheels
+    /// stopped; re-reads the sensors.
     pub fn set_pose(&mut self, r: usize, pose: Pose) {
         if r >= self.config.robots {
             return;
         }
         self.poses[r] = pose;
+        self.wheels[r] = Wheels::default();
         self.physics_stale = true;
         if let Some(body) = self.physics.bodies.get_mut(self.bodies[r]) {
             body.set_position(
@@ -199,7 +215,10 @@ impl World {
     }
 
     /// Applies one wheel command per robot (dead robots' are ignored), steps the
-    /// physics one control period and returns the new readings.
+    /// physics one control period and returns the new readings. Each wheel moves
+    /// towards its command by at most `max_wheel_acceleration` × period (SPEC §1),
+    /// and the robot moves with its wheels' speeds, read back by
+    /// [`World::wheel_speeds`].
     pub fn step(&mut self, wheels: &[Wheels]) -> &[[f64; NUM_SENSORS]] {
         self.step_bare(wheels);
         self.sense();
@@ -211,16 +230,21 @@ impl World {
         let max = self.config.robot.max_wheel_speed;
         let axle = self.config.robot.axle_length;
         let dt = self.config.control_period / self.config.substeps as f64;
+        // The most a wheel's speed changes in one control period.
+        let dv = self.config.robot.max_wheel_acceleration * self.config.control_period;
         let n = self.config.robots;
         for r in 0..n {
-            let w = wheels.get(r).copied().unwrap_or_default();
+            if !self.alive[r] {
+                self.wheels[r] = Wheels::default();
+                self.velocity[r] = (0.0, 0.0);
+                continue;
+            }
+            let u = wheels.get(r).copied().unwrap_or_default();
+            let w = &mut self.wheels[r];
+            w.left = approach(w.left, sanitise(u.left, max), dv);
+            w.right = approach(w.right, sanitise(u.right, max), dv);
             // Differential drive (SPEC §1): v along the heading, ω = (r − l)/L.
-            let (l, rr) = (sanitise(w.left, max), sanitise(w.right, max));
-            self.velocity[r] = if self.alive[r] {
-                ((l + rr) / 2.0, (rr - l) / axle)
-            } else {
-                (0.0, 0.0)
-            };
+            self.velocity[r] = ((w.left + w.right) / 2.0, (w.right - w.left) / axle);
         }
         for _ in 0..self.config.substeps {
             if self.config.free_motion_shortcut && self.no_contact_possible(dt) {
@@ -434,6 +458,17 @@ fn wrap_angle(a: f64) -> f64 {
         a
     } else {
         (a + PI).rem_euclid(2.0 * PI) - PI
+    }
+}
+
+/// `current` moved towards `target` by at most `step`: exactly `target` when it is
+/// within reach, so that a large acceleration gives back instant wheels bit for bit.
+fn approach(current: f64, target: f64, step: f64) -> f64 {
+    let d = target - current;
+    if d.abs() <= step {
+        target
+    } else {
+        current + step.copysign(d)
     }
 }
 

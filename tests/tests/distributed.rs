@@ -529,6 +529,29 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     epoch: 1,
                     slot: None,
                     readings: [f64::NAN; 9],
+                    wheel_speeds: [0.0; 2],
+                }),
+            ),
+            (
+                keys::observation(run, 0),
+                encode(&Observation {
+                    tick: 3,
+                    robot: 0,
+                    epoch: 1,
+                    slot: None,
+                    readings: [7.0; 9],
+                    wheel_speeds: [f64::NAN, 0.0],
+                }),
+            ),
+            (
+                keys::observation(run, 1),
+                encode(&Observation {
+                    tick: 3,
+                    robot: 1,
+                    epoch: 1,
+                    slot: None,
+                    readings: [7.0; 9],
+                    wheel_speeds: [0.1, 9.0],
                 }),
             ),
             (
@@ -539,6 +562,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     epoch: 1,
                     slot: None,
                     readings: [7.0; 9],
+                    wheel_speeds: [0.0; 2],
                 }),
             ),
             (

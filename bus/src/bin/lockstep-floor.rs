@@ -76,6 +76,7 @@ fn limits(robots: u16) -> Limits {
         population: u32::MAX,
         dim: 0,
         iterations: u32::MAX - 1,
+        max_wheel_speed: f64::MAX,
     }
 }
 
@@ -120,6 +121,7 @@ async fn hub(
                 epoch: 1,
                 slot: None,
                 readings: [100.0; protocol::NUM_SENSORS],
+                wheel_speeds: [0.0; 2],
             };
             let _ = p.put(encode(&obs)).await;
         }
