@@ -270,6 +270,11 @@ pub struct BenchSimArgs {
     /// Seed of the scene.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The controller every robot runs: a TOML file with `weights = [...]` or a
+    /// run's summary.json [default: the learned avoider of
+    /// experiments/controllers/avoider.toml, built in].
+    #[arg(long, value_name = "FILE")]
+    pub controller: Option<PathBuf>,
     /// Print a JSON array.
     #[arg(long)]
     pub json: bool,
@@ -719,6 +724,23 @@ fn cmd_bench_sim(a: BenchSimArgs) -> anyhow::Result<()> {
     if !(a.seconds.is_finite() && a.seconds > 0.0) {
         bail!("`--seconds` must be positive");
     }
+    let weights = match &a.controller {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            robot_agent::parse_weights(&text, &path.display().to_string())?
+        }
+        None => robot_agent::learned_avoider(),
+    };
+    if !a.json {
+        eprintln!(
+            "every robot runs {}",
+            a.controller.as_ref().map_or(
+                "the learned avoider of experiments/controllers/avoider.toml".to_string(),
+                |p| p.display().to_string()
+            )
+        );
+    }
     let mut rows = Vec::new();
     for &n in &a.robots {
         let row = crate::bench_sim::bench(
@@ -726,7 +748,7 @@ fn cmd_bench_sim(a: BenchSimArgs) -> anyhow::Result<()> {
             a.arena,
             a.seconds,
             a.seed,
-            &robot_agent::braitenberg_weights(),
+            &weights,
         )
         .with_context(|| format!("{n} robots in a {} m arena", a.arena))?;
         if !a.json {

@@ -72,6 +72,22 @@ pub struct PointStats {
     pub t_tot: Option<f64>,
     /// t_wc, s.
     pub t_wc: Option<f64>,
+    /// Means over the runs of the final test's behaviour measures (robot
+    /// experiments whose runs measured them): displacement over 1 s (m),
+    /// reversals per 30 s, share of the arena's cells visited.
+    pub behaviour: Option<[f64; 3]>,
+}
+
+/// The mean of the runs' behaviour measures, if every run has them.
+fn behaviour_means(rows: &[&Row]) -> Option<[f64; 3]> {
+    let mut sums = [0.0; 3];
+    for r in rows {
+        let m = [r.displacement_1s_m?, r.reversals_per_30s?, r.grid_coverage?];
+        for (s, v) in sums.iter_mut().zip(m) {
+            *s += v;
+        }
+    }
+    (!rows.is_empty()).then(|| sums.map(|s| s / rows.len() as f64))
 }
 
 fn x_of(row: &Row, column: &str) -> anyhow::Result<f64> {
@@ -128,6 +144,7 @@ pub fn point_stats(spec: &SweepSpec, rows: &[Row]) -> anyhow::Result<Vec<PointSt
             std,
             t_tot: first.total_evaluation_time_s,
             t_wc: first.wall_clock_evaluation_time_s,
+            behaviour: behaviour_means(rs),
         });
     }
     Ok(out)
@@ -676,6 +693,7 @@ pub fn report(dir: &Path, format: Format) -> anyhow::Result<PathBuf> {
             h(s.t_wc)
         );
     }
+    behaviour_table(&stats, &mut md);
     let tests = tests(&spec, &stats);
     if !tests.is_empty() {
         let _ = writeln!(md, "\n## Mann-Whitney U tests (two-sided, 5 %)\n");
@@ -709,6 +727,59 @@ pub fn report(dir: &Path, format: Format) -> anyhow::Result<PathBuf> {
     let md_path = out.join("report.md");
     fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
     Ok(md_path)
+}
+
+/// What the robots did at every point, with a warning for points whose learned
+/// controllers do not move (SPEC §4: such a score is a bug in the model).
+fn behaviour_table(stats: &[PointStats], md: &mut String) {
+    if stats.iter().all(|s| s.behaviour.is_none()) {
+        return;
+    }
+    let _ = writeln!(md, "\n## What the robots did in the final tests\n");
+    let _ = writeln!(
+        md,
+        "Means over the runs of each point: displacement over 1 s windows, direction \
+         reversals per 30 s, and the share of a 10 × 10 grid over the arena visited per \
+         evaluation (`behaviour.json` of each run has the measures and the speed along \
+         the heading).\n"
+    );
+    let _ = writeln!(
+        md,
+        "| series | group | parameter | displacement over 1 s (m) | reversals per 30 s | cells visited |"
+    );
+    let _ = writeln!(md, "|---|---|---|---:|---:|---:|");
+    let mut still = Vec::new();
+    for s in stats {
+        let Some([d, rev, cov]) = s.behaviour else {
+            continue;
+        };
+        let param = s
+            .varied
+            .as_ref()
+            .map_or(String::new(), |(n, v)| format!("{n} = {v}"));
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {:.3} | {:.1} | {:.0} % |",
+            s.series,
+            s.group,
+            param,
+            d,
+            rev,
+            100.0 * cov
+        );
+        if d < crate::behaviour::MIN_MOVING_DISPLACEMENT_M {
+            still.push(format!("{} {} {}", s.series, s.group, param).trim().to_string());
+        }
+    }
+    for p in still {
+        let _ = writeln!(
+            md,
+            "\n**Warning: the learned controller does not move** at `{p}`: its robots' mean \
+             displacement over 1 s is below {:.0} mm. A fitness that rewards this is a bug in \
+             the model, not a result.",
+            crate::behaviour::MIN_MOVING_DISPLACEMENT_M * 1e3
+        );
+    }
 }
 
 fn behaviour_section(
@@ -834,4 +905,47 @@ fn behaviour_section(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(series: &str, behaviour: Option<[f64; 3]>) -> PointStats {
+        PointStats {
+            series: series.into(),
+            group: "8 robots".into(),
+            group_key: (8, String::new()),
+            point: format!("{series}/robots-8"),
+            varied: None,
+            x: 8.0,
+            values: vec![0.5],
+            mean: 0.5,
+            std: 0.0,
+            t_tot: None,
+            t_wc: None,
+            behaviour,
+        }
+    }
+
+    #[test]
+    fn the_behaviour_table_warns_at_points_whose_robots_do_not_move() {
+        let stats = [
+            point("limited time", Some([0.15, 27.7, 0.29])),
+            point("old model", Some([0.008, 930.0, 0.01])),
+        ];
+        let mut md = String::new();
+        behaviour_table(&stats, &mut md);
+        assert!(md.contains("| limited time | 8 robots |  | 0.150 | 27.7 | 29 % |"), "{md}");
+        assert!(md.contains("| old model | 8 robots |  | 0.008 | 930.0 | 1 % |"), "{md}");
+        assert_eq!(md.matches("does not move").count(), 1, "{md}");
+        assert!(md.contains("at `old model 8 robots`"), "{md}");
+    }
+
+    #[test]
+    fn runs_without_behaviour_measures_give_no_table() {
+        let mut md = String::new();
+        behaviour_table(&[point("a", None)], &mut md);
+        assert!(md.is_empty());
+    }
 }

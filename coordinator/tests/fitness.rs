@@ -153,3 +153,36 @@ fn print_the_small_learning_run_under_the_old_model() {
         eprintln!("old model, seed {seed}: displacement {d:.4} m over 1 s, final fitness {f:.4}");
     }
 }
+
+#[test]
+fn the_old_model_learns_to_jitter_in_place_and_the_measures_catch_it() {
+    // The limited-time experiment with one robot (Np 24, Ni 30, te 20 s, Nre 1).
+    let limited = |fitness: FitnessConfig, acceleration: f64| {
+        let mut c = RunConfig {
+            robots: 1,
+            eval_span_s: 20.0,
+            final_evaluations: 10,
+            fitness,
+            ..RunConfig::default()
+        };
+        c.pso.population = 24;
+        c.pso.iterations = 30;
+        c.world.robot.max_wheel_acceleration = acceleration;
+        c.validate().unwrap();
+        c
+    };
+    let old = FitnessConfig {
+        speed_source: SpeedSource::Commanded,
+        ..FitnessConfig::default()
+    };
+    let (still, faked) = learned_displacement(&limited(old, 1e12));
+    assert!(
+        still < 0.02 && faked > 0.7,
+        "commanded speeds and instant wheels: {still} m per second, fitness {faked}"
+    );
+    let (moving, fitness) = learned_displacement(&limited(FitnessConfig::default(), 7.8));
+    assert!(
+        moving > 0.1,
+        "measured speeds and motors: {moving} m per second, fitness {fitness}"
+    );
+}

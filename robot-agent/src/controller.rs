@@ -73,6 +73,87 @@ impl Controller {
     }
 }
 
+/// Why a weights file could not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WeightsError {
+    /// Neither a TOML file with `weights` nor a JSON summary with `best_weights`.
+    #[error("{origin}: not a weights file: {problem} (expected a TOML file with `weights = [...]`, or a run's summary.json with `best_weights`)")]
+    Format {
+        /// The file.
+        origin: String,
+        /// What the parser said.
+        problem: String,
+    },
+    /// Another number of weights than the controller has.
+    #[error("{origin}: {found} weights, but the controller has {expected}")]
+    Count {
+        /// The file.
+        origin: String,
+        /// Weights found.
+        found: usize,
+        /// Weights expected.
+        expected: usize,
+    },
+    /// A NaN or infinite weight.
+    #[error("{origin}: weight {index} is not a finite number")]
+    NotFinite {
+        /// The file.
+        origin: String,
+        /// Its index.
+        index: usize,
+    },
+}
+
+/// The weights in a weights file: a TOML file with `weights = [...]` (such as
+/// `experiments/controllers/avoider.toml`) or a run's `summary.json`, whose
+/// `best_weights` are the learned controller. `origin` names the file in errors.
+pub fn parse_weights(text: &str, origin: &str) -> Result<Vec<f64>, WeightsError> {
+    #[derive(serde::Deserialize)]
+    struct Toml {
+        weights: Vec<f64>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Summary {
+        best_weights: Vec<f64>,
+    }
+    let format = |problem: String| WeightsError::Format {
+        origin: origin.to_string(),
+        problem,
+    };
+    let weights = if text.trim_start().starts_with('{') {
+        serde_json::from_str::<Summary>(text)
+            .map_err(|e| format(e.to_string()))?
+            .best_weights
+    } else {
+        toml::from_str::<Toml>(text)
+            .map_err(|e| format(e.to_string()))?
+            .weights
+    };
+    if weights.len() != WEIGHTS {
+        return Err(WeightsError::Count {
+            origin: origin.to_string(),
+            found: weights.len(),
+            expected: WEIGHTS,
+        });
+    }
+    if let Some(index) = weights.iter().position(|w| !w.is_finite()) {
+        return Err(WeightsError::NotFinite {
+            origin: origin.to_string(),
+            index,
+        });
+    }
+    Ok(weights)
+}
+
+/// The learned obstacle avoider of `experiments/controllers/avoider.toml` (how it
+/// was learned is in the file), built into the binaries.
+pub fn learned_avoider() -> Vec<f64> {
+    parse_weights(AVOIDER, "experiments/controllers/avoider.toml")
+        .expect("the committed controller file is valid (a test reads it)")
+}
+
+const AVOIDER: &str = include_str!("../../experiments/controllers/avoider.toml");
+
 /// A hand-made Braitenberg obstacle avoider in the layout above: both wheels
 /// forward, an obstacle on one side speeds up the wheel on that side. Useful to
 /// check a robot or a scene without learning anything.
@@ -106,6 +187,37 @@ mod tests {
         seen[2] = 3000.0; // front-left
         let (l, r) = c.step(&seen);
         assert!(l > r, "should turn right: {l} {r}");
+    }
+
+    #[test]
+    fn weights_files_are_read_from_toml_or_a_summary_and_checked() {
+        assert_eq!(learned_avoider().len(), WEIGHTS);
+        let json = format!("{{\"run\": \"x\", \"best_weights\": {:?}}}", vec![0.5; 24]);
+        assert_eq!(parse_weights(&json, "s.json"), Ok(vec![0.5; 24]));
+        let short = parse_weights("weights = [1.0, 2.0]", "w.toml").unwrap_err();
+        assert_eq!(
+            short.to_string(),
+            "w.toml: 2 weights, but the controller has 24"
+        );
+        let nan = format!("weights = [{}nan]", "1.0, ".repeat(23));
+        assert!(matches!(
+            parse_weights(&nan, "w.toml"),
+            Err(WeightsError::NotFinite { index: 23, .. })
+        ));
+        assert!(matches!(
+            parse_weights("{\"best\": 1}", "s.json"),
+            Err(WeightsError::Format { .. })
+        ));
+    }
+
+    #[test]
+    fn the_learned_avoider_drives_forward_in_free_space() {
+        let mut c = Controller::new(&learned_avoider(), 0.25);
+        let mut last = (0.0, 0.0);
+        for _ in 0..5 {
+            last = c.step(&[7.0; 9]);
+        }
+        assert!(last.0.abs() > 0.2 && last.1.abs() > 0.2, "{last:?}");
     }
 
     #[test]

@@ -20,7 +20,7 @@ pub mod fitness;
 pub mod swarm;
 
 pub use benchmark::Function;
-pub use controller::{braitenberg_weights, Controller, WEIGHTS};
+pub use controller::{braitenberg_weights, learned_avoider, parse_weights, Controller, WEIGHTS};
 pub use evaluation::Evaluation;
 pub use fitness::{Fitness, FitnessConfig, FitnessVariant, SpeedSource};
 pub use swarm::{Input, Job, JobKind, Output, PsoParams, Swarm};
