@@ -1,7 +1,11 @@
 //! The zenoh edge shared by the three binaries (sim-world, robot-agent,
 //! coordinator): the common session flags, the session configuration of
-//! ZENOH.md (peer mode, no multicast, gossip mesh, short lease), and decoding
-//! of received messages with validation and drop counters.
+//! ZENOH.md (peer mode, no multicast, gossip mesh, short lease), and the
+//! [`Inbox`] every received message goes through ([`protocol::receive`]: decode,
+//! validate, check the key) with its drop counters.
+//!
+//! The pure parts ([`Drops`], [`Inbox`], [`PauseDetector`], [`config`]) are unit
+//! tested here; the rest only moves bytes between zenoh and channels.
 //!
 //! This is the only crate besides the binaries' own edges that names zenoh; the
 //! logic crates stay free of it, and `protocol` of any async runtime.
@@ -12,8 +16,8 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 use anyhow::Context;
-use protocol::{decode, Limits, Validate};
-use serde::de::DeserializeOwned;
+use protocol::keys::{self, Key, Role};
+use protocol::{Limits, Message};
 /// The zenoh crate, so edges name one version of it.
 pub use zenoh;
 
@@ -50,12 +54,41 @@ impl ZenohArgs {
 /// than twice the liveliness lease: by then the others have declared it dead
 /// and gone on without it, so it must not carry on as if nothing happened.
 /// (Twice, because a busy machine can hold a process's runtime for about one
-/// lease without anyone declaring it dead.) Poll [`PauseGuard::tick`] from the
+/// lease without anyone declaring it dead.) Pure: give it the time of each of a
+/// regular timer's ticks ([`PauseGuard`] is that timer).
+#[derive(Debug, Clone)]
+pub struct PauseDetector {
+    last: Option<std::time::Duration>,
+    limit: std::time::Duration,
+}
+
+impl PauseDetector {
+    /// A detector for a process announcing `lease_ms`.
+    pub fn new(lease_ms: u64) -> PauseDetector {
+        PauseDetector {
+            last: None,
+            limit: std::time::Duration::from_millis(2 * lease_ms.max(100)),
+        }
+    }
+
+    /// One tick at `now`: `Err(gap)` if the last tick was longer than the limit
+    /// ago. The first tick only starts the clock.
+    pub fn tick(&mut self, now: std::time::Duration) -> Result<(), std::time::Duration> {
+        let gap = self.last.map(|l| now.saturating_sub(l));
+        self.last = Some(now);
+        match gap {
+            Some(g) if g > self.limit => Err(g),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// A [`PauseDetector`] on a 100 ms timer. Poll [`PauseGuard::tick`] from the
 /// event loop it guards, first in a biased `select!`.
 pub struct PauseGuard {
     interval: tokio::time::Interval,
-    last: Option<tokio::time::Instant>,
-    limit: std::time::Duration,
+    start: tokio::time::Instant,
+    detector: PauseDetector,
 }
 
 impl PauseGuard {
@@ -65,22 +98,16 @@ impl PauseGuard {
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         PauseGuard {
             interval,
-            last: None,
-            limit: std::time::Duration::from_millis(2 * lease_ms.max(100)),
+            start: tokio::time::Instant::now(),
+            detector: PauseDetector::new(lease_ms),
         }
     }
 
     /// Completes every 100 ms: `Err(gap)` if the process was away for longer than
-    /// the limit since the last tick. The first call only starts the clock.
+    /// the limit since the last tick.
     pub async fn tick(&mut self) -> Result<(), std::time::Duration> {
         self.interval.tick().await;
-        let now = tokio::time::Instant::now();
-        let gap = self.last.map(|l| now.saturating_duration_since(l));
-        self.last = Some(now);
-        match gap {
-            Some(g) if g > self.limit => Err(g),
-            _ => Ok(()),
-        }
+        self.detector.tick(self.start.elapsed())
     }
 }
 
@@ -154,26 +181,30 @@ pub async fn open(
         .context("opening the zenoh session (is the endpoint free / reachable?)")
 }
 
-/// Counts of dropped messages by kind; each kind is logged once.
+/// Counts of dropped messages by kind; the first of each kind is logged as a
+/// warning, every one at debug level, with why.
 #[derive(Debug, Default)]
 pub struct Drops {
     counts: Mutex<BTreeMap<String, u64>>,
 }
 
 impl Drops {
-    /// Counts one drop of `kind` on `key`, logging the first of each kind.
-    pub fn count(&self, kind: &str, key: &str, why: &str) {
+    /// Counts one drop of `kind` on `key`; returns whether it is the first of its
+    /// kind.
+    pub fn count(&self, kind: &str, key: &str, why: &str) -> bool {
         let mut c = self.counts.lock().expect("not poisoned");
         let n = c.entry(kind.to_string()).or_insert(0);
         *n += 1;
+        tracing::debug!(kind, key, why, "dropped a message");
         if *n == 1 {
             tracing::warn!(
                 kind,
                 key,
                 why,
-                "dropped an invalid message (logged once per kind)"
+                "dropped an invalid message (logged once per kind; RUST_LOG=debug logs all)"
             );
         }
+        *n == 1
     }
 
     /// The counts so far.
@@ -187,45 +218,68 @@ impl Drops {
     }
 }
 
-/// Decodes and validates a payload; an invalid one is counted and `None`.
-pub fn receive<T: DeserializeOwned + Validate>(
-    payload: &[u8],
-    key: &str,
-    limits: &Limits,
-    drops: &Drops,
-) -> Option<T> {
-    match decode::<T>(payload) {
-        Ok(m) => match m.validate(limits) {
-            Ok(()) => Some(m),
-            Err(e) => {
-                drops.count(e.kind(), key, &e.to_string());
-                None
-            }
-        },
-        Err(e) => {
-            let kind = match e {
-                protocol::DecodeError::Version { .. } => "version",
-                protocol::DecodeError::TrailingBytes(_) => "trailing-bytes",
-                _ => "malformed",
-            };
-            drops.count(kind, key, &e.to_string());
-            None
-        }
-    }
+/// Where every received message of a run enters a process: through
+/// [`protocol::receive`] (decode, validate against the run's limits, check the
+/// key's id against the payload's), refused ones counted in [`Drops`].
+#[derive(Debug)]
+pub struct Inbox {
+    run: String,
+    limits: Limits,
+    drops: Drops,
 }
 
-/// Decodes a payload that needs no run limits (the experiment itself).
-pub fn receive_unchecked<T: DeserializeOwned>(
-    payload: &[u8],
-    key: &str,
-    drops: &Drops,
-) -> Option<T> {
-    match decode::<T>(payload) {
-        Ok(m) => Some(m),
-        Err(e) => {
-            drops.count("malformed", key, &e.to_string());
-            None
+impl Inbox {
+    /// The inbox of run `run`, checking against `limits`.
+    pub fn new(run: &str, limits: Limits) -> Inbox {
+        Inbox {
+            run: run.to_string(),
+            limits,
+            drops: Drops::default(),
         }
+    }
+
+    /// The run's limits.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// The message in a received sample, or `None` (counted) if it is refused.
+    pub fn take<T: Message>(&self, (key, bytes): &Received) -> Option<T> {
+        match protocol::receive::<T>(&self.run, key, bytes, &self.limits) {
+            Ok(m) => Some(m),
+            Err(e) => {
+                self.drops.count(e.kind(), key, &e.to_string());
+                None
+            }
+        }
+    }
+
+    /// Who a liveliness token of this run belongs to: its role and id, the id
+    /// within the run (robots below the robot count), or `None` (counted).
+    pub fn alive(&self, key: &str) -> Option<(Role, u32)> {
+        let parsed = match keys::parse(&self.run, key) {
+            Some(Key::Alive(role, id)) => Some((role, id)),
+            Some(Key::Started(r)) => Some((Role::Agent, r as u32)),
+            _ => None,
+        };
+        match parsed {
+            Some((Role::Agent, id)) if id >= self.limits.robots as u32 => {
+                self.drops
+                    .count("robot-id", key, "no such robot in this run");
+                None
+            }
+            Some(p) => Some(p),
+            None => {
+                self.drops
+                    .count("foreign-key", key, "not a liveliness key of this run");
+                None
+            }
+        }
+    }
+
+    /// The drop counters.
+    pub fn drops(&self) -> &Drops {
+        &self.drops
     }
 }
 
@@ -304,11 +358,6 @@ pub async fn watch(
         .map_err(|e| anyhow::anyhow!("{e}"))
         .with_context(|| format!("watching liveliness of {key}"))?;
     Ok((sub, rx))
-}
-
-/// The last chunk of a key as a number (`swarm/r/alive/agent/3` → 3).
-pub fn last_id(key: &str) -> Option<u32> {
-    key.rsplit('/').next()?.parse().ok()
 }
 
 /// A publisher for lockstep traffic: express, blocking, high priority (ZENOH.md).
@@ -423,8 +472,12 @@ pub async fn fetch_experiment(
         while let Ok(reply) = replies.recv_async().await {
             if let Ok(sample) = reply.result() {
                 let bytes = sample.payload().to_bytes();
-                if let Some(e) = receive_unchecked::<protocol::Experiment>(&bytes, &key, &drops) {
-                    return Ok(e);
+                let from = sample.key_expr().as_str();
+                match protocol::receive_experiment(run, from, &bytes) {
+                    Ok(e) => return Ok(e),
+                    Err(e) => {
+                        drops.count(e.kind(), from, &e.to_string());
+                    }
                 }
             }
         }
@@ -436,5 +489,103 @@ pub async fn fetch_experiment(
             );
         }
         tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::{encode, Command, Intent};
+    use std::time::Duration;
+
+    const LIMITS: Limits = Limits {
+        robots: 4,
+        population: 8,
+        dim: 24,
+        iterations: 5,
+        max_wheel_speed: 0.25,
+    };
+
+    #[test]
+    fn a_pause_longer_than_twice_the_lease_is_noticed_once() {
+        let mut p = PauseDetector::new(1000);
+        let ms = Duration::from_millis;
+        assert_eq!(p.tick(ms(0)), Ok(()));
+        assert_eq!(p.tick(ms(100)), Ok(()));
+        // A busy machine holding the runtime for a lease is no pause.
+        assert_eq!(p.tick(ms(1100)), Ok(()));
+        assert_eq!(p.tick(ms(3200)), Err(ms(2100)));
+        assert_eq!(p.tick(ms(3300)), Ok(()));
+    }
+
+    #[test]
+    fn the_inbox_takes_good_messages_and_counts_every_refusal_by_kind() {
+        let inbox = Inbox::new("r", LIMITS);
+        let cmd = |robot| Command {
+            tick: 1,
+            robot,
+            left: 0.0,
+            right: 0.0,
+            intent: Intent::Drive,
+        };
+        let sample = |key: &str, c: &Command| (key.to_string(), encode(c));
+        let ok: Option<Command> = inbox.take(&sample("swarm/r/robot/2/cmd", &cmd(2)));
+        assert_eq!(ok, Some(cmd(2)));
+        assert_eq!(
+            inbox.take::<Command>(&sample("swarm/r/robot/2/cmd", &cmd(3))),
+            None
+        );
+        assert_eq!(
+            inbox.take::<Command>(&sample("swarm/r/robot/7/cmd", &cmd(7))),
+            None
+        );
+        assert_eq!(
+            inbox.take::<Command>(&("swarm/r/robot/1/cmd".into(), vec![9])),
+            None
+        );
+        let counts = inbox.drops().snapshot();
+        assert_eq!(counts["key-mismatch"], 1);
+        assert_eq!(counts["robot-id"], 1);
+        assert_eq!(counts["malformed"], 1);
+        assert_eq!(inbox.drops().total(), 3);
+    }
+
+    #[test]
+    fn liveliness_keys_are_parsed_not_searched() {
+        let inbox = Inbox::new("r", LIMITS);
+        assert_eq!(inbox.alive("swarm/r/alive/world/0"), Some((Role::World, 0)));
+        assert_eq!(inbox.alive("swarm/r/alive/agent/3"), Some((Role::Agent, 3)));
+        assert_eq!(inbox.alive("swarm/r/started/1"), Some((Role::Agent, 1)));
+        // Out of the run's range, of another run, or a key that only looks like one.
+        assert_eq!(inbox.alive("swarm/r/alive/agent/4"), None);
+        assert_eq!(inbox.alive("swarm/q/alive/agent/1"), None);
+        assert_eq!(inbox.alive("swarm/r/alive/agent/world/0"), None);
+        assert_eq!(inbox.drops().total(), 3);
+    }
+
+    #[test]
+    fn the_drop_counter_says_which_drop_was_the_first_of_its_kind() {
+        let d = Drops::default();
+        assert!(d.count("a", "k", "why"));
+        assert!(!d.count("a", "k", "why"));
+        assert!(d.count("b", "k", "why"));
+        assert_eq!(d.total(), 3);
+    }
+
+    #[test]
+    fn the_session_configuration_is_peer_mode_without_multicast_with_the_lease() {
+        let args = ZenohArgs {
+            connect: vec![],
+            listen: vec!["tcp/127.0.0.1:0".into()],
+            config: None,
+            lease_ms: 700,
+        };
+        let c = config(&args, &["tcp/127.0.0.1:9"], &[WORLD_ENDPOINT]).unwrap();
+        let get = |k: &str| c.get_json(k).unwrap();
+        assert_eq!(get("mode"), "\"peer\"");
+        assert_eq!(get("scouting/multicast/enabled"), "false");
+        assert_eq!(get("transport/link/tx/lease"), "700");
+        assert!(get("listen/endpoints").contains("tcp/127.0.0.1:0"));
+        assert!(get("connect/endpoints").contains("7447"));
     }
 }

@@ -2,8 +2,8 @@
 //! wheels under the motor model, the fitness from the measured speeds, and the
 //! learning test that the learned robot really moves.
 
-use coordinator::behaviour::behaviour_of;
-use coordinator::local::{run_learning, LocalOptions, Silent};
+use coordinator::run::behaviour::behaviour_of;
+use coordinator::run::local::{run_learning, LocalOptions, Silent};
 use coordinator::RunConfig;
 use protocol::SlotId;
 use robot_agent::{Evaluation, FitnessConfig, SpeedSource, WEIGHTS};

@@ -1,8 +1,8 @@
 //! The distributed protocol (world lockstep and agent cores, every message through
 //! the codec) against the local driver, with and without killed agents.
 
-use coordinator::local::{run_learning, LocalOptions, Silent};
-use coordinator::lockstep_driver::{run_lockstep, Kill};
+use coordinator::run::local::{run_learning, LocalOptions, Silent};
+use coordinator::run::lockstep::{run_lockstep, Kill};
 use coordinator::RunConfig;
 
 fn small(robots: usize, population: u32) -> RunConfig {
@@ -124,7 +124,7 @@ fn kills_at_any_moment_heal_even_when_adopters_are_still_redoing_work() {
 }
 
 /// Every particle the surviving agents held at the end, sorted.
-fn held(dist: &coordinator::lockstep_driver::LockstepResult) -> Vec<u32> {
+fn held(dist: &coordinator::run::lockstep::LockstepResult) -> Vec<u32> {
     let mut held: Vec<u32> = dist
         .finals
         .values()

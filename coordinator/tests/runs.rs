@@ -1,8 +1,8 @@
 //! Whole learning runs through the library: determinism, thread independence,
 //! exact evaluation counts.
 
-use coordinator::local::{run_learning, LocalOptions, Silent};
-use coordinator::output::Summary;
+use coordinator::run::local::{run_learning, LocalOptions, Silent};
+use coordinator::run::output::Summary;
 use coordinator::RunConfig;
 
 fn small(seed: u64, robots: usize) -> RunConfig {

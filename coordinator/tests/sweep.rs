@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use coordinator::local::Silent;
-use coordinator::sweep::{merge, read_rows, run_sweep, Row, Shard};
+use coordinator::run::local::Silent;
+use coordinator::study::sweep::{merge, read_rows, run_sweep, Row, Shard};
 
 const TINY: &str = r#"
 name = "tiny"
@@ -107,13 +107,13 @@ fn any_single_run_can_be_redone_alone_from_its_folder() {
         .iter()
         .find(|r| r.robots == Some(2) && r.run == 1)
         .unwrap();
-    let folder = coordinator::sweep::run_dir(&dir, &row.point, row.run);
+    let folder = coordinator::study::sweep::run_dir(&dir, &row.point, row.run);
     let mut config = coordinator::RunConfig::from_toml_file(&folder.join("config.toml")).unwrap();
     config.validate().unwrap();
     assert_eq!(config.seed, row.seed);
-    let options = coordinator::local::LocalOptions::default();
-    let again = coordinator::local::run_learning(&config, &options, &Silent);
-    let summary = coordinator::output::Summary::of(&again, "local", Vec::new());
+    let options = coordinator::run::local::LocalOptions::default();
+    let again = coordinator::run::local::run_learning(&config, &options, &Silent);
+    let summary = coordinator::run::output::Summary::of(&again, "local", Vec::new());
     assert_eq!(Some(summary.final_fitness_mean), row.final_fitness_mean);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -165,7 +165,8 @@ fn another_experiment_in_the_same_folder_is_refused() {
 fn the_report_contains_every_figure_it_lists() {
     let dir = temp("report");
     run_sweep(TINY, "tiny", &dir, None, 2, Shard::ALL, &Silent).unwrap();
-    let md = coordinator::report::report(&dir, coordinator::report::Format::Png).unwrap();
+    let md =
+        coordinator::study::report::report(&dir, coordinator::study::report::Format::Png).unwrap();
     let text = std::fs::read_to_string(&md).unwrap();
     let images: Vec<&str> = text
         .lines()
@@ -182,7 +183,8 @@ fn the_report_contains_every_figure_it_lists() {
     assert!(text.contains("Kolmogorov-Smirnov"));
     assert!(text.contains("| standard | 2 robots |"), "{text}");
     // SVG as well.
-    let md = coordinator::report::report(&dir, coordinator::report::Format::Svg).unwrap();
+    let md =
+        coordinator::study::report::report(&dir, coordinator::study::report::Format::Svg).unwrap();
     let svg = md.parent().unwrap().join("tiny.svg");
     assert!(std::fs::read_to_string(svg).unwrap().contains("<svg"));
     let _ = std::fs::remove_dir_all(&dir);

@@ -47,6 +47,9 @@ pub struct FinalReport {
     pub particles: Vec<ParticleId>,
     /// Evaluations this agent performed.
     pub evaluations: u64,
+    /// Peer bests its particles used (each iteration's best of a needed
+    /// neighbour once): summed over the agents, the run's swarm messages.
+    pub bests_used: u64,
     /// Invalid messages it dropped.
     pub dropped: u64,
 }

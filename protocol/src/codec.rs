@@ -18,7 +18,7 @@ fn config() -> impl bincode::config::Config {
 }
 
 /// Why bytes could not be turned into a message.
-#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq, Eq)]
 pub enum DecodeError {
     /// Fewer than the two version bytes.
     #[error("message too short to hold a version ({0} bytes)")]
@@ -119,14 +119,39 @@ mod tests {
         fn final_reports_round_trip(robot: u16, best_particle: u32, best_fitness in finite(),
                                     best_evaluations: u32, best_weights in vec24(), final_fitness in vec24(),
                                     particles in prop::collection::vec(any::<u32>(), 0..10),
-                                    evaluations: u64, dropped: u64) {
+                                    evaluations: u64, bests_used: u64, dropped: u64) {
             round_trips(FinalReport { robot, best_particle, best_fitness, best_evaluations, best_weights,
-                final_fitness, particles, evaluations, dropped });
+                final_fitness, particles, evaluations, bests_used, dropped });
         }
 
         #[test]
-        fn experiments_round_trip(run in ".{0,20}", toml in ".{0,200}", eval_ticks: u64, final_ticks: u64) {
-            round_trips(Experiment { run, toml, eval_ticks, final_ticks });
+        fn experiments_round_trip(run in ".{0,20}", seed: u64, robots: u16, population: u32, dim: usize,
+                                  iterations: u32, speed in finite(), eval_ticks: u64, final_evaluations: u32,
+                                  final_ticks: u64, world in ".{0,100}", agent in ".{0,100}",
+                                  coordinator in ".{0,100}") {
+            let limits = Limits { robots, population, dim, iterations, max_wheel_speed: speed };
+            round_trips(Experiment { run, seed, robots, limits, eval_ticks, final_evaluations,
+                                     final_ticks, world, agent, coordinator });
+        }
+
+        #[test]
+        fn histories_round_trip(robot: u16, its in prop::collection::vec((any::<u16>(), any::<u32>(), any::<u64>()), 0..5),
+                                outages in prop::collection::vec((any::<u32>(), finite()), 0..4),
+                                with_final: bool, best in vec24()) {
+            let reports = its.into_iter().map(|(robot, iteration, evaluations)| IterationReport {
+                robot, iteration, evaluations,
+                particles: vec![ParticleSummary { particle: iteration, best_fitness: 0.5, best_evaluations: 2 }],
+            }).collect();
+            let final_report = with_final.then(|| FinalReport { robot, best_particle: 3, best_fitness: 0.7,
+                best_evaluations: 4, best_weights: best.clone(), final_fitness: best, particles: vec![1, 2],
+                evaluations: 9, bests_used: 4, dropped: 1 });
+            let outages = outages.into_iter().map(|(iteration, seconds)| Outage { iteration, seconds }).collect();
+            round_trips(History { robot, reports, final_report, outages });
+        }
+
+        #[test]
+        fn collected_round_trips(robots in prop::collection::vec(any::<u16>(), 0..20)) {
+            round_trips(Collected { robots });
         }
 
         #[test]

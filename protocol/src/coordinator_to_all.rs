@@ -1,19 +1,45 @@
-//! What the coordinator hands out: the experiment.
+//! What the coordinator hands out: the experiment contract, and the word that
+//! the results are collected.
 
 use serde::{Deserialize, Serialize};
 
-/// The experiment of a run, served by the coordinator's queryable.
+use crate::{Limits, RobotId};
+
+/// The experiment of a run, served on `swarm/<run>/config` by the coordinator
+/// (and, once they have it, by every agent).
+///
+/// The fields every process needs are typed here and computed once by the
+/// coordinator: the seed, the robot count, the validation [`Limits`] and the
+/// schedule's tick counts. The rest comes as one section per crate, each the TOML
+/// of a type that crate owns and parses itself (with unknown fields refused), so
+/// that no crate decodes another crate's configuration:
+/// - [`Experiment::world`]: `sim_world::WorldConfig` (arena, robot model, physics);
+/// - [`Experiment::agent`]: `robot_agent::LearningConfig` (optimiser, fitness,
+///   top wheel speed);
+/// - [`Experiment::coordinator`]: the coordinator's run description, for a
+///   coordinator that attaches to the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Experiment {
-    /// Run name.
+    /// Run name: the key prefix `swarm/<run>/`.
     pub run: String,
-    /// The whole run configuration as TOML (the coordinator's `RunConfig`); each
-    /// process reads the parts it needs.
-    pub toml: String,
+    /// Run seed: every random stream derives from it.
+    pub seed: u64,
+    /// Robots (and agents) of the run, ids `0..robots`.
+    pub robots: RobotId,
+    /// What every message of the run must respect.
+    pub limits: Limits,
     /// Control ticks of one learning evaluation.
     pub eval_ticks: u64,
+    /// Final-test evaluations of the best controller.
+    pub final_evaluations: u32,
     /// Control ticks of one final-test evaluation.
     pub final_ticks: u64,
+    /// The world's section (TOML), parsed by `sim-world`.
+    pub world: String,
+    /// The agents' section (TOML), parsed by `robot-agent`.
+    pub agent: String,
+    /// The coordinator's section (TOML), parsed by `coordinator`.
+    pub coordinator: String,
 }
 
 /// The coordinator has the final reports of these robots (and written the
@@ -21,5 +47,5 @@ pub struct Experiment {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Collected {
     /// Robots whose final report the coordinator holds.
-    pub robots: Vec<crate::RobotId>,
+    pub robots: Vec<RobotId>,
 }

@@ -1,14 +1,119 @@
-//! Zenoh key expressions, one documented function each (ARCHITECTURE.md, Key expressions).
-//! Each id fills one chunk, so wildcards such as `swarm/<run>/pso/best/*` work.
+//! Zenoh key expressions (ARCHITECTURE.md, Key expressions): every key and key
+//! pattern of the swarm is built here, one documented function each, and parsed
+//! back here by [`parse`]. Each id fills one chunk, so wildcards such as
+//! `swarm/<run>/pso/best/*` work.
 
 use crate::{ParticleId, RobotId};
+
+/// The role of a process, as its liveliness token names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Role {
+    /// `sim-world` (or a robot's own world on hardware).
+    World,
+    /// A `robot-agent`.
+    Agent,
+    /// The `coordinator`.
+    Coordinator,
+}
+
+impl Role {
+    /// The chunk that names the role in keys.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::World => "world",
+            Role::Agent => "agent",
+            Role::Coordinator => "coordinator",
+        }
+    }
+
+    fn from_name(s: &str) -> Option<Role> {
+        match s {
+            "world" => Some(Role::World),
+            "agent" => Some(Role::Agent),
+            "coordinator" => Some(Role::Coordinator),
+            _ => None,
+        }
+    }
+}
+
+/// A key of a run, parsed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Key {
+    /// `swarm/<run>/robot/<id>/obs`.
+    Observation(RobotId),
+    /// `swarm/<run>/robot/<id>/cmd`.
+    Command(RobotId),
+    /// `swarm/<run>/pso/best/<particle>`.
+    Best(ParticleId),
+    /// `swarm/<run>/pso/state/<particle>`.
+    State(ParticleId),
+    /// `swarm/<run>/report/<id>`.
+    Report(RobotId),
+    /// `swarm/<run>/final/<id>`.
+    Final(RobotId),
+    /// `swarm/<run>/history/<id>`.
+    History(RobotId),
+    /// `swarm/<run>/started/<id>`.
+    Started(RobotId),
+    /// `swarm/<run>/alive/<role>/<id>`.
+    Alive(Role, u32),
+    /// `swarm/<run>/config`.
+    Config,
+    /// `swarm/<run>/collected`.
+    Collected,
+}
+
+impl Key {
+    /// The key of this kind in run `run`.
+    pub fn of(self, run: &str) -> String {
+        match self {
+            Key::Observation(r) => observation(run, r),
+            Key::Command(r) => command(run, r),
+            Key::Best(p) => best(run, p),
+            Key::State(p) => state(run, p),
+            Key::Report(r) => report(run, r),
+            Key::Final(r) => final_report(run, r),
+            Key::History(r) => history(run, r),
+            Key::Started(r) => started(run, r),
+            Key::Alive(role, id) => alive(run, role, id),
+            Key::Config => config(run),
+            Key::Collected => collected(run),
+        }
+    }
+}
+
+/// Parses a key of run `run`; `None` for a key of another run or of no known
+/// kind, or an id that is not a number in range of its type.
+pub fn parse(run: &str, key: &str) -> Option<Key> {
+    let rest = key
+        .strip_prefix("swarm/")?
+        .strip_prefix(run)?
+        .strip_prefix('/')?;
+    let parts: Vec<&str> = rest.split('/').collect();
+    let robot = |s: &str| s.parse::<RobotId>().ok();
+    let particle = |s: &str| s.parse::<ParticleId>().ok();
+    match parts.as_slice() {
+        ["robot", id, "obs"] => robot(id).map(Key::Observation),
+        ["robot", id, "cmd"] => robot(id).map(Key::Command),
+        ["pso", "best", id] => particle(id).map(Key::Best),
+        ["pso", "state", id] => particle(id).map(Key::State),
+        ["report", id] => robot(id).map(Key::Report),
+        ["final", id] => robot(id).map(Key::Final),
+        ["history", id] => robot(id).map(Key::History),
+        ["started", id] => robot(id).map(Key::Started),
+        ["alive", role, id] => Some(Key::Alive(Role::from_name(role)?, id.parse().ok()?)),
+        ["config"] => Some(Key::Config),
+        ["collected"] => Some(Key::Collected),
+        _ => None,
+    }
+}
 
 /// `swarm/<run>/robot/<id>/obs`: world → agent, the readings of one tick.
 pub fn observation(run: &str, robot: RobotId) -> String {
     format!("swarm/{run}/robot/{robot}/obs")
 }
 
-/// `swarm/<run>/robot/<id>/cmd`: agent → world, wheel speeds and place flag.
+/// `swarm/<run>/robot/<id>/cmd`: agent → world, wheel speeds and intent.
 pub fn command(run: &str, robot: RobotId) -> String {
     format!("swarm/{run}/robot/{robot}/cmd")
 }
@@ -34,8 +139,8 @@ pub fn final_report(run: &str, robot: RobotId) -> String {
 }
 
 /// `swarm/<run>/alive/<role>/<id>`: liveliness token of one process.
-pub fn alive(run: &str, role: &str, id: u32) -> String {
-    format!("swarm/{run}/alive/{role}/{id}")
+pub fn alive(run: &str, role: Role, id: u32) -> String {
+    format!("swarm/{run}/alive/{}/{id}", role.name())
 }
 
 /// `swarm/<run>/config`: the queryable holding the experiment (served by the
@@ -63,6 +168,56 @@ pub fn collected(run: &str) -> String {
     format!("swarm/{run}/collected")
 }
 
+/// Key patterns with wildcards, for subscribers and queries.
+pub mod pattern {
+    use super::Role;
+
+    /// `swarm/<run>/robot/*/cmd`: every robot's commands (the world).
+    pub fn commands(run: &str) -> String {
+        format!("swarm/{run}/robot/*/cmd")
+    }
+
+    /// `swarm/<run>/pso/best/*`: every personal best.
+    pub fn bests(run: &str) -> String {
+        format!("swarm/{run}/pso/best/*")
+    }
+
+    /// `swarm/<run>/pso/state/*`: every particle state.
+    pub fn states(run: &str) -> String {
+        format!("swarm/{run}/pso/state/*")
+    }
+
+    /// `swarm/<run>/report/*`: every agent's iteration reports.
+    pub fn reports(run: &str) -> String {
+        format!("swarm/{run}/report/*")
+    }
+
+    /// `swarm/<run>/final/*`: every agent's final report.
+    pub fn finals(run: &str) -> String {
+        format!("swarm/{run}/final/*")
+    }
+
+    /// `swarm/<run>/history/*`: every agent's history queryable.
+    pub fn histories(run: &str) -> String {
+        format!("swarm/{run}/history/*")
+    }
+
+    /// `swarm/<run>/started/*`: the started tokens of every agent.
+    pub fn started(run: &str) -> String {
+        format!("swarm/{run}/started/*")
+    }
+
+    /// `swarm/<run>/alive/**`: every liveliness token of the run.
+    pub fn alive(run: &str) -> String {
+        format!("swarm/{run}/alive/**")
+    }
+
+    /// `swarm/<run>/alive/<role>/*`: the liveliness tokens of one role.
+    pub fn alive_of(run: &str, role: Role) -> String {
+        format!("swarm/{run}/alive/{}/*", role.name())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -74,10 +229,63 @@ mod tests {
         assert_eq!(best("r1", 42), "swarm/r1/pso/best/42");
         assert_eq!(state("r1", 42), "swarm/r1/pso/state/42");
         assert_eq!(report("r1", 7), "swarm/r1/report/7");
-        assert_eq!(alive("r1", "agent", 7), "swarm/r1/alive/agent/7");
+        assert_eq!(alive("r1", Role::Agent, 7), "swarm/r1/alive/agent/7");
         assert_eq!(config("r1"), "swarm/r1/config");
         assert_eq!(started("r1", 2), "swarm/r1/started/2");
         assert_eq!(history("r1", 2), "swarm/r1/history/2");
         assert_eq!(collected("r1"), "swarm/r1/collected");
+    }
+
+    #[test]
+    fn every_key_parses_back_to_what_built_it() {
+        let all = [
+            Key::Observation(3),
+            Key::Command(65535),
+            Key::Best(0),
+            Key::State(4_000_000_000),
+            Key::Report(7),
+            Key::Final(1),
+            Key::History(2),
+            Key::Started(5),
+            Key::Alive(Role::World, 0),
+            Key::Alive(Role::Agent, 12),
+            Key::Alive(Role::Coordinator, 0),
+            Key::Config,
+            Key::Collected,
+        ];
+        for k in all {
+            assert_eq!(parse("run-1", &k.of("run-1")), Some(k), "{}", k.of("run-1"));
+        }
+    }
+
+    #[test]
+    fn keys_of_other_runs_and_malformed_keys_do_not_parse() {
+        assert_eq!(parse("r", "swarm/r2/robot/1/obs"), None);
+        assert_eq!(parse("r2", "swarm/r/robot/1/obs"), None);
+        assert_eq!(parse("r", "swarm/r/robot/x/obs"), None);
+        assert_eq!(parse("r", "swarm/r/robot/70000/obs"), None);
+        assert_eq!(parse("r", "swarm/r/robot/-1/cmd"), None);
+        assert_eq!(parse("r", "swarm/r/alive/viewer/1"), None);
+        assert_eq!(parse("r", "swarm/r/robot/1/obs/extra"), None);
+        assert_eq!(parse("r", "other/r/config"), None);
+        assert_eq!(parse("r", "swarm/r"), None);
+    }
+
+    #[test]
+    fn patterns_match_the_keys_they_stand_for() {
+        // A pattern is the key with its id chunk replaced by `*` (or `**`).
+        let star = |key: String, id: &str| key.replace(id, "*");
+        assert_eq!(pattern::commands("r"), star(command("r", 9), "9"));
+        assert_eq!(pattern::bests("r"), star(best("r", 9), "9"));
+        assert_eq!(pattern::states("r"), star(state("r", 9), "9"));
+        assert_eq!(pattern::reports("r"), star(report("r", 9), "9"));
+        assert_eq!(pattern::finals("r"), star(final_report("r", 9), "9"));
+        assert_eq!(pattern::histories("r"), star(history("r", 9), "9"));
+        assert_eq!(pattern::started("r"), star(started("r", 9), "9"));
+        assert_eq!(
+            pattern::alive_of("r", Role::Agent),
+            star(alive("r", Role::Agent, 9), "9")
+        );
+        assert_eq!(pattern::alive("r"), "swarm/r/alive/**");
     }
 }

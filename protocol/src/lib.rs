@@ -8,6 +8,7 @@
 //! - [`keys`]: one documented function per zenoh key expression.
 //! - [`codec`]: the one `encode` / `decode` pair (versioned, rejects trailing bytes).
 //! - [`validate`]: checks every decoded message against the run's limits.
+//! - [`receive`]: decode, validate and check the key, the one way in for every message.
 //! - [`seed`]: how every random stream is derived from the run seed and a stable name.
 //!
 //! This crate depends on no async runtime, so the robot binary and the pure
@@ -21,6 +22,7 @@ pub mod codec;
 pub mod coordinator_to_all;
 pub mod ids;
 pub mod keys;
+pub mod receive;
 pub mod seed;
 pub mod validate;
 pub mod world_to_agent;
@@ -31,7 +33,8 @@ pub use agent_to_world::{Command, Intent};
 pub use codec::{decode, encode, DecodeError, PROTOCOL_VERSION};
 pub use coordinator_to_all::{Collected, Experiment};
 pub use ids::{ParticleId, RobotId, SlotId};
-pub use validate::{Invalid, Limits, Validate};
+pub use receive::{receive, receive_experiment, Dropped, Message};
+pub use validate::{is_run_name, Invalid, Limits, Validate};
 pub use world_to_agent::Observation;
 
 /// Number of infrared proximity sensors on a Khepera III (SPEC §1).

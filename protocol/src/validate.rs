@@ -2,17 +2,20 @@
 //! Faults). A message that fails is dropped and counted by the receiver; it never
 //! enters the swarm.
 
+use serde::{Deserialize, Serialize};
+
 use crate::{
-    Collected, Command, FinalReport, History, Intent, IterationReport, Observation, ParticleBest,
-    ParticleState,
+    Collected, Command, Experiment, FinalReport, History, Intent, IterationReport, Observation,
+    ParticleBest, ParticleState,
 };
 
 /// How far above the top wheel speed a measured wheel speed may be, relative to
 /// it: wheel encoders on a real robot overshoot the set point a little.
 pub const WHEEL_SPEED_TOLERANCE: f64 = 0.05;
 
-/// The limits of one run that every message must respect.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The limits of one run that every message must respect. The coordinator
+/// computes them once and hands them out in the [`Experiment`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Limits {
     /// Number of robots: robot ids are below it.
     pub robots: u16,
@@ -227,6 +230,48 @@ impl Validate for History {
     }
 }
 
+/// Whether `name` can be a run name: it is one chunk of every key.
+pub fn is_run_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
+impl Validate for Experiment {
+    /// Checks the experiment against its own limits (`limits` is ignored: the
+    /// experiment is where the limits come from).
+    fn validate(&self, _: &Limits) -> Result<(), Invalid> {
+        let l = &self.limits;
+        if !is_run_name(&self.run) {
+            return Err(Invalid::Range("run name"));
+        }
+        if self.robots == 0 || l.robots != self.robots {
+            return Err(Invalid::Robot(self.robots));
+        }
+        if l.population == 0 {
+            return Err(Invalid::Particle(0));
+        }
+        if l.dim == 0 {
+            return Err(Invalid::Dimension {
+                found: 0,
+                expected: 1,
+            });
+        }
+        if l.iterations == 0 || l.iterations == u32::MAX {
+            return Err(Invalid::Iteration(l.iterations));
+        }
+        if !(l.max_wheel_speed.is_finite() && l.max_wheel_speed > 0.0) {
+            return Err(Invalid::Range("max wheel speed"));
+        }
+        if self.eval_ticks == 0 || self.final_ticks == 0 {
+            return Err(Invalid::Range("evaluation ticks"));
+        }
+        Ok(())
+    }
+}
+
 impl Validate for Collected {
     fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
         for r in &self.robots {
@@ -314,6 +359,46 @@ mod tests {
         h.reports[0] = report;
         h.robot = 4;
         assert_eq!(h.validate(&LIMITS), Err(Invalid::Robot(4)));
+    }
+
+    fn experiment() -> Experiment {
+        Experiment {
+            run: "r-1".into(),
+            seed: 3,
+            robots: 4,
+            limits: LIMITS,
+            eval_ticks: 625,
+            final_evaluations: 40,
+            final_ticks: 938,
+            world: String::new(),
+            agent: String::new(),
+            coordinator: String::new(),
+        }
+    }
+
+    #[test]
+    fn an_experiment_is_checked_against_its_own_limits() {
+        let any = Limits {
+            robots: 1,
+            ..LIMITS
+        };
+        assert_eq!(experiment().validate(&any), Ok(()));
+        let bad = |f: fn(&mut Experiment)| {
+            let mut e = experiment();
+            f(&mut e);
+            e.validate(&any).unwrap_err()
+        };
+        assert_eq!(bad(|e| e.robots = 5), Invalid::Robot(5));
+        assert_eq!(bad(|e| e.run = "a/b".into()), Invalid::Range("run name"));
+        assert_eq!(bad(|e| e.limits.iterations = 0), Invalid::Iteration(0));
+        assert_eq!(
+            bad(|e| e.limits.max_wheel_speed = f64::NAN),
+            Invalid::Range("max wheel speed")
+        );
+        assert_eq!(
+            bad(|e| e.eval_ticks = 0),
+            Invalid::Range("evaluation ticks")
+        );
     }
 
     #[test]

@@ -46,60 +46,103 @@ pub struct AgentConfig {
     pub fitness: FitnessConfig,
 }
 
-/// The parts of the coordinator's run configuration an agent reads.
-#[derive(Deserialize)]
-struct RunView {
-    seed: u64,
-    robots: u16,
+/// The agents' section of an experiment ([`protocol::Experiment::agent`]): what
+/// learning needs beyond the typed fields of the contract.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearningConfig {
+    /// Optimiser parameters.
+    pub pso: PsoParams,
+    /// How the fitness is computed.
     #[serde(default)]
-    fitness: FitnessConfig,
-    pso: PsoParams,
-    final_evaluations: u32,
-    world: WorldView,
+    pub fitness: FitnessConfig,
+    /// Top wheel speed of the robots, m/s: the controller's output scale.
+    pub max_wheel_speed: f64,
 }
 
-#[derive(Deserialize)]
-struct WorldView {
-    robot: RobotView,
+impl LearningConfig {
+    /// The section as handed out (TOML).
+    pub fn to_section(&self) -> String {
+        toml::to_string(self).expect("a learning configuration encodes as TOML")
+    }
+
+    /// Parses a section (unknown fields refused).
+    pub fn from_section(text: &str) -> Result<LearningConfig, ExperimentError> {
+        toml::from_str(text).map_err(|e| ExperimentError {
+            field: "agent".into(),
+            problem: format!("cannot be read: {}", e.message()),
+        })
+    }
 }
 
-#[derive(Deserialize)]
-struct RobotView {
-    max_wheel_speed: f64,
+/// An experiment this agent cannot run, naming the field at fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("experiment: `{field}` {problem}")]
+pub struct ExperimentError {
+    /// The field, dotted (`agent.pso.population`, `robots`).
+    pub field: String,
+    /// What is wrong with it.
+    pub problem: String,
 }
 
 impl AgentConfig {
     /// The configuration of robot `robot` in the experiment handed out by the
-    /// coordinator; an error says what is wrong with it.
+    /// coordinator: its own section, checked against the typed fields.
     pub fn from_experiment(
         robot: RobotId,
         e: &protocol::Experiment,
-    ) -> Result<AgentConfig, String> {
-        let v: RunView =
-            toml::from_str(&e.toml).map_err(|err| format!("experiment `{}`: {err}", e.run))?;
-        v.pso.validate().map_err(|err| err.to_string())?;
-        if robot >= v.robots {
-            return Err(format!(
-                "this is robot {robot} but the experiment has {} robots (ids 0..{})",
-                v.robots,
-                v.robots.saturating_sub(1)
-            ));
+    ) -> Result<AgentConfig, ExperimentError> {
+        let bad = |field: &str, problem: String| {
+            Err(ExperimentError {
+                field: field.into(),
+                problem,
+            })
+        };
+        let v = LearningConfig::from_section(&e.agent)?;
+        if let Err(err) = v.pso.validate() {
+            return bad(&format!("agent.pso.{}", err.field), err.problem);
         }
-        if e.eval_ticks == 0 || e.final_ticks == 0 {
-            return Err("evaluations of no ticks".into());
+        let l = &e.limits;
+        for (field, ours, theirs) in [
+            ("population", v.pso.population as u64, l.population as u64),
+            ("iterations", v.pso.iterations as u64, l.iterations as u64),
+            ("dim", v.pso.dim as u64, l.dim as u64),
+        ] {
+            if ours != theirs {
+                return bad(
+                    &format!("agent.pso.{field}"),
+                    format!("is {ours} but the experiment's limits say {theirs}"),
+                );
+            }
         }
-        if !(v.world.robot.max_wheel_speed.is_finite() && v.world.robot.max_wheel_speed > 0.0) {
-            return Err("max_wheel_speed must be positive".into());
+        if robot >= e.robots {
+            return bad(
+                "robots",
+                format!(
+                    "is {}, so there is no robot {robot} (ids 0..{})",
+                    e.robots,
+                    e.robots.saturating_sub(1)
+                ),
+            );
+        }
+        if v.max_wheel_speed != l.max_wheel_speed {
+            return bad(
+                "agent.max_wheel_speed",
+                format!(
+                    "is {} but the experiment's limits say {}",
+                    v.max_wheel_speed, l.max_wheel_speed
+                ),
+            );
         }
         Ok(AgentConfig {
             robot,
-            robots: v.robots,
-            seed: v.seed,
+            robots: e.robots,
+            seed: e.seed,
             pso: v.pso,
             eval_ticks: e.eval_ticks,
-            final_evaluations: v.final_evaluations,
+            final_evaluations: e.final_evaluations,
             final_ticks: e.final_ticks,
-            max_wheel_speed: v.world.robot.max_wheel_speed,
+            max_wheel_speed: v.max_wheel_speed,
             fitness: v.fitness,
         })
     }
@@ -118,6 +161,9 @@ pub enum Outgoing {
     Report(IterationReport),
     /// To the coordinator: the run is over for this agent.
     Final(FinalReport),
+    /// To the operator: something went wrong that loses work (an adoption
+    /// refused); the edge logs it as an error.
+    Alarm(String),
 }
 
 #[derive(Debug, Clone)]
@@ -293,7 +339,15 @@ impl AgentCore {
             .iter()
             .map(|p| (*p, self.states.get(p).cloned()))
             .collect();
-        self.feed(Input::Adopt(states))
+        match self.swarm.handle(Input::Adopt(states)) {
+            Ok(outputs) => self.process(outputs),
+            Err(e) => {
+                self.rejected += 1;
+                vec![Outgoing::Alarm(format!(
+                    "could not adopt particles {orphans:?} of agent {robot}: {e}; they are lost to the run"
+                ))]
+            }
+        }
     }
 
     /// The best personal best of the whole population after the last iteration,
@@ -462,6 +516,7 @@ impl AgentCore {
             final_fitness: self.final_values.clone(),
             particles: self.swarm.particles().map(|p| p.id).collect(),
             evaluations: self.swarm.evaluations(),
+            bests_used: self.swarm.bests_used(),
             dropped: self.rejected,
         }
     }

@@ -1,22 +1,23 @@
-//! The zenoh edge of `robot-agent`: moves the [`AgentCore`]'s messages on and off
-//! the bus. Observations come from the world, bests and states from the other
-//! agents, deaths from liveliness; every received message is decoded, validated,
-//! and dropped and counted if invalid.
+//! The zenoh edge of `robot-agent`: moves observations, bests, states, reports,
+//! liveliness changes and the clock into the [`AgentNode`] and its messages out.
+//! Every received message goes through the [`bus::Inbox`] (decoded, validated,
+//! its key checked; refused ones counted); every decision is the node's.
 //!
-//! The agent also serves the experiment and its own history (every report it
-//! sent), so a restarted world or a coordinator that attaches later can pick the
-//! run up; once finished it stays until a coordinator says it has collected its
-//! final report, or `--linger` runs out.
+//! The agent also serves the experiment and its own history, so a restarted
+//! world or a coordinator that attaches later can pick the run up. On stdout it
+//! prints one JSON line when it is ready (`"event": "ready"`) and one when it
+//! leaves (`"event": "left"`, with `ok` and the reason); tests read them.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use protocol::keys::{self, pattern, Role};
 use protocol::{
-    encode, keys, Collected, History, IterationReport, Limits, Observation, Outage, ParticleBest,
-    ParticleState, RobotId,
+    encode, Collected, IterationReport, Observation, ParticleBest, ParticleState, RobotId,
 };
-use robot_agent::agent::{AgentConfig, AgentCore, Outgoing};
-
+use robot_agent::agent::{AgentConfig, Outgoing};
+use robot_agent::node::{AgentEvent, AgentNode, Leaving, NodeConfig};
+use serde_json::json;
 /// One robot of the distributed swarm: runs its controller in its own body,
 /// evaluates the particles it holds and trades bests with its ring neighbours.
 #[derive(Debug, clap::Parser)]
@@ -47,6 +48,17 @@ pub struct Args {
 
 /// Runs the agent until its run is over.
 pub async fn run(args: Args) -> anyhow::Result<()> {
+    let id = args.id;
+    let result = learn(args).await;
+    let line = match &result {
+        Ok(reason) => json!({"event": "left", "robot": id, "ok": true, "reason": reason}),
+        Err(e) => json!({"event": "left", "robot": id, "ok": false, "reason": format!("{e:#}")}),
+    };
+    println!("{line}");
+    result.map(|_| ())
+}
+
+async fn learn(args: Args) -> anyhow::Result<&'static str> {
     let session = bus::open(
         &args.zenoh.with_config(args.config.as_deref()),
         &["tcp/127.0.0.1:0"],
@@ -56,84 +68,61 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let run = args.run.clone();
     let experiment =
         bus::fetch_experiment(&session, &run, Duration::from_secs(args.patience)).await?;
-    let cfg = AgentConfig::from_experiment(args.id, &experiment).map_err(|e| anyhow::anyhow!(e))?;
-    let limits = Limits {
-        robots: cfg.robots,
-        population: cfg.pso.population,
-        dim: cfg.pso.dim,
-        iterations: cfg.pso.iterations,
-        max_wheel_speed: cfg.max_wheel_speed,
-    };
+    let cfg = AgentConfig::from_experiment(args.id, &experiment)?;
+    let inbox = bus::Inbox::new(&run, experiment.limits);
     let (_obs_sub, mut observations) =
         bus::subscribe(&session, &keys::observation(&run, args.id)).await?;
-    let (_best_sub, mut bests) =
-        bus::subscribe(&session, &format!("swarm/{run}/pso/best/*")).await?;
-    let (_state_sub, mut states) =
-        bus::subscribe(&session, &format!("swarm/{run}/pso/state/*")).await?;
-    let (_alive_sub, mut alive) = bus::watch(&session, &format!("swarm/{run}/alive/**")).await?;
+    let (_best_sub, mut bests) = bus::subscribe(&session, &pattern::bests(&run)).await?;
+    let (_state_sub, mut states) = bus::subscribe(&session, &pattern::states(&run)).await?;
+    let (_alive_sub, mut alive) = bus::watch(&session, &pattern::alive(&run)).await?;
     let (_collected_sub, mut collected) = bus::subscribe(&session, &keys::collected(&run)).await?;
     // Every agent keeps every report, so a coordinator that attaches later gets
     // those of agents that have died since.
-    let (_report_sub, mut reports) =
-        bus::subscribe(&session, &format!("swarm/{run}/report/*")).await?;
+    let (_report_sub, mut reports) = bus::subscribe(&session, &pattern::reports(&run)).await?;
     let commands = bus::fast_publisher(&session, keys::command(&run, args.id)).await?;
+    let clock = tokio::time::Instant::now();
+    let node_config = NodeConfig {
+        linger: Duration::from_secs(args.linger),
+        ..NodeConfig::default()
+    };
+    let (node, first) = AgentNode::new(cfg, node_config, clock.elapsed());
+    let node = Arc::new(Mutex::new(node));
     // Serve the experiment (for a restarted world or coordinator) and our history.
     let experiment_bytes = encode(&experiment);
     let _config_q = bus::serve(&session, keys::config(&run), move || {
         vec![experiment_bytes.clone()]
     })
     .await?;
-    let history = Arc::new(Mutex::new(History {
-        robot: args.id,
-        ..History::default()
-    }));
-    let served = history.clone();
+    let served = node.clone();
     let _history_q = bus::serve(&session, keys::history(&run, args.id), move || {
-        history_chunks(&served.lock().expect("not poisoned"))
+        served.lock().expect("not poisoned").history_chunks()
     })
     .await?;
     // The token last: when others see it, our subscribers are in place.
     let _token = session
         .liveliness()
-        .declare_token(keys::alive(&run, "agent", args.id as u32))
+        .declare_token(keys::alive(&run, Role::Agent, args.id as u32))
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let drops = bus::Drops::default();
-    let (mut core, first) = AgentCore::new(cfg);
+    let mut started_token = None;
     let edge = Edge {
         session: &session,
         run: &run,
         commands: &commands,
-        drops: &drops,
-        history: &history,
     };
-    edge.publish(first).await?;
-    tracing::info!(robot = args.id, run = %run, "agent ready");
-    let mut started = None;
-    let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
-    // A live world sends a live agent an observation at least every 200 ms.
-    const ABANDONED: Duration = Duration::from_secs(10);
-    let mut last_observation = tokio::time::Instant::now();
-    let mut world_up = false;
-    // Since when, and in which iteration, the world has been gone.
-    let mut outage: Option<(tokio::time::Instant, u32)> = None;
-    // Armed once the run is over for us.
-    let mut lingering = false;
-    let linger = tokio::time::sleep(Duration::from_secs(365 * 24 * 3600));
-    tokio::pin!(linger);
-    loop {
-        if core.is_done() && !lingering {
-            tracing::info!(
-                robot = args.id,
-                "run over; waiting up to {} s for a coordinator to collect the results",
-                args.linger
-            );
-            lingering = true;
-            linger
-                .as_mut()
-                .reset(tokio::time::Instant::now() + Duration::from_secs(args.linger));
+    for e in first {
+        if let AgentEvent::Send(o) = e {
+            edge.send(o).await?;
         }
-        let out = tokio::select! {
+    }
+    tracing::info!(robot = args.id, run = %run, "agent ready");
+    println!(
+        "{}",
+        json!({"event": "ready", "robot": args.id, "run": run})
+    );
+    let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
+    loop {
+        let events = tokio::select! {
             // The pause check first: after a stop, nothing else may run before it.
             biased;
             tick = pause.tick() => {
@@ -144,103 +133,95 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                         gap.as_secs_f64()
                     );
                 }
-                let silent = last_observation.elapsed();
-                if world_up && started.is_some() && !core.is_done() && silent > ABANDONED {
-                    anyhow::bail!(
-                        "the world has sent this agent nothing for {:.0} s although it is alive: it has \
-                         declared this agent dead (and the others adopted its particles); leaving",
-                        silent.as_secs_f64()
-                    );
+                node.lock().expect("not poisoned").on_timer(clock.elapsed())
+            }
+            Some(sample) = observations.recv() => match inbox.take::<Observation>(&sample) {
+                Some(obs) => node.lock().expect("not poisoned").on_observation(&obs, clock.elapsed()),
+                None => Vec::new(),
+            },
+            Some(sample) = reports.recv() => {
+                if let Some(r) = inbox.take::<IterationReport>(&sample) {
+                    node.lock().expect("not poisoned").on_report(r);
                 }
                 Vec::new()
             }
-            Some((key, bytes)) = observations.recv() => {
-                match bus::receive::<Observation>(&bytes, &key, &limits, &drops) {
-                    Some(obs) if obs.robot == args.id => {
-                        last_observation = tokio::time::Instant::now();
-                        if started.is_none() {
-                            // Tells a restarted world that this run is in progress.
-                            started = Some(session.liveliness().declare_token(keys::started(&run, args.id)).await
-                                .map_err(|e| anyhow::anyhow!("{e}"))?);
-                        }
-                        core.on_observation(&obs)
-                    }
-                    _ => Vec::new(),
-                }
-            }
-            Some((key, bytes)) = reports.recv() => {
-                if let Some(r) = bus::receive::<IterationReport>(&bytes, &key, &limits, &drops) {
-                    if r.robot != args.id && bus::last_id(&key) == Some(r.robot as u32) {
-                        history.lock().expect("not poisoned").reports.push(r);
-                    }
-                }
-                Vec::new()
-            }
-            Some((key, bytes)) = collected.recv() => {
-                if let Some(c) = bus::receive::<Collected>(&bytes, &key, &limits, &drops) {
-                    if core.is_done() && c.robots.contains(&args.id) {
-                        tracing::info!(robot = args.id, "the coordinator has our results; leaving");
-                        break;
-                    }
-                }
-                Vec::new()
-            }
-            _ = &mut linger, if lingering => {
-                tracing::warn!(robot = args.id, "no coordinator collected the results within {} s; leaving", args.linger);
-                break;
-            }
-            Some((key, bytes)) = bests.recv() => {
-                match bus::receive::<ParticleBest>(&bytes, &key, &limits, &drops) {
-                    Some(b) if bus::last_id(&key) == Some(b.particle) => core.on_best(b),
-                    Some(_) => { drops.count("key-mismatch", &key, "particle id differs from the key"); Vec::new() }
-                    None => Vec::new(),
-                }
-            }
-            Some((key, bytes)) = states.recv() => {
-                match bus::receive::<ParticleState>(&bytes, &key, &limits, &drops) {
-                    Some(s) if bus::last_id(&key) == Some(s.particle) => core.on_state(s),
-                    Some(_) => drops.count("key-mismatch", &key, "particle id differs from the key"),
-                    None => {}
+            Some(sample) = collected.recv() => match inbox.take::<Collected>(&sample) {
+                Some(c) => node.lock().expect("not poisoned").on_collected(&c),
+                None => Vec::new(),
+            },
+            Some(sample) = bests.recv() => match inbox.take::<ParticleBest>(&sample) {
+                Some(b) => node.lock().expect("not poisoned").on_best(b, clock.elapsed()),
+                None => Vec::new(),
+            },
+            Some(sample) = states.recv() => {
+                if let Some(s) = inbox.take::<ParticleState>(&sample) {
+                    node.lock().expect("not poisoned").on_state(s);
                 }
                 Vec::new()
             }
             Some((key, up)) = alive.recv() => {
-                if key.contains("/alive/world/") {
-                    if !up && world_up && started.is_some() && !core.is_done() {
-                        outage = Some((tokio::time::Instant::now(), core.swarm().iteration() + 1));
-                    }
-                    if let Some((since, iteration)) = outage.filter(|_| up) {
-                        outage = None;
-                        tracing::info!(robot = args.id, "world back after {:.1} s", since.elapsed().as_secs_f64());
-                        history.lock().expect("not poisoned").outages.push(Outage {
-                            iteration: iteration.min(limits.iterations + 1),
-                            seconds: since.elapsed().as_secs_f64(),
-                        });
-                    }
-                    world_up = up;
-                    last_observation = tokio::time::Instant::now();
-                    if !up && !core.is_done() {
-                        tracing::warn!(robot = args.id, "world lost: pausing until it is back");
-                    }
-                    Vec::new()
-                } else if key.contains("/alive/agent/") && !up {
-                    match bus::last_id(&key).filter(|id| *id < limits.robots as u32) {
-                        Some(r) => {
-                            tracing::warn!(robot = args.id, lost = r, "agent lost");
-                            core.on_agent_lost(r as RobotId)
-                        }
-                        None => Vec::new(),
-                    }
-                } else {
-                    Vec::new()
+                let mut n = node.lock().expect("not poisoned");
+                match inbox.alive(&key) {
+                    Some((Role::World, _)) => n.on_world(up, clock.elapsed()),
+                    Some((Role::Agent, r)) => n.on_agent(r as RobotId, up, clock.elapsed()),
+                    _ => Vec::new(),
                 }
             }
-            else => break,
+            else => anyhow::bail!("the subscriptions closed"),
         };
-        edge.publish(out).await?;
+        node.lock()
+            .expect("not poisoned")
+            .set_edge_drops(inbox.drops().total());
+        for event in events {
+            match event {
+                AgentEvent::Send(o) => edge.send(o).await?,
+                AgentEvent::DeclareStarted => {
+                    started_token = Some(
+                        session
+                            .liveliness()
+                            .declare_token(keys::started(&run, args.id))
+                            .await
+                            .map_err(|e| anyhow::anyhow!("{e}"))?,
+                    );
+                }
+                AgentEvent::AgentLost(r) => tracing::warn!(robot = args.id, lost = r, "agent lost"),
+                AgentEvent::WorldLost => {
+                    tracing::warn!(robot = args.id, "world lost: pausing until it is back")
+                }
+                AgentEvent::WorldBack(s) => {
+                    tracing::info!(robot = args.id, "world back after {s:.1} s")
+                }
+                AgentEvent::RunOver => tracing::info!(
+                    robot = args.id,
+                    "run over; waiting up to {} s for a coordinator to collect the results",
+                    args.linger
+                ),
+                AgentEvent::Leave(Ok(why)) => {
+                    let drops = inbox.drops();
+                    tracing::info!(robot = args.id, dropped = drops.total(), kinds = ?drops.snapshot(), "agent done");
+                    drop(started_token);
+                    return Ok(match why {
+                        Leaving::Collected => {
+                            tracing::info!(
+                                robot = args.id,
+                                "the coordinator has our results; leaving"
+                            );
+                            "collected"
+                        }
+                        Leaving::LingerOver => {
+                            tracing::warn!(
+                                robot = args.id,
+                                "no coordinator collected the results within {} s; leaving",
+                                args.linger
+                            );
+                            "linger-over"
+                        }
+                    });
+                }
+                AgentEvent::Leave(Err(e)) => return Err(e.into()),
+            }
+        }
     }
-    tracing::info!(robot = args.id, dropped = drops.total(), kinds = ?drops.snapshot(), "agent done");
-    Ok(())
 }
 
 /// Where an agent's messages go.
@@ -248,14 +229,12 @@ struct Edge<'a> {
     session: &'a bus::zenoh::Session,
     run: &'a str,
     commands: &'a bus::zenoh::pubsub::Publisher<'static>,
-    drops: &'a bus::Drops,
-    history: &'a Mutex<History>,
 }
 
 impl Edge<'_> {
-    async fn publish(&self, out: Vec<Outgoing>) -> anyhow::Result<()> {
+    async fn send(&self, o: Outgoing) -> anyhow::Result<()> {
         let (session, run) = (self.session, self.run);
-        for o in out {
+        {
             match o {
                 Outgoing::Command(c) => {
                     let _ = self.commands.put(encode(&c)).await;
@@ -267,49 +246,14 @@ impl Edge<'_> {
                     bus::put(session, keys::state(run, s.particle), encode(&s)).await?
                 }
                 Outgoing::Report(r) => {
-                    let bytes = encode(&r);
-                    self.history
-                        .lock()
-                        .expect("not poisoned")
-                        .reports
-                        .push(r.clone());
-                    bus::put(session, keys::report(run, r.robot), bytes).await?
+                    bus::put(session, keys::report(run, r.robot), encode(&r)).await?
                 }
-                Outgoing::Final(mut f) => {
-                    f.dropped += self.drops.total();
-                    let bytes = encode(&f);
-                    self.history.lock().expect("not poisoned").final_report = Some(f.clone());
-                    bus::put(session, keys::final_report(run, f.robot), bytes).await?
+                Outgoing::Final(f) => {
+                    bus::put(session, keys::final_report(run, f.robot), encode(&f)).await?
                 }
+                Outgoing::Alarm(text) => tracing::error!(run, "{text}"),
             }
         }
         Ok(())
     }
-}
-
-/// The history as replies that each stay well under the codec's size limit: the
-/// reports in order, a few per reply, and the final report and the outages in
-/// the last one.
-fn history_chunks(h: &History) -> Vec<Vec<u8>> {
-    const BUDGET: usize = protocol::codec::MAX_MESSAGE_BYTES / 2;
-    let mut chunks = Vec::new();
-    let mut chunk = History {
-        robot: h.robot,
-        ..History::default()
-    };
-    let mut size = 0;
-    for r in &h.reports {
-        let n = encode(r).len();
-        if !chunk.reports.is_empty() && size + n > BUDGET {
-            chunks.push(encode(&chunk));
-            chunk.reports.clear();
-            size = 0;
-        }
-        chunk.reports.push(r.clone());
-        size += n;
-    }
-    chunk.final_report = h.final_report.clone();
-    chunk.outages = h.outages.clone();
-    chunks.push(encode(&chunk));
-    chunks
 }

@@ -4,6 +4,8 @@
 //!
 //! Modules:
 //! - [`agent`]: [`agent::AgentCore`], one agent of the distributed swarm, sans-IO.
+//! - [`node`]: [`node::AgentNode`], every decision of the `robot-agent` process
+//!   (history, outages, linger, abandonment), with time passed in.
 //! - [`controller`]: the two-neuron recurrent controller of SPEC §3 (24 weights).
 //! - [`fitness`]: Floreano & Mondada's obstacle-avoidance fitness of SPEC §4.
 //! - [`evaluation`]: one evaluation in progress: controller plus fitness, tick by tick.
@@ -17,6 +19,7 @@ pub mod benchmark;
 pub mod controller;
 pub mod evaluation;
 pub mod fitness;
+pub mod node;
 pub mod swarm;
 
 pub use benchmark::Function;

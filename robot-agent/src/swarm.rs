@@ -328,6 +328,10 @@ pub struct Swarm {
     /// their iteration, with the iteration their state ends.
     orphans: Vec<(Particle, u32)>,
     evaluations: u64,
+    /// Peer bests taken that a particle held here needed (each (iteration,
+    /// particle) once): the swarm messages of the run, counted the same way by
+    /// every driver.
+    bests_used: u64,
 }
 
 impl Swarm {
@@ -349,6 +353,7 @@ impl Swarm {
             own_bests: BTreeMap::new(),
             orphans: Vec::new(),
             evaluations: 0,
+            bests_used: 0,
         }
     }
 
@@ -383,6 +388,21 @@ impl Swarm {
     /// The iteration under way (or last finished).
     pub fn iteration(&self) -> u32 {
         self.iteration
+    }
+
+    /// The iteration whose evaluations are under way or next: after the last,
+    /// Ni + 1 (the final test).
+    pub fn iteration_under_way(&self) -> u32 {
+        match self.phase {
+            Phase::Evaluating { .. } => self.iteration.max(1),
+            _ => self.iteration + 1,
+        }
+    }
+
+    /// Peer bests this swarm took that one of its particles needed, each
+    /// (iteration, particle) once: the swarm messages of the run.
+    pub fn bests_used(&self) -> u64 {
+        self.bests_used
     }
 
     /// Evaluations whose results this swarm has used.
@@ -447,11 +467,26 @@ impl Swarm {
         let n = self.params.population;
         // This swarm is evaluating iteration k, or done with k and waiting.
         let k = self.iteration.max(1);
-        let mut redo = Vec::new();
+        // All or nothing: every state is checked before any is taken, so that a
+        // refused adoption leaves the swarm as it was and loses no particle.
+        let mut take = Vec::new();
         for (id, state) in states {
-            if id >= n || self.particles.contains_key(&id) {
-                continue;
+            let held =
+                self.particles.contains_key(&id) || self.orphans.iter().any(|(p, _)| p.id == id);
+            if held {
+                continue; // already ours: nothing to adopt
             }
+            let done_iteration = state.as_ref().map_or(0, |s| s.iteration);
+            if id >= n || (done_iteration != k && done_iteration + 1 != k) {
+                return Err(Rejected::Unadoptable {
+                    particle: id,
+                    iteration: done_iteration,
+                });
+            }
+            take.push((id, state));
+        }
+        let mut redo = Vec::new();
+        for (id, state) in take {
             let (particle, done_iteration) = match state {
                 Some(s) => (
                     Particle {
@@ -469,13 +504,8 @@ impl Swarm {
             if done_iteration == k {
                 // It has done iteration k already: just carry it on.
                 self.particles.insert(id, particle);
-            } else if done_iteration + 1 == k {
-                redo.push((particle, done_iteration));
             } else {
-                return Err(Rejected::Unadoptable {
-                    particle: id,
-                    iteration: done_iteration,
-                });
+                redo.push((particle, done_iteration));
             }
         }
         self.orphans.extend(redo);
@@ -625,9 +655,19 @@ impl Swarm {
             return Ok(Vec::new());
         }
         // The first best of a (iteration, particle) is kept; a repeat changes nothing.
-        self.peer_bests
-            .entry((best.iteration, best.particle))
-            .or_insert(best);
+        let n = self.params.population;
+        let needed = self
+            .particles
+            .keys()
+            .any(|i| neighbourhood(n, *i).contains(&best.particle));
+        if let std::collections::btree_map::Entry::Vacant(slot) =
+            self.peer_bests.entry((best.iteration, best.particle))
+        {
+            if needed {
+                self.bests_used += 1;
+            }
+            slot.insert(best);
+        }
         Ok(self.retry_orphans())
     }
 
@@ -1075,6 +1115,42 @@ mod tests {
             .collect();
         all.sort_by_key(|p| p.id);
         all
+    }
+
+    #[test]
+    fn an_adoption_with_one_unadoptable_state_takes_none_of_them() {
+        let params = small(10, 6, 1);
+        let mut s = Swarm::new(params.clone(), 5, block(10, 2, 0), slots_per_phase(10, 2));
+        s.start();
+        let other = Swarm::new(params, 5, block(10, 2, 1), slots_per_phase(10, 2));
+        let state = |id: u32, iteration: u32| {
+            let p = other.particles().find(|p| p.id == id).unwrap();
+            ParticleState {
+                iteration,
+                particle: id,
+                position: p.position.clone(),
+                velocity: p.velocity.clone(),
+                best_position: p.best_position.clone(),
+                best_fitness: 0.5,
+                best_evaluations: 2,
+            }
+        };
+        let before: Vec<Particle> = s.particles().cloned().collect();
+        // Particle 6 from iteration 4 cannot be carried on in iteration 1.
+        let adopt = vec![(5, None), (6, Some(state(6, 4))), (7, None)];
+        assert_eq!(
+            s.handle(Input::Adopt(adopt)),
+            Err(Rejected::Unadoptable {
+                particle: 6,
+                iteration: 4
+            })
+        );
+        assert_eq!(s.particles().cloned().collect::<Vec<_>>(), before);
+        // The same particles without the bad state are all taken, once.
+        let out = s.handle(Input::Adopt(vec![(5, None), (7, None)])).unwrap();
+        assert_eq!(jobs(&out).len(), 2 * 2);
+        assert!(s.handle(Input::Adopt(vec![(5, None)])).unwrap().is_empty());
+        assert_eq!(s.particles().count(), 7);
     }
 
     #[test]

@@ -200,6 +200,21 @@ fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
 }
 
 impl WorldConfig {
+    /// Parses the world's section of an experiment (TOML; unknown fields are
+    /// refused, missing ones take their defaults). Call [`WorldConfig::validate`]
+    /// after setting the robot count.
+    pub fn from_section(text: &str) -> Result<WorldConfig, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError {
+            field: "world",
+            problem: format!("cannot be read: {}", e.message()),
+        })
+    }
+
+    /// The section this configuration is handed out as.
+    pub fn to_section(&self) -> String {
+        toml::to_string(self).expect("a world configuration encodes as TOML")
+    }
+
     /// Checks every value once; after this the world cannot fail.
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive("arena_side", self.arena_side)?;
@@ -308,6 +323,19 @@ mod tests {
                 "{a}"
             );
         }
+    }
+
+    #[test]
+    fn a_section_round_trips_and_an_unknown_field_is_named() {
+        let c = WorldConfig {
+            robots: 3,
+            arena_side: 2.0,
+            ..WorldConfig::default()
+        };
+        assert_eq!(WorldConfig::from_section(&c.to_section()), Ok(c));
+        let e = WorldConfig::from_section("arena_sid = 2.0\n").unwrap_err();
+        assert_eq!(e.field, "world");
+        assert!(e.problem.contains("arena_sid"), "{}", e.problem);
     }
 
     #[test]

@@ -7,13 +7,16 @@
 //!   calibrated lookup table and its relative Gaussian noise.
 //! - [`world`]: [`World`], the deterministic arena stepped by wheel commands.
 //! - [`lockstep`]: [`lockstep::Lockstep`], the world side of the distributed schedule.
+//! - [`node`]: [`node::WorldNode`], every decision of the `sim-world` process
+//!   (start, restart, resend, end), with time passed in.
 //!
 //! The world is sans-IO: it takes seeds and commands and returns readings. The
-//! `sim-world` binary (issue 3) puts a zenoh edge around it.
+//! `sim-world` binary puts a zenoh edge around the node (`src/edge.rs`).
 #![warn(missing_docs)]
 
 pub mod config;
 pub mod lockstep;
+pub mod node;
 pub mod sensors;
 pub mod world;
 

@@ -16,27 +16,26 @@
 
 use protocol::{Command, Intent, Observation, RobotId, SlotId};
 
+use crate::config::{ConfigError, WorldConfig};
 use crate::world::{Wheels, World};
 
-/// The parts of the coordinator's run configuration the world reads.
-#[derive(serde::Deserialize)]
-struct RunView {
-    seed: u64,
-    robots: usize,
-    #[serde(default)]
-    world: crate::WorldConfig,
-}
-
-/// The world of the experiment handed out by the coordinator: (configuration, seed).
-pub fn world_from_experiment(
-    e: &protocol::Experiment,
-) -> Result<(crate::WorldConfig, u64), String> {
-    let v: RunView =
-        toml::from_str(&e.toml).map_err(|err| format!("experiment `{}`: {err}", e.run))?;
-    let mut c = v.world;
-    c.robots = v.robots;
-    c.validate().map_err(|err| err.to_string())?;
-    Ok((c, v.seed))
+/// The world of the experiment handed out by the coordinator: its own section
+/// ([`protocol::Experiment::world`]) with the experiment's robot count, checked
+/// against the experiment's limits; and the run seed.
+pub fn world_from_experiment(e: &protocol::Experiment) -> Result<(WorldConfig, u64), ConfigError> {
+    let mut c = WorldConfig::from_section(&e.world)?;
+    c.robots = e.robots as usize;
+    c.validate()?;
+    if c.robot.max_wheel_speed != e.limits.max_wheel_speed {
+        return Err(ConfigError {
+            field: "robot.max_wheel_speed",
+            problem: format!(
+                "is {} but the experiment's limits say {}",
+                c.robot.max_wheel_speed, e.limits.max_wheel_speed
+            ),
+        });
+    }
+    Ok((c, e.seed))
 }
 
 /// What one tick did.

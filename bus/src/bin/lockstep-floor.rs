@@ -13,7 +13,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
-use protocol::{encode, keys, Command, Intent, Limits, Observation};
+use protocol::keys::{self, pattern, Role as KeyRole};
+use protocol::{encode, Command, Intent, Limits, Observation};
 
 #[derive(Debug, Parser)]
 #[command(name = "lockstep-floor", version)]
@@ -91,24 +92,23 @@ async fn hub(
     let session = bus::open(zargs, &[bus::WORLD_ENDPOINT], &[]).await?;
     let _token = session
         .liveliness()
-        .declare_token(keys::alive(run, "world", 0))
+        .declare_token(keys::alive(run, KeyRole::World, 0))
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (_c, mut commands) = bus::subscribe(&session, &format!("swarm/{run}/robot/*/cmd")).await?;
-    let (_a, mut alive) = bus::watch(&session, &format!("swarm/{run}/alive/agent/*")).await?;
+    let (_c, mut commands) = bus::subscribe(&session, &pattern::commands(run)).await?;
+    let (_a, mut alive) = bus::watch(&session, &pattern::alive_of(run, KeyRole::Agent)).await?;
     let mut publishers = Vec::new();
     for r in 0..robots {
         publishers.push(bus::fast_publisher(&session, keys::observation(run, r)).await?);
     }
+    let inbox = bus::Inbox::new(run, limits(robots));
     let mut seen = vec![false; robots as usize];
     while !seen.iter().all(|s| *s) {
         let (key, up) = alive.recv().await.context("liveliness stream closed")?;
-        if let Some(r) = bus::last_id(&key).filter(|r| *r < robots as u32) {
+        if let Some((KeyRole::Agent, r)) = inbox.alive(&key) {
             seen[r as usize] = up;
         }
     }
-    let drops = bus::Drops::default();
-    let limits = limits(robots);
     let mut started = Instant::now();
     for tick in 0..warmup + ticks {
         if tick == warmup {
@@ -128,11 +128,11 @@ async fn hub(
         let mut answered = vec![false; robots as usize];
         let mut left = robots as usize;
         while left > 0 {
-            let (key, bytes) = tokio::time::timeout(Duration::from_secs(5), commands.recv())
+            let sample = tokio::time::timeout(Duration::from_secs(5), commands.recv())
                 .await
                 .context("an echo stopped answering")?
                 .context("command stream closed")?;
-            if let Some(c) = bus::receive::<Command>(&bytes, &key, &limits, &drops) {
+            if let Some(c) = inbox.take::<Command>(&sample) {
                 if c.tick == tick && !answered[c.robot as usize] {
                     answered[c.robot as usize] = true;
                     left -= 1;
@@ -156,20 +156,19 @@ async fn hub(
 async fn echo(id: u16, run: &str, zargs: &bus::ZenohArgs) -> anyhow::Result<()> {
     let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
     let (_o, mut observations) = bus::subscribe(&session, &keys::observation(run, id)).await?;
-    let (_a, mut alive) = bus::watch(&session, &format!("swarm/{run}/alive/world/*")).await?;
+    let (_a, mut alive) = bus::watch(&session, &pattern::alive_of(run, KeyRole::World)).await?;
     let publisher = bus::fast_publisher(&session, keys::command(run, id)).await?;
     let _token = session
         .liveliness()
-        .declare_token(keys::alive(run, "agent", id as u32))
+        .declare_token(keys::alive(run, KeyRole::Agent, id as u32))
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let drops = bus::Drops::default();
-    let limits = limits(id + 1);
+    let inbox = bus::Inbox::new(run, limits(id + 1));
     let mut hub_seen = false;
     loop {
         tokio::select! {
-            Some((key, bytes)) = observations.recv() => {
-                if let Some(o) = bus::receive::<Observation>(&bytes, &key, &limits, &drops) {
+            Some(sample) = observations.recv() => {
+                if let Some(o) = inbox.take::<Observation>(&sample) {
                     let c = Command { tick: o.tick, robot: id, left: 0.01, right: 0.01, intent: Intent::Drive };
                     let _ = publisher.put(encode(&c)).await;
                 }

@@ -4,7 +4,7 @@
 use robot_agent::{Function, PsoParams};
 use serde::Serialize;
 
-use crate::local::LocalSwarms;
+use crate::run::local::LocalSwarms;
 
 /// The result of one benchmark run.
 #[derive(Debug, Clone, PartialEq, Serialize)]

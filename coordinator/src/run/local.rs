@@ -7,8 +7,6 @@
 //! in slot order, so any thread count gives the same run, bit for bit.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 use std::time::Instant;
 
 use protocol::{ParticleId, SlotId};
@@ -17,23 +15,8 @@ use robot_agent::{Evaluation, Input, Job, Output, PsoParams, Swarm};
 use serde::Serialize;
 use sim_world::{Pose, Wheels, World};
 
-use crate::experiment::RunConfig;
-
-/// One row of `iterations.csv`: the personal bests of the whole population after
-/// an iteration.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct IterationRow {
-    /// Iteration (1-based).
-    pub iteration: u32,
-    /// Evaluations performed so far, all agents together.
-    pub evaluations: u64,
-    /// Highest personal-best fitness.
-    pub best_fitness: f64,
-    /// Mean personal-best fitness.
-    pub mean_fitness: f64,
-    /// Lowest personal-best fitness.
-    pub worst_fitness: f64,
-}
+use crate::run::config::RunConfig;
+use crate::run::rows::IterationRow;
 
 /// Every agent's swarm, with the message passing between them.
 pub struct LocalSwarms {
@@ -43,7 +26,6 @@ pub struct LocalSwarms {
     jobs: Vec<Vec<Job>>,
     summaries: BTreeMap<u32, Vec<IterationSummary>>,
     rows: Vec<IterationRow>,
-    messages: u64,
 }
 
 impl LocalSwarms {
@@ -63,7 +45,6 @@ impl LocalSwarms {
             needs,
             summaries: BTreeMap::new(),
             rows: Vec::new(),
-            messages: 0,
         };
         let started: Vec<(usize, Vec<Output>)> = local
             .swarms
@@ -136,7 +117,6 @@ impl LocalSwarms {
                 Output::PublishBest(best) => {
                     for (b, needs) in self.needs.iter().enumerate() {
                         if b != from && needs.contains(&best.particle) {
-                            self.messages += 1;
                             queue.push_back((b, Input::PeerBest(best.clone())));
                         }
                     }
@@ -161,13 +141,8 @@ impl LocalSwarms {
             .iter()
             .flat_map(|s| s.particles.iter().map(|p| p.best_fitness))
             .collect();
-        self.rows.push(IterationRow {
-            iteration: it,
-            evaluations: all.iter().map(|s| s.evaluations).sum(),
-            best_fitness: fitness.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-            mean_fitness: fitness.iter().sum::<f64>() / fitness.len() as f64,
-            worst_fitness: fitness.iter().copied().fold(f64::INFINITY, f64::min),
-        });
+        let evaluations = all.iter().map(|s| s.evaluations).sum();
+        self.rows.push(IterationRow::of(it, evaluations, &fitness));
     }
 
     /// One row per finished iteration.
@@ -175,9 +150,11 @@ impl LocalSwarms {
         &self.rows
     }
 
-    /// Personal bests sent between agents so far.
+    /// The swarm messages of the run so far: personal bests that reached an agent
+    /// holding a particle that needed them (each iteration's best of a particle
+    /// once per agent), counted by the swarms as every driver counts them.
     pub fn messages(&self) -> u64 {
-        self.messages
+        self.swarms.iter().map(Swarm::bests_used).sum()
     }
 
     /// The best personal best of the whole population: (particle, position, mean
@@ -331,36 +308,17 @@ fn run_slots(
     record: bool,
     progress: &dyn Progress,
 ) -> Vec<SlotOutcome> {
-    let threads = threads.clamp(1, work.len().max(1));
-    let results: Mutex<Vec<Option<SlotOutcome>>> = Mutex::new(vec![None; work.len()]);
-    let next = AtomicUsize::new(0);
-    let body = || {
-        let mut world =
-            World::new(config.world.clone(), config.seed).expect("the world config was validated");
-        loop {
-            let i = next.fetch_add(1, Ordering::Relaxed);
-            let Some(w) = work.get(i) else { break };
+    crate::pool::map(
+        work,
+        threads,
+        || World::new(config.world.clone(), config.seed).expect("the world config was validated"),
+        |world, w| {
             let mut poses = Vec::new();
-            let fitness = run_slot(&mut world, config, w, ticks, record.then_some(&mut poses));
-            results.lock().expect("no thread panics holding it")[i] = Some((fitness, poses));
+            let fitness = run_slot(world, config, w, ticks, record.then_some(&mut poses));
             progress.advance(1);
-        }
-    };
-    if threads == 1 {
-        body();
-    } else {
-        std::thread::scope(|s| {
-            for _ in 0..threads {
-                s.spawn(body);
-            }
-        });
-    }
-    results
-        .into_inner()
-        .expect("no thread panicked")
-        .into_iter()
-        .map(|r| r.expect("every slot was simulated"))
-        .collect()
+            (fitness, poses)
+        },
+    )
 }
 
 /// Runs one learning run and its final test. `config` must have been validated.

@@ -14,8 +14,8 @@ use robot_agent::agent::{AgentConfig, AgentCore, Outgoing};
 use sim_world::lockstep::{world_from_experiment, Lockstep};
 use sim_world::World;
 
-use crate::experiment::RunConfig;
-use crate::local::IterationRow;
+use crate::run::config::RunConfig;
+use crate::run::rows::{rows_from_reports, IterationRow};
 
 /// An agent to kill: at the start of world tick `tick`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -39,47 +39,17 @@ pub struct LockstepResult {
     pub steps: u64,
     /// Slots started.
     pub slots: u64,
+    /// What the agents raised as alarms (refused adoptions), in order.
+    pub alarms: Vec<String>,
 }
 
 fn roundtrip<T: serde::Serialize + serde::de::DeserializeOwned>(m: &T) -> T {
     decode(&encode(m)).expect("what we encode decodes")
 }
 
-/// Rows from iteration reports: an iteration's row is complete when the reports
-/// received for it cover the whole population.
-pub fn rows_from_reports(reports: &[IterationReport], population: u32) -> Vec<IterationRow> {
-    let mut by_iteration: BTreeMap<u32, Vec<&IterationReport>> = BTreeMap::new();
-    for r in reports {
-        by_iteration.entry(r.iteration).or_default().push(r);
-    }
-    let mut latest_evals: BTreeMap<RobotId, u64> = BTreeMap::new();
-    let mut rows = Vec::new();
-    for (it, rs) in by_iteration {
-        let mut fitness: BTreeMap<u32, f64> = BTreeMap::new();
-        for r in &rs {
-            latest_evals.insert(r.robot, r.evaluations);
-            for p in &r.particles {
-                fitness.insert(p.particle, p.best_fitness);
-            }
-        }
-        if fitness.len() != population as usize {
-            continue;
-        }
-        let v: Vec<f64> = fitness.values().copied().collect();
-        rows.push(IterationRow {
-            iteration: it,
-            evaluations: latest_evals.values().sum(),
-            best_fitness: v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-            mean_fitness: v.iter().sum::<f64>() / v.len() as f64,
-            worst_fitness: v.iter().copied().fold(f64::INFINITY, f64::min),
-        });
-    }
-    rows
-}
-
 /// Runs `config` (validated) through the lockstep protocol in one process.
 pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<LockstepResult> {
-    let experiment = roundtrip(&config.experiment());
+    let experiment = roundtrip(&config.experiment(&config.name));
     let (world_config, seed) =
         world_from_experiment(&experiment).map_err(|e| anyhow::anyhow!(e))?;
     let n = world_config.robots;
@@ -141,6 +111,7 @@ pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<Lockst
     Ok(LockstepResult {
         iterations: rows_from_reports(&mail.reports, config.pso.population),
         finals: mail.finals,
+        alarms: mail.alarms,
         ticks: lockstep.tick(),
         steps,
         slots,
@@ -165,6 +136,7 @@ struct Mail {
     queue: VecDeque<(RobotId, Outgoing)>,
     reports: Vec<IterationReport>,
     finals: BTreeMap<RobotId, FinalReport>,
+    alarms: Vec<String>,
 }
 
 /// Delivers every queued message (and those it causes), in order.
@@ -173,6 +145,7 @@ fn deliver(agents: &mut [Option<AgentCore>], lockstep: &mut Lockstep, mail: &mut
         queue,
         reports,
         finals,
+        alarms,
     } = mail;
     while let Some((from, o)) = queue.pop_front() {
         match o {
@@ -194,6 +167,7 @@ fn deliver(agents: &mut [Option<AgentCore>], lockstep: &mut Lockstep, mail: &mut
             Outgoing::Final(f) => {
                 finals.insert(from, roundtrip(&f));
             }
+            Outgoing::Alarm(a) => alarms.push(a),
         }
     }
 }

@@ -11,10 +11,11 @@ use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use robot_agent::{Function, PsoParams};
 
-use crate::experiment::RunConfig;
-use crate::functions::{minimise, percentile, FunctionRun};
-use crate::local::{run_learning, IterationRow, LocalOptions, Progress};
-use crate::output::{write_atomic, write_run, Summary};
+use crate::run::config::RunConfig;
+use crate::run::local::{run_learning, LocalOptions, Progress};
+use crate::run::output::{write_atomic, write_run, Summary};
+use crate::run::rows::IterationRow;
+use crate::study::functions::{minimise, percentile, FunctionRun};
 
 /// Distributed multi-robot learning with noise-resistant particle swarm
 /// optimisation: Khepera III robots learn obstacle avoidance.
@@ -68,7 +69,7 @@ pub struct SweepArgs {
     pub jobs: Option<usize>,
     /// Only the K-th of M parts (1-based), to spread a sweep over machines.
     #[arg(long, value_name = "K/M")]
-    pub shard: Option<crate::sweep::Shard>,
+    pub shard: Option<crate::study::sweep::Shard>,
     /// Output folder [default: runs/sweep-NAME]; rerun with the same folder to resume.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -99,7 +100,7 @@ pub struct ReportArgs {
     pub dir: PathBuf,
     /// Image format.
     #[arg(long, value_enum, default_value = "png")]
-    pub format: crate::report::Format,
+    pub format: crate::study::report::Format,
 }
 
 /// Flags of `coordinator run`. Flags override the TOML file; both default to the
@@ -470,7 +471,7 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
                 record_final_trajectories: true,
             };
             let mut result = run_learning(&config, &options, &progress);
-            let behaviour = crate::behaviour::behaviour_of(&result, 1.0);
+            let behaviour = crate::run::behaviour::behaviour_of(&result, 1.0);
             if !a.trajectories {
                 result.trajectories.clear();
             }
@@ -485,7 +486,7 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
         }
         Transport::Zenoh => {
             let run = a.bus_run.clone().unwrap_or_else(|| config.name.clone());
-            async_runtime()?.block_on(crate::zenoh_driver::run_zenoh(
+            async_runtime()?.block_on(crate::run::zenoh::run_zenoh(
                 &config,
                 &run,
                 &a.zenoh,
@@ -500,7 +501,7 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
 
 fn cmd_attach(a: AttachArgs) -> anyhow::Result<()> {
     let progress = display(a.quiet);
-    async_runtime()?.block_on(crate::zenoh_driver::attach_zenoh(
+    async_runtime()?.block_on(crate::run::zenoh::attach_zenoh(
         &a.bus_run,
         &a.zenoh,
         std::time::Duration::from_secs(a.patience),
@@ -514,7 +515,7 @@ fn cmd_attach(a: AttachArgs) -> anyhow::Result<()> {
 }
 
 /// Writes and prints the outcome of a run over zenoh.
-fn save_zenoh(out: &Path, outcome: &crate::zenoh_driver::ZenohOutcome) -> anyhow::Result<()> {
+fn save_zenoh(out: &Path, outcome: &crate::run::zenoh::ZenohOutcome) -> anyhow::Result<()> {
     let mut summary = Summary::of(&outcome.result, "zenoh", outcome.faults.clone());
     summary.dropped_messages = outcome.dropped;
     summary.holders = outcome
@@ -537,7 +538,7 @@ fn async_runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 /// Writes a run's files and prints its outcome.
 fn finish_run(
     out: &Path,
-    result: &crate::local::RunResult,
+    result: &crate::run::local::RunResult,
     summary: &Summary,
 ) -> anyhow::Result<()> {
     write_run(out, result, summary)?;
@@ -628,9 +629,9 @@ fn cmd_benchmark(a: BenchmarkArgs) -> anyhow::Result<()> {
 }
 
 fn cmd_plan(a: PlanArgs) -> anyhow::Result<()> {
-    let budget =
-        crate::plan::parse_duration(&a.budget).map_err(|e| anyhow::anyhow!("--budget {e}"))?;
-    let p = crate::plan::plan(
+    let budget = crate::study::plan::parse_duration(&a.budget)
+        .map_err(|e| anyhow::anyhow!("--budget {e}"))?;
+    let p = crate::study::plan::plan(
         budget,
         a.wall_clock,
         a.robots,
@@ -680,12 +681,12 @@ fn cmd_bench_lockstep(a: BenchLockstepArgs) -> anyhow::Result<()> {
     if !(a.eval_span.is_finite() && a.eval_span > 0.0) {
         bail!("`--eval-span` must be positive");
     }
-    let binaries = crate::bench_lockstep::Binaries::next_to_me()?;
+    let binaries = crate::bench::lockstep::Binaries::next_to_me()?;
     let logs = a.logs.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("bench-lockstep-{}", std::process::id()))
     });
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    let real = crate::bench_lockstep::RealRun {
+    let real = crate::bench::lockstep::RealRun {
         particles_per_robot: a.particles_per_robot,
         iterations: a.iterations,
         eval_span_s: a.eval_span,
@@ -699,7 +700,7 @@ fn cmd_bench_lockstep(a: BenchLockstepArgs) -> anyhow::Result<()> {
     }
     let json = a.json;
     let rows =
-        crate::bench_lockstep::bench(&binaries, &a.robots, a.floor_ticks, &real, &logs, |row| {
+        crate::bench::lockstep::bench(&binaries, &a.robots, a.floor_ticks, &real, &logs, |row| {
             if !json {
                 println!(
                     "{:>6} {:>16.0} {:>16.0} {:>8.2} {:>12}",
@@ -743,14 +744,8 @@ fn cmd_bench_sim(a: BenchSimArgs) -> anyhow::Result<()> {
     }
     let mut rows = Vec::new();
     for &n in &a.robots {
-        let row = crate::bench_sim::bench(
-            n,
-            a.arena,
-            a.seconds,
-            a.seed,
-            &weights,
-        )
-        .with_context(|| format!("{n} robots in a {} m arena", a.arena))?;
+        let row = crate::bench::sim::bench(n, a.arena, a.seconds, a.seed, &weights)
+            .with_context(|| format!("{n} robots in a {} m arena", a.arena))?;
         if !a.json {
             if rows.is_empty() {
                 println!(
@@ -796,14 +791,14 @@ struct SweepDisplay {
     started: std::time::Instant,
 }
 
-impl crate::sweep::SweepProgress for SweepDisplay {
+impl crate::study::sweep::SweepProgress for SweepDisplay {
     fn start(&self, todo: usize, skipped: usize) {
         self.todo.store(todo as u64, Ordering::Relaxed);
         if !self.quiet {
             eprintln!("{todo} runs to do, {skipped} already complete");
         }
     }
-    fn finished(&self, row: &crate::sweep::Row) {
+    fn finished(&self, row: &crate::study::sweep::Row) {
         let done = self.done.fetch_add(1, Ordering::Relaxed) + 1;
         if self.quiet {
             return;
@@ -825,15 +820,17 @@ impl crate::sweep::SweepProgress for SweepDisplay {
 fn cmd_sweep(a: SweepArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&a.experiment)
         .with_context(|| format!("reading {}", a.experiment.display()))?;
-    let spec = crate::sweep::SweepSpec::from_toml_str(&text, &a.experiment.display().to_string())?;
+    let spec =
+        crate::study::sweep::SweepSpec::from_toml_str(&text, &a.experiment.display().to_string())?;
     let out = a
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/sweep-{}", spec.name)));
     let jobs = a.jobs.unwrap_or_else(cores).max(1);
-    let shard = a.shard.unwrap_or(crate::sweep::Shard::ALL);
+    let shard = a.shard.unwrap_or(crate::study::sweep::Shard::ALL);
     if a.dry_run {
-        let plan = crate::sweep::plan_sweep(&text, &a.experiment.display().to_string(), a.runs)?;
+        let plan =
+            crate::study::sweep::plan_sweep(&text, &a.experiment.display().to_string(), a.runs)?;
         println!("{}: {} points, {} runs", spec.name, plan.points, plan.runs);
         for (robots, s) in &plan.simulated_s_by_robots {
             let ticks = s / spec.base.world.control_period;
@@ -854,7 +851,7 @@ fn cmd_sweep(a: SweepArgs) -> anyhow::Result<()> {
         started: std::time::Instant::now(),
     };
     let started = std::time::Instant::now();
-    let outcome = crate::sweep::run_sweep(
+    let outcome = crate::study::sweep::run_sweep(
         &text,
         &a.experiment.display().to_string(),
         &out,
@@ -875,7 +872,7 @@ fn cmd_sweep(a: SweepArgs) -> anyhow::Result<()> {
 }
 
 fn cmd_merge(a: MergeArgs) -> anyhow::Result<()> {
-    let n = crate::sweep::merge(&a.out, &a.shards)?;
+    let n = crate::study::sweep::merge(&a.out, &a.shards)?;
     println!(
         "merged {} shard(s): {n} runs in {}",
         a.shards.len(),
@@ -906,7 +903,7 @@ fn cmd_report(a: ReportArgs) -> anyhow::Result<()> {
         );
     }
     for d in dirs {
-        let md = crate::report::report(&d, a.format)?;
+        let md = crate::study::report::report(&d, a.format)?;
         println!("wrote {}", md.display());
     }
     Ok(())

@@ -101,16 +101,17 @@ impl RunConfig {
                 problem,
             })
         };
-        if self.name.is_empty()
-            || !self
-                .name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-        {
+        if !protocol::is_run_name(&self.name) {
             return invalid(
                 "name",
-                format!("must be letters, digits, `-` or `_`, got `{}`", self.name),
+                format!(
+                    "must be 1 to 64 letters, digits, `-` or `_`, got `{}`",
+                    self.name
+                ),
             );
+        }
+        if self.robots > u16::MAX as usize {
+            return invalid("robots", format!("must be at most {}", u16::MAX));
         }
         if self.robots == 0 {
             return invalid("robots", "must be at least 1".into());
@@ -155,14 +156,65 @@ impl RunConfig {
         Ok(())
     }
 
-    /// The experiment as handed out to the world and the agents.
-    pub fn experiment(&self) -> protocol::Experiment {
+    /// The experiment contract of this run (validated) as handed out on the bus
+    /// as run `run`: the typed fields every process needs, computed here once,
+    /// and one section per crate, each the TOML of a type that crate owns.
+    pub fn experiment(&self, run: &str) -> protocol::Experiment {
+        let learning = robot_agent::agent::LearningConfig {
+            pso: self.pso.clone(),
+            fitness: self.fitness,
+            max_wheel_speed: self.world.robot.max_wheel_speed,
+        };
         protocol::Experiment {
-            run: self.name.clone(),
-            toml: toml::to_string(self).expect("a run configuration encodes as TOML"),
+            run: run.to_string(),
+            seed: self.seed,
+            robots: self.robots as u16,
+            limits: self.limits(),
             eval_ticks: self.eval_ticks(),
+            final_evaluations: self.final_evaluations,
             final_ticks: self.final_ticks(),
+            world: self.world.to_section(),
+            agent: learning.to_section(),
+            coordinator: self.to_section(),
         }
+    }
+
+    /// What every message of this run must respect.
+    pub fn limits(&self) -> protocol::Limits {
+        protocol::Limits {
+            robots: self.robots as u16,
+            population: self.pso.population,
+            dim: self.pso.dim,
+            iterations: self.pso.iterations,
+            max_wheel_speed: self.world.robot.max_wheel_speed,
+        }
+    }
+
+    /// This configuration as TOML: the coordinator's section of the experiment,
+    /// and the `config.toml` of a sweep's run.
+    pub fn to_section(&self) -> String {
+        toml::to_string(self).expect("a run configuration encodes as TOML")
+    }
+
+    /// The run configuration of an experiment received on the bus (for a
+    /// coordinator that attaches to a run): its own section, validated, checked
+    /// against the typed fields the agents and the world use.
+    pub fn from_experiment(e: &protocol::Experiment) -> Result<RunConfig, ConfigError> {
+        let mut c = Self::from_toml_str(
+            &e.coordinator,
+            &format!("the experiment of run `{}`", e.run),
+        )?;
+        c.validate()?;
+        if c.seed != e.seed || c.limits() != e.limits || c.eval_ticks() != e.eval_ticks {
+            return Err(ConfigError::Invalid {
+                field: "coordinator".into(),
+                problem: format!(
+                    "the coordinator's section of run `{}` does not match its seed, limits or ticks",
+                    e.run
+                ),
+            });
+        }
+        Ok(c)
     }
 
     /// Control ticks of one learning evaluation.

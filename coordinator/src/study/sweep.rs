@@ -19,11 +19,11 @@ use anyhow::{bail, Context};
 use robot_agent::{Function, PsoParams};
 use serde::{Deserialize, Serialize};
 
-use crate::behaviour::behaviour_of;
-use crate::experiment::RunConfig;
-use crate::functions::minimise;
-use crate::local::{run_learning, LocalOptions, Silent};
-use crate::output::{write_atomic, write_run, Summary};
+use crate::run::behaviour::behaviour_of;
+use crate::run::config::RunConfig;
+use crate::run::local::{run_learning, LocalOptions, Silent};
+use crate::run::output::{write_atomic, write_run, Summary};
+use crate::study::functions::minimise;
 
 /// A parameter a series can vary.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -8,9 +8,9 @@ use std::path::Path;
 use anyhow::Context;
 use serde::Serialize;
 
-use crate::experiment::RunConfig;
-use crate::local::RunResult;
-use crate::stats::mean_std;
+use crate::run::config::RunConfig;
+use crate::run::local::RunResult;
+use crate::study::stats::mean_std;
 
 /// A fault seen during a run (none in the local driver).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -78,7 +78,7 @@ pub struct Summary {
     pub messages: u64,
     /// What the robots did in the final test (local runs; over zenoh the poses
     /// stay in the world).
-    pub behaviour: Option<crate::behaviour::Measures>,
+    pub behaviour: Option<crate::run::behaviour::Measures>,
     /// Faults seen.
     pub faults: Vec<Fault>,
     /// Invalid messages dropped (zenoh transport).

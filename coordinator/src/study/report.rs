@@ -11,9 +11,9 @@ use anyhow::{bail, Context};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::behaviour::Behaviour;
-use crate::stats::{ks_two_sample, mann_whitney_u, mean_std};
-use crate::sweep::{read_rows, run_dir, Row, SweepSpec};
+use crate::run::behaviour::Behaviour;
+use crate::study::stats::{ks_two_sample, mann_whitney_u, mean_std};
+use crate::study::sweep::{read_rows, run_dir, Row, SweepSpec};
 
 /// Image format of the figures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -40,7 +40,7 @@ fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // DejaVu Sans ships with the binary, so plots need no system fonts.
-        let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");
+        let bytes: &'static [u8] = include_bytes!("../../assets/DejaVuSans.ttf");
         plotters::style::register_font(FONT, FontStyle::Normal, bytes)
             .map_err(|_| ())
             .expect("the embedded font is a valid TrueType file");
@@ -767,8 +767,12 @@ fn behaviour_table(stats: &[PointStats], md: &mut String) {
             rev,
             100.0 * cov
         );
-        if d < crate::behaviour::MIN_MOVING_DISPLACEMENT_M {
-            still.push(format!("{} {} {}", s.series, s.group, param).trim().to_string());
+        if d < crate::run::behaviour::MIN_MOVING_DISPLACEMENT_M {
+            still.push(
+                format!("{} {} {}", s.series, s.group, param)
+                    .trim()
+                    .to_string(),
+            );
         }
     }
     for p in still {
@@ -777,7 +781,7 @@ fn behaviour_table(stats: &[PointStats], md: &mut String) {
             "\n**Warning: the learned controller does not move** at `{p}`: its robots' mean \
              displacement over 1 s is below {:.0} mm. A fitness that rewards this is a bug in \
              the model, not a result.",
-            crate::behaviour::MIN_MOVING_DISPLACEMENT_M * 1e3
+            crate::run::behaviour::MIN_MOVING_DISPLACEMENT_M * 1e3
         );
     }
 }
@@ -936,8 +940,14 @@ mod tests {
         ];
         let mut md = String::new();
         behaviour_table(&stats, &mut md);
-        assert!(md.contains("| limited time | 8 robots |  | 0.150 | 27.7 | 29 % |"), "{md}");
-        assert!(md.contains("| old model | 8 robots |  | 0.008 | 930.0 | 1 % |"), "{md}");
+        assert!(
+            md.contains("| limited time | 8 robots |  | 0.150 | 27.7 | 29 % |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| old model | 8 robots |  | 0.008 | 930.0 | 1 % |"),
+            "{md}"
+        );
         assert_eq!(md.matches("does not move").count(), 1, "{md}");
         assert!(md.contains("at `old model 8 robots`"), "{md}");
     }

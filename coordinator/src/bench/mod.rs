@@ -1,0 +1,8 @@
+//! Benchmarks: speed is measured here, never asserted in tests.
+//!
+//! - [`sim`]: `bench-sim`, the simulation's µs per tick against bare Rapier.
+//! - [`lockstep`]: `bench-lockstep`, the distributed lockstep's ticks per second
+//!   against a bare zenoh echo floor.
+
+pub mod lockstep;
+pub mod sim;

@@ -1,0 +1,525 @@
+//! [`Follower`]: the coordinator's books of a distributed run, sans-IO. It takes
+//! the agents' reports, final reports and histories and the liveliness of every
+//! process, with the time passed in, and keeps the faults (deaths with who
+//! adopted what, world outages, a re-attachment), the learning curve and the
+//! end of the run; [`Follower::outcome`] shapes the result as the local driver's.
+//! The coordinator never moves a particle: this is bookkeeping only.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::Duration;
+
+use protocol::keys::Role;
+use protocol::{encode, Collected, FinalReport, History, IterationReport, RobotId};
+use robot_agent::swarm::block;
+
+use crate::run::config::RunConfig;
+use crate::run::local::RunResult;
+use crate::run::output::Fault;
+use crate::run::rows::{rows_from_reports, IterationRow};
+
+/// What the distributed run gave, beyond the result.
+#[derive(Debug, Clone)]
+pub struct ZenohOutcome {
+    /// The result, shaped as the local driver's.
+    pub result: RunResult,
+    /// Faults seen: deaths with who adopted what, world losses, re-attachment,
+    /// particles lost to a failed adoption.
+    pub faults: Vec<Fault>,
+    /// Invalid messages dropped, by the coordinator and (in total) by the agents.
+    pub dropped: u64,
+    /// The particles each agent held at the end.
+    pub holders: BTreeMap<RobotId, Vec<u32>>,
+}
+
+/// Something worth telling the operator.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Note {
+    /// The world went before the end: the agents pause.
+    WorldLost,
+    /// The world is back after this many seconds.
+    WorldBack(f64),
+    /// An agent died before its final report.
+    AgentLost(usize),
+    /// An agent declared dead appeared again; it is ignored.
+    DeadReappeared(usize),
+}
+
+/// The books of one run.
+#[derive(Debug, Clone)]
+pub struct Follower {
+    robots: usize,
+    population: u32,
+    started: Duration,
+    slots_per_iteration: u64,
+    iterations: u32,
+    final_evaluations: u64,
+    agents: Vec<bool>,
+    world: bool,
+    world_lost: Option<(usize, Duration)>,
+    reports: Vec<IterationReport>,
+    seen: BTreeSet<Vec<u8>>,
+    finals: BTreeMap<RobotId, FinalReport>,
+    faults: Vec<Fault>,
+    rows_seen: usize,
+    /// Agents declared dead: they are not waited for again, even if they reappear.
+    dead: Vec<bool>,
+}
+
+impl Follower {
+    /// The books of `config` (validated), opened at `now`.
+    pub fn new(config: &RunConfig, now: Duration) -> Follower {
+        let robots = config.robots;
+        Follower {
+            robots,
+            population: config.pso.population,
+            started: now,
+            slots_per_iteration: config.pso.population.div_ceil(robots as u32) as u64
+                * (config.pso.reevals as u64 + 1),
+            iterations: config.pso.iterations,
+            final_evaluations: config.final_evaluations as u64,
+            agents: vec![false; robots],
+            world: false,
+            world_lost: None,
+            reports: Vec::new(),
+            seen: BTreeSet::new(),
+            finals: BTreeMap::new(),
+            faults: Vec::new(),
+            rows_seen: 0,
+            dead: vec![false; robots],
+        }
+    }
+
+    /// Slots of the whole run, for a progress bar.
+    pub fn total_slots(&self) -> u64 {
+        self.slots_per_iteration * self.iterations as u64 + self.final_evaluations
+    }
+
+    /// Slots in each iteration.
+    pub fn slots_per_iteration(&self) -> u64 {
+        self.slots_per_iteration
+    }
+
+    /// Whether the world and every agent are there (to start following).
+    pub fn everyone_is_there(&self) -> bool {
+        self.world && self.agents.iter().all(|a| *a)
+    }
+
+    /// Whether the world is up, and the robots whose agent has not appeared.
+    pub fn missing(&self) -> (bool, Vec<usize>) {
+        let agents = (0..self.robots).filter(|r| !self.agents[*r]).collect();
+        (self.world, agents)
+    }
+
+    /// Live agents.
+    pub fn live(&self) -> usize {
+        self.agents.iter().filter(|a| **a).count()
+    }
+
+    /// Reports taken so far.
+    pub fn reports(&self) -> &[IterationReport] {
+        &self.reports
+    }
+
+    /// Takes a report, once (a history and the live stream may both bring it).
+    pub fn on_report(&mut self, r: IterationReport) {
+        if self.seen.insert(encode(&r)) {
+            self.reports.push(r);
+        }
+    }
+
+    /// Takes an agent's final report.
+    pub fn on_final(&mut self, f: FinalReport) {
+        self.finals.insert(f.robot, f);
+    }
+
+    /// The first iteration not yet reported by everybody.
+    pub fn iteration_under_way(&self) -> u32 {
+        rows_from_reports(&self.reports, self.population)
+            .last()
+            .map_or(1, |r| r.iteration + 1)
+    }
+
+    /// A process's liveliness changed at `now`.
+    pub fn on_alive(&mut self, role: Role, id: u32, up: bool, now: Duration) -> Vec<Note> {
+        let at_s = now.saturating_sub(self.started).as_secs_f64();
+        let mut notes = Vec::new();
+        match role {
+            Role::World => {
+                if up && !self.world {
+                    if let Some((i, since)) = self.world_lost.take() {
+                        let secs = now.saturating_sub(since).as_secs_f64();
+                        self.faults[i].what = format!("lost; back after {secs:.1} s");
+                        notes.push(Note::WorldBack(secs));
+                    }
+                } else if !up && self.world && !self.is_over() {
+                    self.faults.push(Fault {
+                        who: "world/0".into(),
+                        what: "lost; not back".into(),
+                        iteration: self.iteration_under_way(),
+                        at_s,
+                    });
+                    self.world_lost = Some((self.faults.len() - 1, now));
+                    notes.push(Note::WorldLost);
+                }
+                self.world = up;
+            }
+            Role::Agent => {
+                let r = id as usize;
+                if r >= self.robots {
+                    return notes;
+                }
+                if !up && self.agents[r] && !self.finals.contains_key(&(r as RobotId)) {
+                    self.faults.push(Fault {
+                        who: format!("agent/{r}"),
+                        what: "died".into(),
+                        iteration: self.iteration_under_way(),
+                        at_s,
+                    });
+                    self.dead[r] = true;
+                    notes.push(Note::AgentLost(r));
+                }
+                if up && self.dead[r] {
+                    notes.push(Note::DeadReappeared(r));
+                    return notes;
+                }
+                self.agents[r] = up;
+            }
+            Role::Coordinator => {}
+        }
+        notes
+    }
+
+    /// Catches up on a run in progress from the agents' histories, for a
+    /// coordinator that attaches after the first one died: every report so far,
+    /// the final reports, the world outages the agents saw, the re-attachment,
+    /// and the agents that died before it (their `at_s` is 0: nobody here knows
+    /// when). Call once the live agents' liveliness has been taken.
+    pub fn attach(&mut self, histories: Vec<History>) {
+        // Every agent saw the same world outages: take the longest list.
+        let mut outages = Vec::new();
+        for h in histories {
+            if h.outages.len() > outages.len() {
+                outages = h.outages;
+            }
+            for r in h.reports {
+                self.on_report(r);
+            }
+            if let Some(fin) = h.final_report {
+                self.on_final(fin);
+            }
+        }
+        for o in outages {
+            self.faults.push(Fault {
+                who: "world/0".into(),
+                what: format!("lost; back after {:.1} s", o.seconds),
+                iteration: o.iteration,
+                at_s: 0.0,
+            });
+        }
+        self.faults.push(Fault {
+            who: "coordinator/0".into(),
+            what: "re-attached after the coordinator was lost".into(),
+            iteration: self.iteration_under_way(),
+            at_s: 0.0,
+        });
+        for r in 0..self.robots {
+            if !self.agents[r] && !self.finals.contains_key(&(r as RobotId)) {
+                // Its last report, heard by the others, says when.
+                let last = self.reports.iter().filter(|x| x.robot as usize == r);
+                self.faults.push(Fault {
+                    who: format!("agent/{r}"),
+                    what: "died before the coordinator re-attached".into(),
+                    iteration: last.map(|x| x.iteration).max().unwrap_or(0) + 1,
+                    at_s: 0.0,
+                });
+                self.dead[r] = true;
+            }
+        }
+    }
+
+    /// Whether there is nothing left to follow: some final report came and every
+    /// live agent has sent its own.
+    pub fn is_over(&self) -> bool {
+        !self.finals.is_empty()
+            && (0..self.robots)
+                .filter(|r| self.agents[*r])
+                .all(|r| self.finals.contains_key(&(r as RobotId)))
+    }
+
+    /// Whether every agent is gone.
+    pub fn all_gone(&self) -> bool {
+        self.agents.iter().all(|a| !*a)
+    }
+
+    /// Whether nothing has been heard of any agent of the run.
+    pub fn nobody(&self) -> bool {
+        self.all_gone() && self.finals.is_empty()
+    }
+
+    /// The rows of the iterations completed since the last call.
+    pub fn new_rows(&mut self) -> Vec<IterationRow> {
+        let rows = rows_from_reports(&self.reports, self.population);
+        let new = rows[self.rows_seen.min(rows.len())..].to_vec();
+        self.rows_seen = rows.len();
+        new
+    }
+
+    /// What tells the agents that their results are collected.
+    pub fn collected(&self) -> Collected {
+        Collected {
+            robots: self.finals.keys().copied().collect(),
+        }
+    }
+
+    /// The result of the run at `now`, as the local driver shapes it.
+    pub fn outcome(&self, config: &RunConfig, now: Duration) -> anyhow::Result<ZenohOutcome> {
+        let mut faults = self.faults.clone();
+        // Who adopted what: where each dead agent's first block ended up.
+        for f in faults.iter_mut().filter(|f| f.who.starts_with("agent/")) {
+            let r: u32 = f.who["agent/".len()..].parse().expect("we wrote it");
+            let own = block(config.pso.population, self.robots as u32, r);
+            let text: Vec<String> = self
+                .finals
+                .iter()
+                .filter_map(|(holder, fin)| {
+                    let taken: Vec<u32> = fin
+                        .particles
+                        .iter()
+                        .copied()
+                        .filter(|p| own.contains(p))
+                        .collect();
+                    (!taken.is_empty())
+                        .then(|| format!("particles {taken:?} adopted by agent {holder}"))
+                })
+                .collect();
+            f.what = format!(
+                "{}; {}",
+                f.what,
+                if text.is_empty() {
+                    "held no particle".into()
+                } else {
+                    text.join(", ")
+                }
+            );
+        }
+        // Every particle must be held by someone at the end; say so loudly if not.
+        let held: BTreeSet<u32> = self
+            .finals
+            .values()
+            .flat_map(|f| f.particles.iter().copied())
+            .collect();
+        let lost: Vec<u32> = (0..config.pso.population)
+            .filter(|p| !held.contains(p))
+            .collect();
+        if !lost.is_empty() {
+            faults.push(Fault {
+                who: "swarm".into(),
+                what: format!(
+                    "particles {lost:?} were held by no agent at the end: lost to the run"
+                ),
+                iteration: config.pso.iterations,
+                at_s: now.saturating_sub(self.started).as_secs_f64(),
+            });
+        }
+        let first = self
+            .finals
+            .values()
+            .next()
+            .ok_or_else(|| anyhow::anyhow!("no final report: the run did not end"))?;
+        let mut final_fitness = Vec::new();
+        for e in 0..config.final_evaluations as usize {
+            for f in self.finals.values() {
+                if let Some(v) = f.final_fitness.get(e) {
+                    final_fitness.push(*v);
+                }
+            }
+        }
+        let iterations = rows_from_reports(&self.reports, config.pso.population);
+        let dropped = self.finals.values().map(|f| f.dropped).sum::<u64>();
+        let result = RunResult {
+            config: config.clone(),
+            best_particle: first.best_particle,
+            best_weights: first.best_weights.clone(),
+            best_fitness: first.best_fitness,
+            best_evaluations: first.best_evaluations,
+            final_fitness,
+            evaluations: iterations.last().map_or(0, |r| r.evaluations),
+            iterations,
+            // The arena time of the schedule (SPEC §7), not counted tick by tick here.
+            simulated_seconds: config.wall_clock_evaluation_time_s()
+                + config.final_evaluations as f64 * config.final_span_s,
+            wall_seconds: now.saturating_sub(self.started).as_secs_f64(),
+            messages: self.finals.values().map(|f| f.bests_used).sum(),
+            trajectories: Vec::new(),
+        };
+        let holders = self
+            .finals
+            .iter()
+            .map(|(r, f)| (*r, f.particles.clone()))
+            .collect();
+        Ok(ZenohOutcome {
+            result,
+            faults,
+            dropped,
+            holders,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::{Outage, ParticleSummary};
+
+    fn config() -> RunConfig {
+        let mut c = RunConfig {
+            robots: 3,
+            final_evaluations: 2,
+            ..RunConfig::default()
+        };
+        c.pso.population = 6;
+        c.pso.iterations = 2;
+        c.validate().unwrap();
+        c
+    }
+
+    fn s(v: f64) -> Duration {
+        Duration::from_secs_f64(v)
+    }
+
+    fn report(robot: RobotId, iteration: u32, particles: &[u32]) -> IterationReport {
+        IterationReport {
+            robot,
+            iteration,
+            evaluations: 4 * iteration as u64,
+            particles: particles
+                .iter()
+                .map(|&particle| ParticleSummary {
+                    particle,
+                    best_fitness: 0.1 * particle as f64,
+                    best_evaluations: 2,
+                })
+                .collect(),
+        }
+    }
+
+    fn fin(robot: RobotId, particles: Vec<u32>) -> FinalReport {
+        FinalReport {
+            robot,
+            best_particle: 5,
+            best_fitness: 0.5,
+            best_evaluations: 4,
+            best_weights: vec![0.0; 24],
+            final_fitness: vec![0.4, 0.6],
+            particles,
+            evaluations: 8,
+            bests_used: 3,
+            dropped: 1,
+        }
+    }
+
+    fn everyone(f: &mut Follower) {
+        f.on_alive(Role::World, 0, true, s(0.0));
+        for r in 0..3 {
+            f.on_alive(Role::Agent, r, true, s(0.0));
+        }
+    }
+
+    #[test]
+    fn a_death_is_a_fault_with_its_time_iteration_and_adopter() {
+        let mut f = Follower::new(&config(), s(10.0));
+        everyone(&mut f);
+        assert!(f.everyone_is_there());
+        for r in 0..3u16 {
+            f.on_report(report(r, 1, &[2 * r as u32, 2 * r as u32 + 1]));
+        }
+        assert_eq!(f.new_rows().len(), 1);
+        assert!(f.new_rows().is_empty(), "each row once");
+        assert_eq!(
+            f.on_alive(Role::Agent, 1, false, s(12.5)),
+            vec![Note::AgentLost(1)]
+        );
+        assert_eq!(
+            f.on_alive(Role::Agent, 1, true, s(13.0)),
+            vec![Note::DeadReappeared(1)]
+        );
+        f.on_final(fin(0, vec![0, 1]));
+        assert!(!f.is_over(), "agent 2 is live and has not finished");
+        f.on_final(fin(2, vec![4, 5, 2, 3]));
+        assert!(f.is_over());
+        let o = f.outcome(&config(), s(20.0)).unwrap();
+        assert_eq!(o.faults.len(), 1);
+        let fault = &o.faults[0];
+        assert_eq!(
+            (fault.who.as_str(), fault.iteration, fault.at_s),
+            ("agent/1", 2, 2.5)
+        );
+        assert_eq!(fault.what, "died; particles [2, 3] adopted by agent 2");
+        assert_eq!(o.result.final_fitness, vec![0.4, 0.4, 0.6, 0.6]);
+        assert_eq!(o.result.messages, 6);
+        assert_eq!(o.dropped, 2);
+        assert_eq!(o.result.wall_seconds, 10.0);
+        assert_eq!(f.collected().robots, vec![0, 2]);
+    }
+
+    #[test]
+    fn a_world_outage_is_timed_and_particles_held_by_nobody_are_a_fault() {
+        let mut f = Follower::new(&config(), s(0.0));
+        everyone(&mut f);
+        assert_eq!(
+            f.on_alive(Role::World, 0, false, s(3.0)),
+            vec![Note::WorldLost]
+        );
+        assert_eq!(
+            f.on_alive(Role::World, 0, true, s(4.5)),
+            vec![Note::WorldBack(1.5)]
+        );
+        for r in 0..3 {
+            f.on_final(fin(r, vec![r as u32]));
+        }
+        let o = f.outcome(&config(), s(9.0)).unwrap();
+        assert_eq!(o.faults[0].what, "lost; back after 1.5 s");
+        assert_eq!(o.faults[0].at_s, 3.0);
+        assert_eq!(o.faults[1].who, "swarm");
+        assert!(
+            o.faults[1].what.contains("[3, 4, 5]"),
+            "{}",
+            o.faults[1].what
+        );
+    }
+
+    #[test]
+    fn attaching_takes_the_histories_once_and_lists_what_happened_before() {
+        let mut f = Follower::new(&config(), s(0.0));
+        f.on_alive(Role::World, 0, true, s(0.0));
+        f.on_alive(Role::Agent, 0, true, s(0.0));
+        f.on_alive(Role::Agent, 2, true, s(0.0));
+        let reports = vec![
+            report(0, 1, &[0, 1]),
+            report(1, 1, &[2, 3]),
+            report(2, 1, &[4, 5]),
+        ];
+        let history = |robot, outages: Vec<Outage>| History {
+            robot,
+            reports: reports.clone(),
+            final_report: None,
+            outages,
+        };
+        let outage = Outage {
+            iteration: 1,
+            seconds: 2.0,
+        };
+        f.attach(vec![history(0, vec![]), history(2, vec![outage])]);
+        assert_eq!(f.reports().len(), 3, "each report once");
+        let o = {
+            f.on_final(fin(0, vec![0, 1, 2, 3]));
+            f.on_final(fin(2, vec![4, 5]));
+            f.outcome(&config(), s(1.0)).unwrap()
+        };
+        let who: Vec<&str> = o.faults.iter().map(|x| x.who.as_str()).collect();
+        assert_eq!(who, ["world/0", "coordinator/0", "agent/1"]);
+        assert_eq!(o.faults[2].iteration, 2, "after its last report");
+        assert!(o.faults[2].what.contains("adopted by agent 0"));
+        assert_eq!(o.result.iterations.len(), 1);
+    }
+}

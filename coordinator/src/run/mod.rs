@@ -1,0 +1,21 @@
+//! One learning run.
+//!
+//! - [`config`]: [`RunConfig`](config::RunConfig), one run as TOML and flags,
+//!   validated once, and the experiment contract it hands out.
+//! - [`local`]: the local driver: every swarm and the world in one process.
+//! - [`lockstep`]: the distributed protocol (world lockstep and agent cores) in
+//!   one process, every message through the codec.
+//! - [`zenoh`]: the zenoh transport of `coordinator run` and `attach` (the edge).
+//! - [`follower`]: the coordinator's books of a distributed run, sans-IO.
+//! - [`rows`]: the rows of `iterations.csv`, built one way for every driver.
+//! - [`output`]: `summary.json`, `iterations.csv`, `trajectories.csv`.
+//! - [`behaviour`]: what the robots did in the final test.
+
+pub mod behaviour;
+pub mod config;
+pub mod follower;
+pub mod local;
+pub mod lockstep;
+pub mod output;
+pub mod rows;
+pub mod zenoh;

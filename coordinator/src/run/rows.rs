@@ -1,0 +1,118 @@
+//! The rows of `iterations.csv`: the learning curve, built by one function from
+//! the personal bests of the whole population, whichever driver ran the run.
+
+use std::collections::BTreeMap;
+
+use protocol::{IterationReport, RobotId};
+use serde::Serialize;
+
+/// One row of `iterations.csv`: the personal bests of the whole population after
+/// an iteration.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IterationRow {
+    /// Iteration (1-based).
+    pub iteration: u32,
+    /// Evaluations performed so far, all agents together.
+    pub evaluations: u64,
+    /// Highest personal-best fitness.
+    pub best_fitness: f64,
+    /// Mean personal-best fitness.
+    pub mean_fitness: f64,
+    /// Lowest personal-best fitness.
+    pub worst_fitness: f64,
+}
+
+impl IterationRow {
+    /// The row of `iteration` from every particle's personal-best fitness, in
+    /// particle order, after `evaluations` evaluations.
+    pub fn of(iteration: u32, evaluations: u64, fitness: &[f64]) -> IterationRow {
+        IterationRow {
+            iteration,
+            evaluations,
+            best_fitness: fitness.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            mean_fitness: fitness.iter().sum::<f64>() / fitness.len() as f64,
+            worst_fitness: fitness.iter().copied().fold(f64::INFINITY, f64::min),
+        }
+    }
+}
+
+/// Rows from iteration reports: an iteration's row is complete when the reports
+/// received for it cover the whole population (an adopter's report of a redone
+/// iteration may come after the others').
+pub fn rows_from_reports(reports: &[IterationReport], population: u32) -> Vec<IterationRow> {
+    let mut by_iteration: BTreeMap<u32, Vec<&IterationReport>> = BTreeMap::new();
+    for r in reports {
+        by_iteration.entry(r.iteration).or_default().push(r);
+    }
+    let mut latest_evals: BTreeMap<RobotId, u64> = BTreeMap::new();
+    let mut rows = Vec::new();
+    for (it, rs) in by_iteration {
+        let mut fitness: BTreeMap<u32, f64> = BTreeMap::new();
+        for r in &rs {
+            latest_evals.insert(r.robot, r.evaluations);
+            for p in &r.particles {
+                fitness.insert(p.particle, p.best_fitness);
+            }
+        }
+        if fitness.len() != population as usize {
+            continue;
+        }
+        let v: Vec<f64> = fitness.into_values().collect();
+        rows.push(IterationRow::of(it, latest_evals.values().sum(), &v));
+    }
+    rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::ParticleSummary;
+
+    fn report(
+        robot: RobotId,
+        iteration: u32,
+        evaluations: u64,
+        ps: &[(u32, f64)],
+    ) -> IterationReport {
+        IterationReport {
+            robot,
+            iteration,
+            evaluations,
+            particles: ps
+                .iter()
+                .map(|&(particle, best_fitness)| ParticleSummary {
+                    particle,
+                    best_fitness,
+                    best_evaluations: 1,
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn a_row_is_the_best_mean_and_worst_personal_best() {
+        let r = IterationRow::of(3, 12, &[0.5, 0.25, 0.75]);
+        assert_eq!(
+            r,
+            IterationRow {
+                iteration: 3,
+                evaluations: 12,
+                best_fitness: 0.75,
+                mean_fitness: 0.5,
+                worst_fitness: 0.25
+            }
+        );
+    }
+
+    #[test]
+    fn an_iteration_waits_for_reports_covering_the_whole_population() {
+        let reports = [
+            report(0, 1, 4, &[(0, 0.1), (1, 0.2)]),
+            report(1, 1, 4, &[(2, 0.3), (3, 0.4)]),
+            report(0, 2, 8, &[(0, 0.5), (1, 0.6)]),
+        ];
+        let rows = rows_from_reports(&reports, 4);
+        assert_eq!(rows.len(), 1, "iteration 2 lacks particles 2 and 3");
+        assert_eq!(rows[0], IterationRow::of(1, 8, &[0.1, 0.2, 0.3, 0.4]));
+    }
+}

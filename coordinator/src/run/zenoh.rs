@@ -1,0 +1,246 @@
+//! The zenoh transport of `coordinator run` and `coordinator attach` (the edge):
+//! hands out the experiment through a queryable, moves the agents' reports and
+//! every process's liveliness into the [`Follower`], and tells the agents when
+//! their results are collected. It never moves a particle, so learning goes on
+//! without it; `attach` picks a run up from the agents' histories.
+
+use std::time::Duration;
+
+use anyhow::bail;
+use protocol::keys::{self, pattern, Role};
+use protocol::{encode, FinalReport, History, IterationReport};
+use tokio::sync::mpsc::UnboundedReceiver;
+
+use crate::run::config::RunConfig;
+pub use crate::run::follower::ZenohOutcome;
+use crate::run::follower::{Follower, Note};
+use crate::run::local::Progress;
+
+/// Writes a finished run's results. It is called before the agents are told
+/// their results are collected (after which they leave), so a coordinator that
+/// dies before it has written anything leaves the agents waiting for `attach`.
+pub type Save<'a> = &'a dyn Fn(&RunConfig, &ZenohOutcome) -> anyhow::Result<()>;
+
+/// Runs `config` (validated) over zenoh as run `run`; `save` writes the results.
+pub async fn run_zenoh(
+    config: &RunConfig,
+    run: &str,
+    zargs: &bus::ZenohArgs,
+    patience: Duration,
+    progress: &dyn Progress,
+    save: Save<'_>,
+) -> anyhow::Result<ZenohOutcome> {
+    let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
+    let mut edge = Edge::open(&session, run, config.limits()).await?;
+    let experiment = encode(&config.experiment(run));
+    let _queryable = bus::serve(
+        &session,
+        keys::config(run),
+        move || vec![experiment.clone()],
+    )
+    .await?;
+    let _token = coordinator_token(&session, run).await?;
+    let mut f = Follower::new(config, edge.now());
+    let mut tick = tokio::time::interval(Duration::from_millis(500));
+    // Wait for the world and every agent.
+    while !f.everyone_is_there() {
+        tokio::select! {
+            Some((key, up)) = edge.alive.recv() => edge.alive_changed(&mut f, &key, up),
+            _ = tick.tick() => {
+                if edge.now() > patience {
+                    let (world, missing) = f.missing();
+                    bail!(
+                        "after {} s: world {}, agents missing {:?}; start `sim-world --run {run}` and \
+                         `robot-agent --run {run} --id K` for each robot (launch/spawn.sh does it)",
+                        patience.as_secs(), if world { "up" } else { "missing" }, missing
+                    );
+                }
+            }
+        }
+    }
+    edge.follow(&mut f, progress).await?;
+    let outcome = edge.outcome(&f, config)?;
+    save(config, &outcome)?;
+    edge.release(&mut f).await;
+    Ok(outcome)
+}
+
+/// Re-attaches to run `run`, whose coordinator died: takes the experiment and
+/// every report so far from the agents, follows the run to its end and builds
+/// the result as [`run_zenoh`] would have; `save` writes it. Returns the run's
+/// configuration too.
+pub async fn attach_zenoh(
+    run: &str,
+    zargs: &bus::ZenohArgs,
+    patience: Duration,
+    progress: &dyn Progress,
+    save: Save<'_>,
+) -> anyhow::Result<(RunConfig, ZenohOutcome)> {
+    let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
+    let experiment = bus::fetch_experiment(&session, run, patience)
+        .await
+        .map_err(|_| {
+            anyhow::anyhow!(
+                "no agent of run `{run}` answered within {} s: is the run still going (finished agents \
+                 wait `--linger` s for a coordinator), and does --connect reach its world?",
+                patience.as_secs()
+            )
+        })?;
+    let config = RunConfig::from_experiment(&experiment)?;
+    let mut edge = Edge::open(&session, run, experiment.limits).await?;
+    let bytes = encode(&experiment);
+    let _queryable = bus::serve(&session, keys::config(run), move || vec![bytes.clone()]).await?;
+    let _token = coordinator_token(&session, run).await?;
+    let mut f = Follower::new(&config, edge.now());
+    // Let the mesh form (peers do not relay: we hear an agent only over a direct
+    // link), so that every live agent's token and history reach us.
+    let settle = Duration::from_millis(1500);
+    while let Ok(Some((key, up))) = tokio::time::timeout(settle, edge.alive.recv()).await {
+        edge.alive_changed(&mut f, &key, up);
+    }
+    let mut histories = Vec::new();
+    for sample in bus::query_all(&session, &pattern::histories(run), Duration::from_secs(2)).await?
+    {
+        if let Some(h) = edge.inbox.take::<History>(&sample) {
+            histories.push(h);
+        }
+    }
+    let answered = histories.len();
+    f.attach(histories);
+    if f.nobody() {
+        bail!("no agent of run `{run}` answered: is it still running, and is --connect right?");
+    }
+    tracing::info!(
+        live = f.live(),
+        histories = answered,
+        reports = f.reports().len(),
+        "attached"
+    );
+    edge.follow(&mut f, progress).await?;
+    let outcome = edge.outcome(&f, &config)?;
+    save(&config, &outcome)?;
+    edge.release(&mut f).await;
+    Ok((config, outcome))
+}
+
+async fn coordinator_token(
+    session: &bus::zenoh::Session,
+    run: &str,
+) -> anyhow::Result<bus::zenoh::liveliness::LivelinessToken> {
+    session
+        .liveliness()
+        .declare_token(keys::alive(run, Role::Coordinator, 0))
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// The coordinator's subscriptions, its inbox and its clock.
+struct Edge<'a> {
+    session: &'a bus::zenoh::Session,
+    run: String,
+    inbox: bus::Inbox,
+    clock: tokio::time::Instant,
+    _subscribers: Vec<bus::zenoh::pubsub::Subscriber<()>>,
+    reports: UnboundedReceiver<bus::Received>,
+    finals: UnboundedReceiver<bus::Received>,
+    alive: UnboundedReceiver<bus::Alive>,
+}
+
+impl<'a> Edge<'a> {
+    async fn open(
+        session: &'a bus::zenoh::Session,
+        run: &str,
+        limits: protocol::Limits,
+    ) -> anyhow::Result<Edge<'a>> {
+        let (r, reports) = bus::subscribe(session, &pattern::reports(run)).await?;
+        let (f, finals) = bus::subscribe(session, &pattern::finals(run)).await?;
+        let (a, alive) = bus::watch(session, &pattern::alive(run)).await?;
+        Ok(Edge {
+            session,
+            run: run.to_string(),
+            inbox: bus::Inbox::new(run, limits),
+            clock: tokio::time::Instant::now(),
+            _subscribers: vec![r, f, a],
+            reports,
+            finals,
+            alive,
+        })
+    }
+
+    fn now(&self) -> Duration {
+        self.clock.elapsed()
+    }
+
+    fn alive_changed(&self, f: &mut Follower, key: &str, up: bool) {
+        let Some((role, id)) = self.inbox.alive(key) else {
+            return;
+        };
+        for note in f.on_alive(role, id, up, self.now()) {
+            match note {
+                Note::WorldLost => tracing::warn!("world lost: the agents pause until it is back"),
+                Note::WorldBack(s) => tracing::info!("world back after {s:.1} s"),
+                Note::AgentLost(r) => tracing::warn!(robot = r, "agent lost"),
+                Note::DeadReappeared(r) => tracing::warn!(
+                    robot = r,
+                    "a dead agent reappeared: its particles are adopted; ignored"
+                ),
+            }
+        }
+    }
+
+    /// Shows the iterations completed since the last call.
+    fn catch_up(f: &mut Follower, progress: &dyn Progress) {
+        for row in f.new_rows() {
+            progress.advance(f.slots_per_iteration());
+            progress.iteration(&row);
+        }
+    }
+
+    /// Follows reports and liveliness until every live agent has reported its end.
+    async fn follow(&mut self, f: &mut Follower, progress: &dyn Progress) -> anyhow::Result<()> {
+        progress.start(f.total_slots(), "slots");
+        Self::catch_up(f, progress);
+        while !f.is_over() {
+            if f.all_gone() {
+                bail!("every agent is gone before the end of the run");
+            }
+            tokio::select! {
+                Some(sample) = self.reports.recv() => {
+                    if let Some(r) = self.inbox.take::<IterationReport>(&sample) {
+                        f.on_report(r);
+                        Self::catch_up(f, progress);
+                    }
+                }
+                Some(sample) = self.finals.recv() => {
+                    if let Some(fin) = self.inbox.take::<FinalReport>(&sample) {
+                        f.on_final(fin);
+                    }
+                }
+                Some((key, up)) = self.alive.recv() => self.alive_changed(f, &key, up),
+            }
+        }
+        progress.finish();
+        Ok(())
+    }
+
+    fn outcome(&self, f: &Follower, config: &RunConfig) -> anyhow::Result<ZenohOutcome> {
+        let mut o = f.outcome(config, self.now())?;
+        o.dropped += self.inbox.drops().total();
+        Ok(o)
+    }
+
+    /// Tells the agents their results are collected, again every 300 ms until
+    /// they have left (at most 5 s: a finished agent leaves on its own later).
+    async fn release(&mut self, f: &mut Follower) {
+        let done = encode(&f.collected());
+        let key = keys::collected(&self.run);
+        let deadline = self.now() + Duration::from_secs(5);
+        let mut again = tokio::time::interval(Duration::from_millis(300));
+        while f.live() > 0 && self.now() < deadline {
+            tokio::select! {
+                _ = again.tick() => { let _ = bus::put(self.session, key.clone(), done.clone()).await; }
+                Some((k, up)) = self.alive.recv() => self.alive_changed(f, &k, up),
+            }
+        }
+    }
+}

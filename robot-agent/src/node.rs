@@ -1,0 +1,464 @@
+//! [`AgentNode`]: every decision of the `robot-agent` process, sans-IO, around
+//! the [`AgentCore`]: the history it serves (every iteration report it sent or
+//! heard, its final report, the world outages it saw), when it declares that the
+//! run has started, when the world is gone and for how long, when a live world
+//! has abandoned it, and when it may leave (its results collected, or `linger`
+//! run out). Time comes in as `now` (time since the process started); the zenoh
+//! edge only moves messages in and the node's [`AgentEvent`]s out.
+
+use std::time::Duration;
+
+use protocol::{
+    encode, Collected, History, IterationReport, Observation, Outage, ParticleBest, ParticleState,
+    RobotId,
+};
+
+use crate::agent::{AgentConfig, AgentCore, Outgoing};
+
+/// The timings of an agent node.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NodeConfig {
+    /// How long a finished agent waits for a coordinator to collect its results.
+    pub linger: Duration,
+    /// A live world sends a live agent an observation at least every 200 ms: one
+    /// that has sent nothing for this long has declared this agent dead.
+    pub abandoned: Duration,
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        NodeConfig {
+            linger: Duration::from_secs(600),
+            abandoned: Duration::from_secs(10),
+        }
+    }
+}
+
+/// Why an agent leaves.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Leaving {
+    /// A coordinator has its results.
+    Collected,
+    /// Nobody collected them within the linger time.
+    LingerOver,
+}
+
+/// Why an agent gives up.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AgentFailure {
+    /// The live world sent nothing for too long: it declared this agent dead.
+    #[error(
+        "the world has sent this agent nothing for {0:.0} s although it is alive: it has declared \
+         this agent dead (and the others adopted its particles); leaving"
+    )]
+    Abandoned(f64),
+}
+
+/// What the node asks the edge to do or to tell.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AgentEvent {
+    /// Publish this message.
+    Send(Outgoing),
+    /// Declare the `started` token: this agent has seen the world.
+    DeclareStarted,
+    /// Another agent died.
+    AgentLost(RobotId),
+    /// The world went while this agent was learning: it pauses.
+    WorldLost,
+    /// The world is back after this many seconds.
+    WorldBack(f64),
+    /// The run is over for this agent: it waits for a coordinator.
+    RunOver,
+    /// The process may leave.
+    Leave(Result<Leaving, AgentFailure>),
+}
+
+/// The agent process's state machine.
+pub struct AgentNode {
+    core: AgentCore,
+    config: NodeConfig,
+    history: History,
+    started: bool,
+    world_up: bool,
+    last_observation: Duration,
+    /// Since when, and in which iteration, the world has been gone.
+    outage: Option<(Duration, u32)>,
+    linger_until: Option<Duration>,
+    /// Messages the edge refused (decoding, validation, keys), for the final report.
+    edge_drops: u64,
+    iterations: u32,
+}
+
+impl AgentNode {
+    /// The agent of `cfg.robot` at `now`, with what it publishes first.
+    pub fn new(
+        cfg: AgentConfig,
+        config: NodeConfig,
+        now: Duration,
+    ) -> (AgentNode, Vec<AgentEvent>) {
+        let robot = cfg.robot;
+        let iterations = cfg.pso.iterations;
+        let (core, first) = AgentCore::new(cfg);
+        let mut node = AgentNode {
+            core,
+            config,
+            history: History {
+                robot,
+                ..History::default()
+            },
+            started: false,
+            world_up: false,
+            last_observation: now,
+            outage: None,
+            linger_until: None,
+            edge_drops: 0,
+            iterations,
+        };
+        let out = node.emit(first, now);
+        (node, out)
+    }
+
+    /// The core inside.
+    pub fn core(&self) -> &AgentCore {
+        &self.core
+    }
+
+    /// What this agent knows of the run's bookkeeping, for its history queryable.
+    pub fn history(&self) -> &History {
+        &self.history
+    }
+
+    /// The number of messages the edge has refused so far (it goes into the
+    /// final report).
+    pub fn set_edge_drops(&mut self, dropped: u64) {
+        self.edge_drops = dropped;
+    }
+
+    fn robot(&self) -> RobotId {
+        self.history.robot
+    }
+
+    /// The core's messages as events, recording what the history keeps; marks
+    /// the end of the run.
+    fn emit(&mut self, out: Vec<Outgoing>, now: Duration) -> Vec<AgentEvent> {
+        let mut events = Vec::with_capacity(out.len());
+        for o in out {
+            let o = match o {
+                Outgoing::Report(r) => {
+                    self.history.reports.push(r.clone());
+                    Outgoing::Report(r)
+                }
+                Outgoing::Final(mut f) => {
+                    f.dropped += self.edge_drops;
+                    self.history.final_report = Some(f.clone());
+                    Outgoing::Final(f)
+                }
+                o => o,
+            };
+            events.push(AgentEvent::Send(o));
+        }
+        if self.core.is_done() && self.linger_until.is_none() {
+            self.linger_until = Some(now + self.config.linger);
+            events.push(AgentEvent::RunOver);
+        }
+        events
+    }
+
+    /// An observation for this robot (checked against its key and the limits).
+    pub fn on_observation(&mut self, obs: &Observation, now: Duration) -> Vec<AgentEvent> {
+        self.last_observation = now;
+        let mut events = Vec::new();
+        if !self.started {
+            // Tells a restarted world that this run is in progress.
+            self.started = true;
+            events.push(AgentEvent::DeclareStarted);
+        }
+        let out = self.core.on_observation(obs);
+        events.extend(self.emit(out, now));
+        events
+    }
+
+    /// Another agent's personal best.
+    pub fn on_best(&mut self, best: ParticleBest, now: Duration) -> Vec<AgentEvent> {
+        let out = self.core.on_best(best);
+        self.emit(out, now)
+    }
+
+    /// Another agent's particle state.
+    pub fn on_state(&mut self, state: ParticleState) {
+        self.core.on_state(state);
+    }
+
+    /// An iteration report heard on the bus: kept for a coordinator that attaches
+    /// later (ours are kept when we send them).
+    pub fn on_report(&mut self, report: IterationReport) {
+        if report.robot != self.robot() {
+            self.history.reports.push(report);
+        }
+    }
+
+    /// Another agent's liveliness changed.
+    pub fn on_agent(&mut self, robot: RobotId, up: bool, now: Duration) -> Vec<AgentEvent> {
+        if up || robot == self.robot() {
+            return Vec::new();
+        }
+        let out = self.core.on_agent_lost(robot);
+        let mut events = vec![AgentEvent::AgentLost(robot)];
+        events.extend(self.emit(out, now));
+        events
+    }
+
+    /// The world's liveliness changed.
+    pub fn on_world(&mut self, up: bool, now: Duration) -> Vec<AgentEvent> {
+        let mut events = Vec::new();
+        let learning = self.started && !self.core.is_done();
+        if !up && self.world_up && learning {
+            self.outage = Some((now, self.core.swarm().iteration_under_way()));
+            events.push(AgentEvent::WorldLost);
+        }
+        if up {
+            if let Some((since, iteration)) = self.outage.take() {
+                let seconds = now.saturating_sub(since).as_secs_f64();
+                self.history.outages.push(Outage {
+                    iteration: iteration.min(self.iterations + 1),
+                    seconds,
+                });
+                events.push(AgentEvent::WorldBack(seconds));
+            }
+        }
+        self.world_up = up;
+        self.last_observation = now;
+        events
+    }
+
+    /// A coordinator says whose results it has.
+    pub fn on_collected(&mut self, c: &Collected) -> Vec<AgentEvent> {
+        if self.core.is_done() && c.robots.contains(&self.robot()) {
+            return vec![AgentEvent::Leave(Ok(Leaving::Collected))];
+        }
+        Vec::new()
+    }
+
+    /// The clock: abandonment by a live world, and the end of the linger time.
+    pub fn on_timer(&mut self, now: Duration) -> Vec<AgentEvent> {
+        let silent = now.saturating_sub(self.last_observation);
+        if self.world_up && self.started && !self.core.is_done() && silent > self.config.abandoned {
+            return vec![AgentEvent::Leave(Err(AgentFailure::Abandoned(
+                silent.as_secs_f64(),
+            )))];
+        }
+        match self.linger_until {
+            Some(until) if now >= until => vec![AgentEvent::Leave(Ok(Leaving::LingerOver))],
+            _ => Vec::new(),
+        }
+    }
+
+    /// The history as replies that each stay well under the codec's size limit:
+    /// the reports in order, a few per reply, and the final report and the
+    /// outages in the last one.
+    pub fn history_chunks(&self) -> Vec<Vec<u8>> {
+        history_chunks(&self.history)
+    }
+}
+
+fn history_chunks(h: &History) -> Vec<Vec<u8>> {
+    const BUDGET: usize = protocol::codec::MAX_MESSAGE_BYTES / 2;
+    let mut chunks = Vec::new();
+    let mut chunk = History {
+        robot: h.robot,
+        ..History::default()
+    };
+    let mut size = 0;
+    for r in &h.reports {
+        let n = encode(r).len();
+        if !chunk.reports.is_empty() && size + n > BUDGET {
+            chunks.push(encode(&chunk));
+            chunk.reports.clear();
+            size = 0;
+        }
+        chunk.reports.push(r.clone());
+        size += n;
+    }
+    chunk.final_report = h.final_report.clone();
+    chunk.outages = h.outages.clone();
+    chunks.push(encode(&chunk));
+    chunks
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::PsoParams;
+    use protocol::{decode, Intent, ParticleSummary, SlotId};
+
+    fn config(robot: RobotId, robots: u16) -> AgentConfig {
+        AgentConfig {
+            robot,
+            robots,
+            seed: 1,
+            pso: PsoParams {
+                population: 2 * robots as u32,
+                iterations: 2,
+                reevals: 0,
+                ..PsoParams::obstacle_avoidance()
+            },
+            eval_ticks: 3,
+            final_evaluations: 1,
+            final_ticks: 2,
+            max_wheel_speed: 0.25,
+            fitness: Default::default(),
+        }
+    }
+
+    fn s(v: u64) -> Duration {
+        Duration::from_secs(v)
+    }
+
+    fn obs(tick: u64, slot: Option<SlotId>) -> Observation {
+        Observation {
+            tick,
+            robot: 0,
+            epoch: 1,
+            slot,
+            readings: [7.0; 9],
+            wheel_speeds: [0.0; 2],
+        }
+    }
+
+    fn commands(events: &[AgentEvent]) -> Vec<Intent> {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                AgentEvent::Send(Outgoing::Command(c)) => Some(c.intent),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Plays the world for a lone agent until it says Done.
+    fn run_alone(node: &mut AgentNode, now: Duration) -> Vec<AgentEvent> {
+        let mut all = Vec::new();
+        let mut slot = None;
+        for tick in 0..1000 {
+            let events = node.on_observation(&obs(tick, slot), now);
+            let intent = commands(&events)[0];
+            all.extend(events);
+            match intent {
+                Intent::Place(s) => slot = Some(s),
+                Intent::Done => return all,
+                _ => {}
+            }
+        }
+        panic!("no end");
+    }
+
+    #[test]
+    fn the_first_observation_declares_the_started_token_once() {
+        let (mut n, _) = AgentNode::new(config(0, 1), NodeConfig::default(), s(0));
+        let first = n.on_observation(&obs(0, None), s(1));
+        assert_eq!(first[0], AgentEvent::DeclareStarted);
+        let second = n.on_observation(&obs(1, None), s(1));
+        assert!(!second.contains(&AgentEvent::DeclareStarted));
+    }
+
+    #[test]
+    fn a_finished_agent_waits_for_its_collection_or_the_end_of_the_linger_time() {
+        let cfg = NodeConfig {
+            linger: s(30),
+            ..NodeConfig::default()
+        };
+        let (mut n, _) = AgentNode::new(config(0, 1), cfg, s(0));
+        let events = run_alone(&mut n, s(5));
+        assert!(events.contains(&AgentEvent::RunOver));
+        assert!(n.history().final_report.is_some());
+        // Our own reports are in the history, each iteration once.
+        let its: Vec<u32> = n.history().reports.iter().map(|r| r.iteration).collect();
+        assert_eq!(its, vec![1, 2]);
+        // Collected for someone else: stay.
+        assert!(n.on_collected(&Collected { robots: vec![1] }).is_empty());
+        assert!(n.on_timer(s(34)).is_empty());
+        assert_eq!(
+            n.on_timer(s(35)),
+            vec![AgentEvent::Leave(Ok(Leaving::LingerOver))]
+        );
+        assert_eq!(
+            n.on_collected(&Collected { robots: vec![0] }),
+            vec![AgentEvent::Leave(Ok(Leaving::Collected))]
+        );
+    }
+
+    #[test]
+    fn a_world_outage_is_timed_and_kept_in_the_history() {
+        let (mut n, _) = AgentNode::new(config(0, 1), NodeConfig::default(), s(0));
+        n.on_world(true, s(0));
+        n.on_observation(&obs(0, None), s(1));
+        assert_eq!(n.on_world(false, s(2)), vec![AgentEvent::WorldLost]);
+        assert_eq!(n.on_world(true, s(5)), vec![AgentEvent::WorldBack(3.0)]);
+        assert_eq!(
+            n.history().outages,
+            vec![Outage {
+                iteration: 1,
+                seconds: 3.0
+            }]
+        );
+        // A world that goes before the run started is no outage.
+        let (mut m, _) = AgentNode::new(config(0, 1), NodeConfig::default(), s(0));
+        m.on_world(true, s(0));
+        assert!(m.on_world(false, s(1)).is_empty());
+        assert!(m.on_world(true, s(2)).is_empty());
+    }
+
+    #[test]
+    fn a_live_world_that_sends_nothing_for_too_long_has_abandoned_the_agent() {
+        let (mut n, _) = AgentNode::new(config(0, 1), NodeConfig::default(), s(0));
+        n.on_world(true, s(0));
+        n.on_observation(&obs(0, None), s(1));
+        assert!(n.on_timer(s(11)).is_empty());
+        assert_eq!(
+            n.on_timer(s(12)),
+            vec![AgentEvent::Leave(Err(AgentFailure::Abandoned(11.0)))]
+        );
+        // While the world is gone, silence is expected.
+        n.on_world(false, s(12));
+        assert!(n.on_timer(s(60)).is_empty());
+    }
+
+    #[test]
+    fn heard_reports_are_kept_and_the_history_comes_back_whole_from_its_chunks() {
+        let (mut n, _) = AgentNode::new(config(1, 3), NodeConfig::default(), s(0));
+        for it in 1..=40u32 {
+            n.on_report(IterationReport {
+                robot: 0,
+                iteration: it.min(2),
+                evaluations: it as u64,
+                particles: (0..200)
+                    .map(|p| ParticleSummary {
+                        particle: p % 6,
+                        best_fitness: 0.1,
+                        best_evaluations: 1,
+                    })
+                    .collect(),
+            });
+        }
+        let chunks = n.history_chunks();
+        assert!(chunks.len() > 1, "40 big reports need several replies");
+        let mut back = Vec::new();
+        for c in &chunks {
+            assert!(c.len() < protocol::codec::MAX_MESSAGE_BYTES);
+            let h: History = decode(c).unwrap();
+            assert_eq!(h.robot, 1);
+            back.extend(h.reports);
+        }
+        assert_eq!(back, n.history().reports);
+    }
+
+    #[test]
+    fn another_agents_death_is_passed_to_the_core() {
+        let (mut n, _) = AgentNode::new(config(0, 2), NodeConfig::default(), s(0));
+        let events = n.on_agent(1, false, s(1));
+        assert_eq!(events[0], AgentEvent::AgentLost(1));
+        // It adopted robot 1's two particles and queued their evaluations.
+        assert_eq!(n.core().swarm().particles().count(), 4);
+        assert!(n.on_agent(1, true, s(2)).is_empty());
+    }
+}

@@ -1,0 +1,504 @@
+//! [`WorldNode`]: every decision of the `sim-world` process, sans-IO, around the
+//! [`Lockstep`]: when to start (all agents of a new run, or those that reconnect
+//! to a restarted world), which robots are live, when to send an observation
+//! again, when the run is over, and when the world may leave. Time comes in as
+//! `now` (time since the process started); the zenoh edge only moves messages
+//! and liveliness changes in and the node's [`WorldEvent`]s out.
+//!
+//! A world started while agents of the run hold their `started` token is a
+//! restart: it starts with the agents that are there once none has reconnected
+//! for [`NodeConfig::settle`] (the others' robots stand as obstacles), and the
+//! agents redo the evaluations that were in flight. When every live agent is
+//! done the world stays up, as the meeting point of the mesh, until the agents
+//! have left.
+
+use std::time::Duration;
+
+use protocol::{Command, Intent, Observation};
+use serde::Serialize;
+
+use crate::lockstep::Lockstep;
+
+/// The timings of a world node.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NodeConfig {
+    /// A restarted world starts once no agent has reconnected for this long.
+    pub settle: Duration,
+    /// A live robot's observation is sent again when its command is this late.
+    pub resend: Duration,
+    /// With every agent of a new run there, how long to wait for a `started`
+    /// token that would make this a restart (the agents' tokens arrive
+    /// together, within milliseconds, when their links come up).
+    pub grace: Duration,
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        NodeConfig {
+            settle: Duration::from_millis(2000),
+            resend: Duration::from_millis(200),
+            grace: Duration::from_millis(300),
+        }
+    }
+}
+
+/// What a finished run did, printed by the edge as one JSON line.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Stats {
+    /// Robots of the run.
+    pub robots: usize,
+    /// Robots whose agent was live at the end.
+    pub live: usize,
+    /// Control ticks.
+    pub ticks: u64,
+    /// Physics steps.
+    pub steps: u64,
+    /// Evaluation slots started.
+    pub slots: u64,
+    /// Seconds from the start of the run to its end.
+    pub seconds: f64,
+    /// Ticks per second over the run.
+    pub ticks_per_s: f64,
+    /// Whether this world resumed a run in progress.
+    pub restart: bool,
+}
+
+/// Why a world gives up.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WorldFailure {
+    /// Every agent left before the end of the run.
+    #[error("every agent is gone before the end of the run")]
+    EveryAgentGone,
+}
+
+/// What the node asks the edge to do or to tell.
+#[derive(Debug, Clone, PartialEq)]
+pub enum WorldEvent {
+    /// Send this observation to its robot's agent.
+    Publish(Observation),
+    /// The run starts (or resumes, `restart`) with these robots' agents.
+    Started {
+        /// Robots whose agent is live.
+        live: Vec<usize>,
+        /// Whether this is a run in progress.
+        restart: bool,
+    },
+    /// A robot's agent went: its robot stays where it is as an obstacle.
+    AgentLost {
+        /// The robot.
+        robot: usize,
+        /// The tick.
+        tick: u64,
+    },
+    /// A robot's agent reconnected to a restarted world after it had started.
+    AgentBack {
+        /// The robot.
+        robot: usize,
+        /// The tick.
+        tick: u64,
+    },
+    /// Every live agent is done: the run is over; the world waits for the agents
+    /// to leave.
+    Finished(Stats),
+    /// The world may leave: with `Ok` once every agent has left after the end.
+    Exit(Result<(), WorldFailure>),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    /// Waiting for the agents.
+    Waiting {
+        /// When the last agent appeared (for the restart's settle time).
+        last_arrival: Duration,
+        /// When every agent was there (for the grace before a new run).
+        all_seen: Option<Duration>,
+    },
+    Running,
+    /// The run is over; waiting for the agents to leave.
+    Lingering,
+    Over,
+}
+
+/// The world process's state machine.
+pub struct WorldNode {
+    lockstep: Lockstep,
+    config: NodeConfig,
+    phase: Phase,
+    restart: bool,
+    /// Robots whose agent left while this world ran: they never come back.
+    gone: Vec<bool>,
+    /// The intent of each robot's last accepted command.
+    last_intents: Vec<Option<Intent>>,
+    last_publish: Duration,
+    started_at: Duration,
+}
+
+impl WorldNode {
+    /// A node around `lockstep` (every robot not live yet), started at `now`.
+    pub fn new(lockstep: Lockstep, config: NodeConfig, now: Duration) -> WorldNode {
+        let n = lockstep.world().config().robots;
+        WorldNode {
+            lockstep,
+            config,
+            phase: Phase::Waiting {
+                last_arrival: now,
+                all_seen: None,
+            },
+            restart: false,
+            gone: vec![false; n],
+            last_intents: vec![None; n],
+            last_publish: now,
+            started_at: now,
+        }
+    }
+
+    /// The lockstep inside.
+    pub fn lockstep(&self) -> &Lockstep {
+        &self.lockstep
+    }
+
+    /// Whether the run has started (or is over).
+    pub fn has_started(&self) -> bool {
+        !matches!(self.phase, Phase::Waiting { .. })
+    }
+
+    /// Whether this world resumes a run in progress.
+    pub fn is_restart(&self) -> bool {
+        self.restart
+    }
+
+    fn robots(&self) -> usize {
+        self.gone.len()
+    }
+
+    /// A robot's agent appeared (`up`) or went.
+    pub fn on_agent(&mut self, robot: usize, up: bool, now: Duration) -> Vec<WorldEvent> {
+        if robot >= self.robots() {
+            return Vec::new();
+        }
+        let tick = self.lockstep.tick();
+        match self.phase {
+            Phase::Waiting { .. } => {
+                self.lockstep.set_live(robot, up);
+                if up {
+                    self.phase = Phase::Waiting {
+                        last_arrival: now,
+                        all_seen: None,
+                    };
+                }
+                self.try_start(now)
+            }
+            Phase::Running => {
+                let live = self.lockstep.is_live(robot);
+                if !up && live {
+                    self.lockstep.set_live(robot, false);
+                    self.last_intents[robot] = None;
+                    self.gone[robot] = true;
+                    let mut out = vec![WorldEvent::AgentLost { robot, tick }];
+                    if self.lockstep.live_count() == 0 {
+                        self.phase = Phase::Over;
+                        out.push(WorldEvent::Exit(Err(WorldFailure::EveryAgentGone)));
+                    } else {
+                        out.extend(self.advance_while_ready(now));
+                    }
+                    out
+                } else if up && !live && !self.gone[robot] {
+                    // Reconnected after a restart of this world had begun.
+                    self.lockstep.set_live(robot, true);
+                    let mut out = vec![WorldEvent::AgentBack { robot, tick }];
+                    out.extend(self.lockstep.observation(robot).map(WorldEvent::Publish));
+                    out
+                } else {
+                    Vec::new()
+                }
+            }
+            Phase::Lingering => {
+                if !up {
+                    self.lockstep.set_live(robot, false);
+                    if self.lockstep.live_count() == 0 {
+                        self.phase = Phase::Over;
+                        return vec![WorldEvent::Exit(Ok(()))];
+                    }
+                }
+                Vec::new()
+            }
+            Phase::Over => Vec::new(),
+        }
+    }
+
+    /// An agent of the run holds its `started` token: this world is a restart.
+    pub fn on_started_token(&mut self, now: Duration) -> Vec<WorldEvent> {
+        if let Phase::Waiting { .. } = self.phase {
+            self.restart = true;
+            return self.try_start(now);
+        }
+        Vec::new()
+    }
+
+    /// A robot's command (already checked against its key and the limits).
+    pub fn on_command(&mut self, cmd: Command, now: Duration) -> Vec<WorldEvent> {
+        if self.phase != Phase::Running {
+            return Vec::new();
+        }
+        let (r, intent) = (cmd.robot as usize, cmd.intent);
+        if self.lockstep.on_command(cmd) {
+            self.last_intents[r] = Some(intent);
+        }
+        self.advance_while_ready(now)
+    }
+
+    /// The clock: starts a waiting world when it is time, and sends the
+    /// observations of late robots again.
+    pub fn on_timer(&mut self, now: Duration) -> Vec<WorldEvent> {
+        match self.phase {
+            Phase::Waiting { .. } => self.try_start(now),
+            Phase::Running if now.saturating_sub(self.last_publish) >= self.config.resend => {
+                self.last_publish = now;
+                self.lockstep
+                    .missing()
+                    .into_iter()
+                    .filter_map(|r| self.lockstep.observation(r))
+                    .map(WorldEvent::Publish)
+                    .collect()
+            }
+            _ => Vec::new(),
+        }
+    }
+
+    fn try_start(&mut self, now: Duration) -> Vec<WorldEvent> {
+        let Phase::Waiting {
+            last_arrival,
+            all_seen,
+        } = self.phase
+        else {
+            return Vec::new();
+        };
+        let live = self.lockstep.live_count();
+        let everyone = live == self.robots();
+        let go = if self.restart {
+            everyone || (live > 0 && now.saturating_sub(last_arrival) >= self.config.settle)
+        } else if everyone {
+            let since = all_seen.unwrap_or(now);
+            self.phase = Phase::Waiting {
+                last_arrival,
+                all_seen: Some(since),
+            };
+            now.saturating_sub(since) >= self.config.grace
+        } else {
+            false
+        };
+        if !go {
+            return Vec::new();
+        }
+        self.phase = Phase::Running;
+        self.started_at = now;
+        let live = (0..self.robots())
+            .filter(|r| self.lockstep.is_live(*r))
+            .collect();
+        let mut out = vec![WorldEvent::Started {
+            live,
+            restart: self.restart,
+        }];
+        out.extend(self.publish_all(now));
+        out
+    }
+
+    fn publish_all(&mut self, now: Duration) -> Vec<WorldEvent> {
+        self.last_publish = now;
+        self.lockstep
+            .observations()
+            .into_iter()
+            .map(WorldEvent::Publish)
+            .collect()
+    }
+
+    /// Once every live robot has answered: ends the run if they are all done,
+    /// otherwise applies the tick and sends the next observations.
+    fn advance_while_ready(&mut self, now: Duration) -> Vec<WorldEvent> {
+        if !self.lockstep.ready() {
+            return Vec::new();
+        }
+        let all_done = (0..self.robots())
+            .filter(|r| self.lockstep.is_live(*r))
+            .all(|r| self.last_intents[r] == Some(Intent::Done));
+        if all_done {
+            self.phase = Phase::Lingering;
+            let (steps, slots) = self.lockstep.counts();
+            let seconds = now.saturating_sub(self.started_at).as_secs_f64();
+            let ticks = self.lockstep.tick();
+            return vec![WorldEvent::Finished(Stats {
+                robots: self.robots(),
+                live: self.lockstep.live_count(),
+                ticks,
+                steps,
+                slots,
+                seconds,
+                ticks_per_s: if seconds > 0.0 {
+                    ticks as f64 / seconds
+                } else {
+                    0.0
+                },
+                restart: self.restart,
+            })];
+        }
+        self.lockstep.advance();
+        self.publish_all(now)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{World, WorldConfig};
+    use protocol::SlotId;
+
+    fn node(robots: usize) -> WorldNode {
+        let c = WorldConfig {
+            robots,
+            ..WorldConfig::default()
+        };
+        WorldNode::new(
+            Lockstep::new(World::new(c, 1).unwrap(), 9),
+            NodeConfig::default(),
+            Duration::ZERO,
+        )
+    }
+
+    fn ms(v: u64) -> Duration {
+        Duration::from_millis(v)
+    }
+
+    fn published(out: &[WorldEvent]) -> Vec<u16> {
+        out.iter()
+            .filter_map(|e| match e {
+                WorldEvent::Publish(o) => Some(o.robot),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn answer(n: &mut WorldNode, robot: u16, intent: Intent, now: Duration) -> Vec<WorldEvent> {
+        let tick = n.lockstep().tick();
+        n.on_command(
+            Command {
+                tick,
+                robot,
+                left: 0.1,
+                right: 0.1,
+                intent,
+            },
+            now,
+        )
+    }
+
+    const S0: SlotId = SlotId {
+        iteration: 1,
+        slot: 0,
+    };
+
+    fn running(robots: usize) -> WorldNode {
+        let mut n = node(robots);
+        for r in 0..robots {
+            n.on_agent(r, true, ms(10));
+        }
+        let out = n.on_timer(ms(400));
+        assert!(matches!(out[0], WorldEvent::Started { .. }), "{out:?}");
+        n
+    }
+
+    #[test]
+    fn a_new_run_starts_once_every_agent_is_there_and_no_started_token_came() {
+        let mut n = node(2);
+        assert!(n.on_agent(0, true, ms(10)).is_empty());
+        assert!(n.on_agent(1, true, ms(20)).is_empty());
+        // Within the grace a `started` token could still make it a restart.
+        assert!(n.on_timer(ms(200)).is_empty());
+        let out = n.on_timer(ms(330));
+        assert_eq!(
+            out[0],
+            WorldEvent::Started {
+                live: vec![0, 1],
+                restart: false
+            }
+        );
+        assert_eq!(published(&out), vec![0, 1]);
+        assert!(!n.is_restart());
+    }
+
+    #[test]
+    fn a_restart_starts_with_the_agents_that_came_back_once_they_settle() {
+        let mut n = node(3);
+        n.on_agent(0, true, ms(10));
+        assert!(n.on_started_token(ms(15)).is_empty());
+        n.on_agent(2, true, ms(500));
+        assert!(n.on_timer(ms(2400)).is_empty(), "settling from 500 ms");
+        let out = n.on_timer(ms(2500));
+        assert_eq!(
+            out[0],
+            WorldEvent::Started {
+                live: vec![0, 2],
+                restart: true
+            }
+        );
+        assert_eq!(published(&out), vec![0, 2]);
+        // Robot 1's agent reconnects late: it is live again and gets its observation.
+        let out = n.on_agent(1, true, ms(2600));
+        assert_eq!(out[0], WorldEvent::AgentBack { robot: 1, tick: 0 });
+        assert_eq!(published(&out), vec![1]);
+    }
+
+    #[test]
+    fn a_tick_advances_when_every_live_robot_has_answered_and_late_ones_get_their_observation_again(
+    ) {
+        let mut n = running(2);
+        assert!(answer(&mut n, 0, Intent::Place(S0), ms(410)).is_empty());
+        assert!(n.on_timer(ms(500)).is_empty(), "not late yet");
+        assert_eq!(published(&n.on_timer(ms(610))), vec![1], "robot 1 is late");
+        let out = answer(&mut n, 1, Intent::Place(S0), ms(620));
+        assert_eq!(published(&out), vec![0, 1]);
+        assert_eq!(n.lockstep().tick(), 1);
+        assert_eq!(n.lockstep().slot(), Some(S0));
+    }
+
+    #[test]
+    fn a_lost_agent_is_not_waited_for_and_never_comes_back() {
+        let mut n = running(2);
+        answer(&mut n, 0, Intent::Drive, ms(410));
+        let out = n.on_agent(1, false, ms(420));
+        assert_eq!(out[0], WorldEvent::AgentLost { robot: 1, tick: 0 });
+        // Robot 0 had answered: the tick goes on without robot 1.
+        assert_eq!(published(&out), vec![0]);
+        assert!(
+            n.on_agent(1, true, ms(430)).is_empty(),
+            "a dead agent reappearing"
+        );
+        assert!(!n.lockstep().is_live(1));
+    }
+
+    #[test]
+    fn the_run_ends_when_every_live_agent_is_done_and_the_world_leaves_after_them() {
+        let mut n = running(2);
+        answer(&mut n, 0, Intent::Done, ms(410));
+        let out = answer(&mut n, 1, Intent::Done, ms(1410));
+        let WorldEvent::Finished(stats) = &out[0] else {
+            panic!("{out:?}")
+        };
+        assert_eq!((stats.robots, stats.live, stats.ticks), (2, 2, 0));
+        assert!((stats.seconds - 1.01).abs() < 1e-9, "{stats:?}");
+        assert!(n.on_agent(0, false, ms(1500)).is_empty());
+        assert_eq!(
+            n.on_agent(1, false, ms(1600)),
+            vec![WorldEvent::Exit(Ok(()))]
+        );
+    }
+
+    #[test]
+    fn a_world_whose_agents_all_die_gives_up() {
+        let mut n = running(1);
+        let out = n.on_agent(0, false, ms(500));
+        assert_eq!(
+            out.last(),
+            Some(&WorldEvent::Exit(Err(WorldFailure::EveryAgentGone)))
+        );
+    }
+}
