@@ -26,6 +26,7 @@ pub enum SensorLayout {
 
 /// One row of the IR calibration table: distance, mean raw value, relative σ.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TableRow {
     /// Distance to the obstacle, m.
     pub distance: f64,

@@ -582,31 +582,20 @@ fn cmd_benchmark(a: BenchmarkArgs) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/benchmark-{}", a.function.name())));
-    let jobs = a.jobs.unwrap_or_else(cores).clamp(1, a.runs as usize);
-    let next = AtomicU64::new(0);
-    let results: Mutex<Vec<FunctionRun>> = Mutex::new(Vec::new());
-    std::thread::scope(|s| {
-        for _ in 0..jobs {
-            s.spawn(|| loop {
-                let run = next.fetch_add(1, Ordering::Relaxed);
-                if run >= a.runs as u64 {
-                    break;
-                }
-                let seed = a.seed + run;
-                let (best_value, _) = minimise(a.function, &params, seed, a.agents);
-                results.lock().expect("not poisoned").push(FunctionRun {
-                    function: a.function.name(),
-                    run: run as u32,
-                    seed,
-                    population: a.population,
-                    iterations: a.iterations,
-                    best_value,
-                });
-            });
+    let jobs = a.jobs.unwrap_or_else(cores);
+    let indices: Vec<u32> = (0..a.runs).collect();
+    let runs = crate::pool::map(&indices, jobs, || (), |_, &run| {
+        let seed = a.seed + run as u64;
+        let (best_value, _) = minimise(a.function, &params, seed, a.agents);
+        FunctionRun {
+            function: a.function.name(),
+            run,
+            seed,
+            population: a.population,
+            iterations: a.iterations,
+            best_value,
         }
     });
-    let mut runs = results.into_inner().expect("not poisoned");
-    runs.sort_by_key(|r| r.run);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let mut w = csv::Writer::from_writer(Vec::new());
     for r in &runs {

@@ -13,7 +13,7 @@ use plotters::prelude::*;
 
 use crate::run::behaviour::Behaviour;
 use crate::study::stats::{ks_two_sample, mann_whitney_u, mean_std};
-use crate::study::sweep::{read_rows, run_dir, Row, SweepSpec};
+use crate::study::sweep::{read_rows, run_dir, PlotKind, PlotX, Row, SweepSpec};
 
 /// Image format of the figures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -90,19 +90,24 @@ fn behaviour_means(rows: &[&Row]) -> Option<[f64; 3]> {
     (!rows.is_empty()).then(|| sums.map(|s| s / rows.len() as f64))
 }
 
-fn x_of(row: &Row, column: &str) -> anyhow::Result<f64> {
+fn x_of(row: &Row, column: PlotX) -> anyhow::Result<f64> {
     let v = match column {
-        "robots" => row.robots.map(|r| r as f64),
-        "population" => Some(row.population as f64),
-        "iterations" => Some(row.iterations as f64),
-        "reevals" => Some(row.reevals as f64),
-        "eval_span_s" => row.eval_span_s,
-        "arena_m" | "arena_side" => row.arena_m,
-        "total_evaluation_time_s" => row.total_evaluation_time_s,
-        "wall_clock_evaluation_time_s" => row.wall_clock_evaluation_time_s,
-        other => bail!("plot.x = `{other}` is not a column of runs.csv"),
+        PlotX::Robots => row.robots.map(|r| r as f64),
+        PlotX::Population => Some(row.population as f64),
+        PlotX::Iterations => Some(row.iterations as f64),
+        PlotX::Reevals => Some(row.reevals as f64),
+        PlotX::EvalSpanS => row.eval_span_s,
+        PlotX::ArenaM => row.arena_m,
+        PlotX::TotalEvaluationTimeS => row.total_evaluation_time_s,
+        PlotX::WallClockEvaluationTimeS => row.wall_clock_evaluation_time_s,
     };
-    v.with_context(|| format!("column `{column}` is empty for point `{}`", row.point))
+    v.with_context(|| {
+        format!(
+            "column `{}` is empty for point `{}`",
+            column.name(),
+            row.point
+        )
+    })
 }
 
 /// Groups the rows by point, in the order of the experiment file.
@@ -138,7 +143,7 @@ pub fn point_stats(spec: &SweepSpec, rows: &[Row]) -> anyhow::Result<Vec<PointSt
             group_key,
             point: first.point.clone(),
             varied: first.parameter.clone().zip(first.value),
-            x: x_of(first, &spec.plot.x)?,
+            x: x_of(first, spec.plot.x)?,
             values,
             mean,
             std,
@@ -233,7 +238,7 @@ fn draw_lines<DB: DrawingBackend>(
         .map_err(plot_err)?;
     chart
         .configure_mesh()
-        .x_desc(spec.plot.x.replace('_', " "))
+        .x_desc(spec.plot.x.name().replace('_', " "))
         .y_desc(y_label(spec))
         .x_label_formatter(&|v| fmt_axis(*v, lx))
         .y_label_formatter(&|v| fmt_axis(*v, ly))
@@ -630,7 +635,7 @@ pub fn report(dir: &Path, format: Format) -> anyhow::Result<PathBuf> {
         &main_path,
         format,
         SIZE,
-        |root| if spec.plot.kind == "bar" {
+        |root| if spec.plot.kind == PlotKind::Bar {
             draw_bars(&root, &spec, &stats)
         } else {
             draw_lines(&root, &spec, &stats)

@@ -12,8 +12,6 @@
 use std::collections::BTreeSet;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
 use anyhow::{bail, Context};
 use robot_agent::{Function, PsoParams};
@@ -93,26 +91,71 @@ pub struct Series {
     pub compare_to_first: bool,
 }
 
+/// The column of `runs.csv` a figure's x axis shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlotX {
+    /// Robots in the arena.
+    Robots,
+    /// Np.
+    Population,
+    /// Ni.
+    Iterations,
+    /// Nre.
+    Reevals,
+    /// te, s.
+    EvalSpanS,
+    /// Arena side, m.
+    #[serde(alias = "arena_side")]
+    ArenaM,
+    /// t_tot, s.
+    TotalEvaluationTimeS,
+    /// t_wc, s.
+    WallClockEvaluationTimeS,
+}
+
+impl PlotX {
+    /// The column's name in `runs.csv`.
+    pub fn name(self) -> &'static str {
+        match self {
+            PlotX::Robots => "robots",
+            PlotX::Population => "population",
+            PlotX::Iterations => "iterations",
+            PlotX::Reevals => "reevals",
+            PlotX::EvalSpanS => "eval_span_s",
+            PlotX::ArenaM => "arena_m",
+            PlotX::TotalEvaluationTimeS => "total_evaluation_time_s",
+            PlotX::WallClockEvaluationTimeS => "wall_clock_evaluation_time_s",
+        }
+    }
+}
+
+/// How a figure draws its points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlotKind {
+    /// One line per series and group.
+    #[default]
+    Line,
+    /// Groups side by side.
+    Bar,
+}
+
 /// How results are drawn.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlotSpec {
-    /// Column of the x axis: `robots`, `population`, `iterations`, `eval_span_s`,
-    /// `reevals`, `arena_m` or `total_evaluation_time_s`.
-    pub x: String,
+    /// Column of the x axis.
+    pub x: PlotX,
     /// `line` (one line per series and group) or `bar` (groups side by side).
-    #[serde(default = "default_kind")]
-    pub kind: String,
+    #[serde(default)]
+    pub kind: PlotKind,
     /// Logarithmic x axis.
     #[serde(default)]
     pub log_x: bool,
     /// Logarithmic y axis.
     #[serde(default)]
     pub log_y: bool,
-}
-
-fn default_kind() -> String {
-    "line".into()
 }
 
 fn default_runs() -> u32 {
@@ -724,30 +767,17 @@ pub fn run_sweep(
         .into_iter()
         .partition(|(p, r)| run_dir(dir, &points[*p].id, *r).join("row.json").exists());
     progress.start(todo.len(), done.len());
-    let next = AtomicUsize::new(0);
-    let failure: Mutex<Option<anyhow::Error>> = Mutex::new(None);
-    let body = || loop {
-        if failure.lock().expect("not poisoned").is_some() {
-            break;
-        }
-        let i = next.fetch_add(1, Ordering::Relaxed);
-        let Some(&(p, r)) = todo.get(i) else { break };
-        match run_one(&spec, &points[p], r, dir) {
-            Ok(row) => progress.finished(&row),
-            Err(e) => {
-                let e = e.context(format!("run {r} of point `{}`", points[p].id));
-                failure.lock().expect("not poisoned").get_or_insert(e);
-            }
-        }
-    };
-    std::thread::scope(|s| {
-        for _ in 0..jobs.clamp(1, todo.len().max(1)) {
-            s.spawn(body);
-        }
-    });
-    if let Some(e) = failure.into_inner().expect("not poisoned") {
-        return Err(e);
-    }
+    crate::pool::try_map(
+        &todo,
+        jobs,
+        || (),
+        |_, &(p, r)| {
+            let row = run_one(&spec, &points[p], r, dir)
+                .with_context(|| format!("run {r} of point `{}`", points[p].id))?;
+            progress.finished(&row);
+            anyhow::Ok(())
+        },
+    )?;
     write_table(dir)?;
     Ok(SweepOutcome {
         done: todo.len(),
