@@ -197,8 +197,9 @@ fn benchmark_writes_one_row_per_run() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// A smoke test: the benchmark runs and prints its shape; speed is never asserted.
 #[test]
-fn bench_sim_prints_one_json_object_per_robot_count() {
+fn smoke_bench_sim_prints_one_json_object_per_robot_count() {
     let o = coordinator()
         .args(["bench-sim", "--robots", "1,2", "--seconds", "20", "--json"])
         .output()
@@ -207,6 +208,11 @@ fn bench_sim_prints_one_json_object_per_robot_count() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rows = v.as_array().unwrap();
     assert_eq!(rows.len(), 2);
+    // The learned avoider drives: two robots in 1 m meet walls within 20 s.
+    assert!(
+        rows[1]["rapier_step_fraction"].as_f64().unwrap() > 0.0,
+        "{v}"
+    );
     for (row, n) in rows.iter().zip([1, 2]) {
         assert_eq!(row["robots"], n);
         for key in [

@@ -521,3 +521,148 @@ impl AgentCore {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(robot: RobotId, robots: u16) -> AgentConfig {
+        AgentConfig {
+            robot,
+            robots,
+            seed: 3,
+            pso: PsoParams {
+                population: 2 * robots as u32,
+                iterations: 2,
+                reevals: 1,
+                ..PsoParams::obstacle_avoidance()
+            },
+            eval_ticks: 4,
+            final_evaluations: 2,
+            final_ticks: 3,
+            max_wheel_speed: 0.25,
+            fitness: FitnessConfig::default(),
+        }
+    }
+
+    fn obs(tick: u64, epoch: u64, slot: Option<SlotId>) -> Observation {
+        Observation {
+            tick,
+            robot: 0,
+            epoch,
+            slot,
+            readings: [50.0; 9],
+            wheel_speeds: [0.1, 0.1],
+        }
+    }
+
+    fn command(out: &[Outgoing]) -> Command {
+        out.iter()
+            .find_map(|o| match o {
+                Outgoing::Command(c) => Some(c.clone()),
+                _ => None,
+            })
+            .expect("every observation gets a command")
+    }
+
+    /// Plays a world for a lone agent: places each slot it asks for, counts the
+    /// ticks it drives, until it says Done.
+    fn play(core: &mut AgentCore, epoch: u64) -> (u64, Vec<Outgoing>) {
+        let (mut slot, mut driven, mut all) = (None, 0, Vec::new());
+        for tick in 0..10_000 {
+            let out = core.on_observation(&obs(tick, epoch, slot));
+            let c = command(&out);
+            assert_eq!(c.tick, tick);
+            all.extend(out);
+            match c.intent {
+                Intent::Place(s) => slot = Some(s),
+                Intent::Drive => driven += 1,
+                Intent::Done => return (driven, all),
+                Intent::Wait { .. } => {}
+            }
+        }
+        panic!("no end");
+    }
+
+    #[test]
+    fn a_lone_agent_runs_every_evaluation_then_the_final_test_then_is_done() {
+        let (mut core, _) = AgentCore::new(config(0, 1));
+        let (driven, out) = play(&mut core, 1);
+        // Np 2 × Ni 2 × (Nre + 1) evaluations of 4 ticks, then 2 of 3 ticks.
+        assert_eq!(driven, 2 * 2 * 2 * 4 + 2 * 3);
+        assert!(core.is_done());
+        let fin = out
+            .iter()
+            .find_map(|o| match o {
+                Outgoing::Final(f) => Some(f.clone()),
+                _ => None,
+            })
+            .expect("a final report");
+        assert_eq!(fin.final_fitness.len(), 2);
+        assert_eq!(fin.evaluations, 8);
+        assert_eq!(fin.particles, vec![0, 1]);
+        let reports = out
+            .iter()
+            .filter(|o| matches!(o, Outgoing::Report(_)))
+            .count();
+        assert_eq!(reports, 2);
+    }
+
+    #[test]
+    fn an_observation_seen_before_gets_the_same_command_and_changes_nothing() {
+        let (mut core, _) = AgentCore::new(config(0, 1));
+        let first = command(&core.on_observation(&obs(0, 1, None)));
+        let Intent::Place(s) = first.intent else {
+            panic!("{first:?}")
+        };
+        let drive = command(&core.on_observation(&obs(1, 1, Some(s))));
+        assert_eq!(drive.intent, Intent::Drive);
+        let again = core.on_observation(&obs(1, 1, Some(s)));
+        assert_eq!(again, vec![Outgoing::Command(drive)]);
+    }
+
+    #[test]
+    fn a_new_epoch_redoes_the_evaluation_in_flight() {
+        let (mut a, _) = AgentCore::new(config(0, 1));
+        let (mut b, _) = AgentCore::new(config(0, 1));
+        // `a` starts its first evaluation, then its world restarts (epoch 2).
+        let Intent::Place(s) = command(&a.on_observation(&obs(0, 1, None))).intent else {
+            panic!()
+        };
+        a.on_observation(&obs(1, 1, Some(s)));
+        a.on_observation(&obs(2, 1, Some(s)));
+        assert_eq!(
+            command(&a.on_observation(&obs(0, 2, None))).intent,
+            Intent::Place(s)
+        );
+        // From there it does what an undisturbed agent does.
+        let (_, out_a) = play(&mut a, 2);
+        let (_, out_b) = play(&mut b, 1);
+        let finals = |out: &[Outgoing]| {
+            out.iter()
+                .filter_map(|o| match o {
+                    Outgoing::Final(f) => Some(f.clone()),
+                    _ => None,
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(finals(&out_a), finals(&out_b));
+    }
+
+    #[test]
+    fn the_next_live_agent_in_ring_order_adopts_a_dead_agents_particles() {
+        let (mut a0, _) = AgentCore::new(config(0, 3));
+        let (mut a2, _) = AgentCore::new(config(2, 3));
+        // Agent 1 dies: agent 2 is next in ring order and adopts particles 2 and 3.
+        assert!(a0.on_agent_lost(1).is_empty());
+        a2.on_agent_lost(1);
+        let held = |c: &AgentCore| c.swarm().particles().map(|p| p.id).collect::<Vec<_>>();
+        assert_eq!(held(&a0), vec![0, 1]);
+        assert_eq!(held(&a2), vec![2, 3, 4, 5]);
+        // Then agent 2 dies: agent 0 takes every particle agent 2 held.
+        a0.on_agent_lost(2);
+        assert_eq!(held(&a0), (0..6).collect::<Vec<_>>());
+        // A death heard twice changes nothing.
+        assert!(a0.on_agent_lost(2).is_empty());
+    }
+}

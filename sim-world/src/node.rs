@@ -157,11 +157,6 @@ impl WorldNode {
         &self.lockstep
     }
 
-    /// Whether the run has started (or is over).
-    pub fn has_started(&self) -> bool {
-        !matches!(self.phase, Phase::Waiting { .. })
-    }
-
     /// Whether this world resumes a run in progress.
     pub fn is_restart(&self) -> bool {
         self.restart

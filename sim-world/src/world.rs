@@ -120,11 +120,6 @@ impl World {
         &self.wheels
     }
 
-    /// Whether robot `r` is still driven; a dead robot stands as an obstacle.
-    pub fn is_alive(&self, r: usize) -> bool {
-        self.alive.get(r).copied().unwrap_or(false)
-    }
-
     /// Marks a robot dead (its body stays where it is, fixed, as an obstacle) or alive.
     pub fn set_alive(&mut self, r: usize, alive: bool) {
         if r >= self.alive.len() || self.alive[r] == alive {

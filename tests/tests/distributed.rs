@@ -1,189 +1,17 @@
 //! The distributed system as users run it: the real `sim-world`, `robot-agent` and
 //! `coordinator` binaries as separate processes over zenoh on loopback, on
-//! ephemeral ports, each test bounded in time, every child killed at the end.
-//!
-//! The binaries are those `cargo build --workspace` puts next to this test's folder.
+//! ephemeral ports, each test bounded in time, every process's exit checked and
+//! every child killed at the end (the harness is `e2e`'s library).
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
 
-fn bin(name: &str) -> PathBuf {
-    let dir = std::env::current_exe()
-        .expect("the test knows where it is")
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<test>")
-        .to_path_buf();
-    let path = dir.join(name);
-    assert!(
-        path.exists(),
-        "{} is not built: run `cargo build --workspace` before the tests",
-        path.display()
-    );
-    path
-}
+use e2e::*;
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
-}
-
-/// Children killed when dropped, so a failing test leaves no process behind.
-struct Procs(Vec<Child>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("e2e-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn spawn(name: &str, args: &[String], log: &Path) -> Child {
-    Command::new(bin(name))
-        .args(args)
-        .env(
-            "ZENOH_RUNTIME",
-            "(rx: (handover: app), acc: (handover: app), tx: (handover: app))",
-        )
-        .env("RUST_LOG", "info,zenoh=warn")
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(log.with_extension("out")).unwrap())
-        .stderr(std::fs::File::create(log).unwrap())
-        .spawn()
-        .unwrap_or_else(|e| panic!("starting {name}: {e}"))
-}
-
-/// Starts a world and `robots` agents for run `run` on a fresh port.
-fn swarm(run: &str, robots: usize, dir: &Path) -> (Procs, String) {
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
-    let mut procs = vec![spawn(
-        "sim-world",
-        &s(&["--run", run, "--listen", &endpoint, "--patience", "60"]),
-        &dir.join("world.log"),
-    )];
-    for i in 0..robots {
-        procs.push(spawn(
-            "robot-agent",
-            &s(&[
-                "--run",
-                run,
-                "--id",
-                &i.to_string(),
-                "--connect",
-                &endpoint,
-                "--patience",
-                "60",
-            ]),
-            &dir.join(format!("agent-{i}.log")),
-        ));
-    }
-    (Procs(procs), endpoint)
-}
-
-fn run_args(robots: usize, population: u32, iterations: u32, span: f64, out: &Path) -> Vec<String> {
-    vec![
-        "run".into(),
-        "-q".into(),
-        "--robots".into(),
-        robots.to_string(),
-        "--population".into(),
-        population.to_string(),
-        "--iterations".into(),
-        iterations.to_string(),
-        "--eval-span".into(),
-        span.to_string(),
-        "--final-evals".into(),
-        "3".into(),
-        "--final-span".into(),
-        "2".into(),
-        "--seed".into(),
-        "11".into(),
-        "--out".into(),
-        out.display().to_string(),
-    ]
-}
-
-fn wait(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
-    let deadline = Instant::now() + limit;
-    loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        assert!(Instant::now() < deadline, "no end within {limit:?}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn summary(dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("summary.json"))
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-    serde_json::from_str(&text).unwrap()
-}
-
-fn local(
-    robots: usize,
-    population: u32,
-    iterations: u32,
-    span: f64,
-    out: &Path,
-) -> serde_json::Value {
-    let status = Command::new(bin("coordinator"))
-        .args(run_args(robots, population, iterations, span, out))
-        .status()
-        .unwrap();
-    assert!(status.success());
-    summary(out)
-}
-
-fn distributed(
-    run: &str,
-    robots: usize,
-    population: u32,
-    iterations: u32,
-    span: f64,
-    dir: &Path,
-    during: impl FnOnce(&mut Procs, &str),
-) -> serde_json::Value {
-    let (mut procs, endpoint) = swarm(run, robots, dir);
-    let out = dir.join("out");
-    let mut args = run_args(robots, population, iterations, span, &out);
-    args.extend(
-        [
-            "--transport",
-            "zenoh",
-            "--run",
-            run,
-            "--connect",
-            &endpoint,
-            "--patience",
-            "60",
-        ]
-        .map(String::from),
-    );
-    let mut coordinator = spawn("coordinator", &args, &dir.join("coordinator.log"));
-    during(&mut procs, &endpoint);
-    let status = wait(&mut coordinator, Duration::from_secs(240));
-    let log = std::fs::read_to_string(dir.join("coordinator.log")).unwrap_or_default();
-    assert!(status.success(), "coordinator failed: {log}");
-    // The world and the agents end by themselves once the run is over.
-    for c in &mut procs.0 {
-        let s = wait(c, Duration::from_secs(30));
-        let _ = s;
-    }
-    summary(&out)
+/// Waits until the world whose stdout is `out` has started the run.
+fn started(out: &Path) {
+    wait_for_event(out, "started", Duration::from_secs(60));
 }
 
 #[test]
@@ -197,6 +25,9 @@ fn zenoh_and_the_local_driver_give_bit_identical_results() {
     assert_eq!(z["final_fitness_mean"], l["final_fitness_mean"]);
     assert_eq!(z["evaluations"], l["evaluations"]);
     assert_eq!(z["faults"].as_array().unwrap().len(), 0);
+    // The swarm messages mean the same in both: bests that reached a needing agent.
+    assert_eq!(z["messages"], l["messages"]);
+    assert!(z["messages"].as_u64().unwrap() > 0);
     let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
     let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
     assert_eq!(zi, li);
@@ -206,21 +37,12 @@ fn zenoh_and_the_local_driver_give_bit_identical_results() {
 #[test]
 fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
     let dir = temp("kill");
-    let world_log = dir.join("world.log");
     let z = distributed("kill", 8, 16, 10, 4.0, &dir, |procs, _| {
-        // Once the run has started, SIGKILL agents 1, 4 and 6 at different moments
-        // (procs[0] is the world).
-        let deadline = Instant::now() + Duration::from_secs(60);
-        while !std::fs::read_to_string(&world_log)
-            .unwrap_or_default()
-            .contains("starting")
-        {
-            assert!(Instant::now() < deadline, "the world never started");
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        // Once the run has started, SIGKILL agents 1, 4 and 6 at different moments.
+        started(&procs.get("world").out);
         for agent in [1usize, 4, 6] {
             std::thread::sleep(Duration::from_millis(700));
-            procs.0[agent + 1].kill().unwrap();
+            procs.get(&format!("agent-{agent}")).kill();
         }
     });
     let faults = z["faults"].as_array().unwrap();
@@ -246,22 +68,6 @@ fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Waits until `log` contains `text`.
-fn wait_for_log(log: &Path, text: &str, limit: Duration) {
-    let deadline = Instant::now() + limit;
-    while !std::fs::read_to_string(log)
-        .unwrap_or_default()
-        .contains(text)
-    {
-        assert!(
-            Instant::now() < deadline,
-            "`{text}` never appeared in {}",
-            log.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// Starts a run of `robots` agents (Np `population`, Ni 12, te 4 s), calls
 /// `before` once the world has started, SIGKILLs the coordinator, and collects
 /// the run with `coordinator attach`; returns the swarm and the summary.
@@ -271,16 +77,24 @@ fn kill_the_coordinator_and_attach(
     population: u32,
     dir: &Path,
     before: impl FnOnce(&mut Procs, &str),
-) -> (Procs, serde_json::Value) {
+) -> serde_json::Value {
     let (mut procs, endpoint) = swarm(run, robots, dir);
     let mut args = run_args(robots, population, 12, 4.0, &dir.join("first"));
-    args.extend(["--transport", "zenoh", "--run", run, "--connect", &endpoint].map(String::from));
-    let mut first = spawn("coordinator", &args, &dir.join("coordinator.log"));
-    wait_for_log(&dir.join("world.log"), "starting", Duration::from_secs(60));
+    args.extend(strings(&[
+        "--transport",
+        "zenoh",
+        "--run",
+        run,
+        "--connect",
+        &endpoint,
+    ]));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, dir));
+    started(&procs.get("world").out);
     before(&mut procs, &endpoint);
     std::thread::sleep(Duration::from_millis(700));
-    first.kill().unwrap();
-    let _ = first.wait();
+    procs.get("coordinator").kill();
     // Learning goes on; a new coordinator picks the run up from the agents.
     let out = dir.join("out");
     let out_arg = out.display().to_string();
@@ -294,37 +108,18 @@ fn kill_the_coordinator_and_attach(
         "--out",
         &out_arg,
     ];
-    let mut second = spawn(
-        "coordinator",
-        &attach.map(String::from),
-        &dir.join("attach.log"),
-    );
-    let status = wait(&mut second, Duration::from_secs(240));
-    let log = std::fs::read_to_string(dir.join("attach.log")).unwrap_or_default();
-    assert!(status.success(), "attach failed: {log}");
-    for c in &mut procs.0 {
-        wait(c, Duration::from_secs(30));
-    }
+    procs
+        .0
+        .push(spawn("coordinator", "attach", &strings(&attach), dir));
+    procs.finish(Duration::from_secs(240));
     assert!(!dir.join("first/summary.json").exists());
-    (procs, summary(&out))
-}
-
-/// Every particle the agents held at the end, sorted.
-fn held(z: &serde_json::Value) -> Vec<u64> {
-    let mut held: Vec<u64> = z["holders"]
-        .as_object()
-        .expect("holders")
-        .values()
-        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
-        .collect();
-    held.sort();
-    held
+    summary(&out)
 }
 
 #[test]
 fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() {
     let dir = temp("attach");
-    let (_procs, z) = kill_the_coordinator_and_attach("attach", 3, 7, &dir, |_, _| {});
+    let z = kill_the_coordinator_and_attach("attach", 3, 7, &dir, |_, _| {});
     let l = local(3, 7, 12, 4.0, &dir.join("local"));
     assert_eq!(z["best_weights"], l["best_weights"]);
     assert_eq!(z["best_fitness"], l["best_fitness"]);
@@ -345,17 +140,15 @@ fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() 
 #[test]
 fn attach_after_an_agent_and_the_world_died_still_counts_every_evaluation_and_fault() {
     let dir = temp("attach-kill");
-    let world_log = dir.join("world-2.log");
-    let (_procs, z) = kill_the_coordinator_and_attach("attachkill", 4, 8, &dir, |procs, ep| {
+    let z = kill_the_coordinator_and_attach("attachkill", 4, 8, &dir, |procs, ep| {
         std::thread::sleep(Duration::from_millis(700));
-        procs.0[2].kill().unwrap(); // agent 1
+        procs.get("agent-1").kill();
         std::thread::sleep(Duration::from_millis(500));
-        procs.0[0].kill().unwrap(); // the world, restarted on the same port
-        let _ = procs.0[0].wait();
+        procs.get("world").kill(); // restarted on the same port
         std::thread::sleep(Duration::from_millis(300));
-        let args = ["--run", "attachkill", "--listen", ep].map(String::from);
-        procs.0.push(spawn("sim-world", &args, &world_log));
-        wait_for_log(&world_log, "starting", Duration::from_secs(30));
+        procs.0.push(world("attachkill", ep, "world-2", &dir));
+        let e = wait_for_event(&dir.join("world-2.out"), "started", Duration::from_secs(30));
+        assert_eq!(e["restart"], true, "{e}");
     });
     // The dead agent's reports reached the attached coordinator through the others.
     assert_eq!(z["evaluations"], 8 * 12 * 2);
@@ -381,11 +174,12 @@ fn attach_after_an_agent_and_the_world_died_still_counts_every_evaluation_and_fa
 #[test]
 fn a_hung_agent_is_declared_dead_after_its_lease_and_leaves_when_it_wakes() {
     let dir = temp("hung");
-    let world_log = dir.join("world.log");
     let z = distributed("hung", 4, 8, 12, 4.0, &dir, |procs, _| {
-        wait_for_log(&world_log, "starting", Duration::from_secs(60));
+        started(&procs.get("world").out);
         std::thread::sleep(Duration::from_millis(700));
-        let pid = procs.0[3].id().to_string(); // agent 2
+        let agent = procs.get("agent-2");
+        agent.expect = Expect::Anything;
+        let pid = agent.pid().to_string();
         let signal = |s: &str| {
             assert!(Command::new("kill")
                 .args([s, &pid])
@@ -396,14 +190,21 @@ fn a_hung_agent_is_declared_dead_after_its_lease_and_leaves_when_it_wakes() {
         signal("-STOP");
         std::thread::sleep(Duration::from_millis(3000));
         signal("-CONT");
-        let status = wait(&mut procs.0[3], Duration::from_secs(30));
+        let status = agent.wait(Duration::from_secs(30));
         assert!(
             !status.success(),
             "the woken agent should leave with an error"
         );
     });
-    let log = std::fs::read_to_string(dir.join("agent-2.log")).unwrap();
-    assert!(log.contains("longer than its lease"), "{log}");
+    let left = wait_for_event(&dir.join("agent-2.out"), "left", Duration::from_secs(1));
+    assert_eq!(left["ok"], false, "{left}");
+    assert!(
+        left["reason"]
+            .as_str()
+            .unwrap()
+            .contains("longer than its lease"),
+        "{left}"
+    );
     let faults = z["faults"].as_array().unwrap();
     let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
     assert_eq!(who, ["agent/2"], "{faults:?}");
@@ -415,23 +216,17 @@ fn a_hung_agent_is_declared_dead_after_its_lease_and_leaves_when_it_wakes() {
 #[test]
 fn a_killed_world_restarted_resumes_the_run_and_changes_nothing() {
     let dir = temp("world");
-    let world_log = dir.join("world.log");
-    let mut second_world = None;
     let z = distributed("world", 3, 7, 12, 4.0, &dir, |procs, endpoint| {
-        wait_for_log(&world_log, "starting", Duration::from_secs(60));
+        started(&procs.get("world").out);
         std::thread::sleep(Duration::from_millis(1000));
-        procs.0[0].kill().unwrap();
-        let _ = procs.0[0].wait();
+        procs.get("world").kill();
         std::thread::sleep(Duration::from_millis(500));
-        let args: Vec<String> = ["--run", "world", "--listen", endpoint, "--patience", "60"]
-            .map(String::from)
-            .to_vec();
-        second_world = Some(spawn("sim-world", &args, &dir.join("world-2.log")));
+        procs.0.push(world("world", endpoint, "world-2", &dir));
     });
-    let mut second_world = Procs(vec![second_world.expect("restarted")]);
-    wait(&mut second_world.0[0], Duration::from_secs(30));
-    let log = std::fs::read_to_string(dir.join("world-2.log")).unwrap();
-    assert!(log.contains("a run in progress"), "{log}");
+    let resumed = wait_for_event(&dir.join("world-2.out"), "started", Duration::from_secs(1));
+    assert_eq!(resumed["restart"], true, "{resumed}");
+    let end = wait_for_event(&dir.join("world-2.out"), "finished", Duration::from_secs(1));
+    assert_eq!(end["restart"], true, "{end}");
     let faults = z["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{faults:?}");
     assert_eq!(faults[0]["who"], "world/0");
@@ -474,6 +269,8 @@ fn a_hostile_peer_changes_nothing_and_its_messages_are_counted() {
         z["dropped_messages"].as_u64().unwrap() > 0,
         "no drop was counted"
     );
+    let end = wait_for_event(&dir.join("world.out"), "finished", Duration::from_secs(1));
+    assert!(end["dropped"].as_u64().unwrap() > 0, "{end}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -590,20 +387,41 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
             ),
             (keys::command(run, 1), vec![]),
         ];
+        // Well-formed messages that speak for another robot on a robot's own key:
+        // whenever robot 1 gets an observation, say Done (and spin) for it on robot
+        // 0's command key, and send robot 1's agent a blind robot's readings on
+        // robot 0's observation key. Before the world checked the key against the
+        // payload, the forged Done raced the real command and could win.
+        let (_sub, mut seen) = bus::subscribe(&session, &keys::observation(run, 1))
+            .await
+            .unwrap();
+        let mut garbage = tokio::time::interval(Duration::from_millis(20));
         let mut sent = 0;
         while !stop.load(std::sync::atomic::Ordering::Relaxed) && sent < 200_000 {
-            for (k, p) in &payloads {
-                let _ = session.put(k.clone(), p.clone()).await;
-                sent += 1;
+            tokio::select! {
+                _ = garbage.tick() => {
+                    for (k, p) in &payloads {
+                        let _ = session.put(k.clone(), p.clone()).await;
+                        sent += 1;
+                    }
+                }
+                Some((_, bytes)) = seen.recv() => {
+                    let Ok(obs) = decode::<Observation>(&bytes) else { continue };
+                    let forged = Command { tick: obs.tick, robot: 1, left: 0.25, right: -0.25, intent: Intent::Done };
+                    let _ = session.put(keys::command(run, 0), encode(&forged)).await;
+                    let blind = Observation { robot: 1, readings: [4000.0; 9], ..obs };
+                    let _ = session.put(keys::observation(run, 0), encode(&blind)).await;
+                    sent += 2;
+                }
             }
-            tokio::time::sleep(Duration::from_millis(20)).await;
         }
         sent
     })
 }
 
+/// A smoke test: the benchmark runs and prints its shape; speed is never asserted.
 #[test]
-fn bench_lockstep_measures_the_floor_and_the_real_system() {
+fn smoke_bench_lockstep_measures_the_floor_and_the_real_system() {
     let dir = temp("bench");
     let out = Command::new(bin("coordinator"))
         .args([

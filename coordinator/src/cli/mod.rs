@@ -100,7 +100,25 @@ pub struct ReportArgs {
     pub dir: PathBuf,
     /// Image format.
     #[arg(long, value_enum, default_value = "png")]
-    pub format: crate::study::report::Format,
+    pub format: ImageFormat,
+}
+
+/// Image format of `coordinator report`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ImageFormat {
+    /// Bitmap.
+    Png,
+    /// Vector.
+    Svg,
+}
+
+impl From<ImageFormat> for crate::study::report::Format {
+    fn from(f: ImageFormat) -> Self {
+        match f {
+            ImageFormat::Png => crate::study::report::Format::Png,
+            ImageFormat::Svg => crate::study::report::Format::Svg,
+        }
+    }
 }
 
 /// Flags of `coordinator run`. Flags override the TOML file; both default to the
@@ -584,18 +602,23 @@ fn cmd_benchmark(a: BenchmarkArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|| PathBuf::from(format!("runs/benchmark-{}", a.function.name())));
     let jobs = a.jobs.unwrap_or_else(cores);
     let indices: Vec<u32> = (0..a.runs).collect();
-    let runs = crate::pool::map(&indices, jobs, || (), |_, &run| {
-        let seed = a.seed + run as u64;
-        let (best_value, _) = minimise(a.function, &params, seed, a.agents);
-        FunctionRun {
-            function: a.function.name(),
-            run,
-            seed,
-            population: a.population,
-            iterations: a.iterations,
-            best_value,
-        }
-    });
+    let runs = crate::pool::map(
+        &indices,
+        jobs,
+        || (),
+        |_, &run| {
+            let seed = a.seed + run as u64;
+            let (best_value, _) = minimise(a.function, &params, seed, a.agents);
+            FunctionRun {
+                function: a.function.name(),
+                run,
+                seed,
+                population: a.population,
+                iterations: a.iterations,
+                best_value,
+            }
+        },
+    );
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let mut w = csv::Writer::from_writer(Vec::new());
     for r in &runs {
@@ -892,7 +915,7 @@ fn cmd_report(a: ReportArgs) -> anyhow::Result<()> {
         );
     }
     for d in dirs {
-        let md = crate::study::report::report(&d, a.format)?;
+        let md = crate::study::report::report(&d, a.format.into())?;
         println!("wrote {}", md.display());
     }
     Ok(())

@@ -16,7 +16,7 @@ use crate::study::stats::{ks_two_sample, mann_whitney_u, mean_std};
 use crate::study::sweep::{read_rows, run_dir, PlotKind, PlotX, Row, SweepSpec};
 
 /// Image format of the figures.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
     /// Bitmap.
     Png,
