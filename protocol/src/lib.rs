@@ -8,7 +8,7 @@
 //! - [`keys`]: one documented function per zenoh key expression.
 //! - [`codec`]: the one `encode` / `decode` pair (versioned, rejects trailing bytes).
 //! - [`validate`]: checks every decoded message against the run's limits.
-//! - [`receive`]: decode, validate and check the key, the one way in for every message.
+//! - [`mod@receive`]: decode, validate and check the key, the one way in for every message.
 //! - [`seed`]: how every random stream is derived from the run seed and a stable name.
 //!
 //! This crate depends on no async runtime, so the robot binary and the pure
