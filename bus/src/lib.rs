@@ -1,7 +1,7 @@
 //! The zenoh edge shared by the three binaries (sim-world, robot-agent,
 //! coordinator): the common session flags, the session configuration of
 //! ZENOH.md (peer mode, no multicast, gossip mesh, short lease), and the
-//! [`Inbox`] every received message goes through ([`protocol::receive`]: decode,
+//! [`Inbox`] every received message goes through ([`protocol::receive()`]: decode,
 //! validate, check the key) with its drop counters.
 //!
 //! The pure parts ([`Drops`], [`Inbox`], [`PauseDetector`], [`config`]) are unit
@@ -219,7 +219,7 @@ impl Drops {
 }
 
 /// Where every received message of a run enters a process: through
-/// [`protocol::receive`] (decode, validate against the run's limits, check the
+/// [`protocol::receive()`] (decode, validate against the run's limits, check the
 /// key's id against the payload's), refused ones counted in [`Drops`].
 #[derive(Debug)]
 pub struct Inbox {

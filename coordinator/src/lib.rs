@@ -5,7 +5,7 @@
 //!   follower that keeps a distributed run's books, and the files it writes.
 //! - [`study`]: the parameter study: sweeps of many runs, statistics, reports
 //!   and plots, the benchmark-function runs, and the time-budget planner.
-//! - [`bench`]: the benchmarks of the simulation and of the distributed lockstep.
+//! - [`mod@bench`]: the benchmarks of the simulation and of the distributed lockstep.
 //! - [`cli`]: the command line (the binary's `main` only calls [`cli::run`]).
 //! - [`pool`]: the one ordered worker pool that runs slots, runs and sweeps.
 //!
