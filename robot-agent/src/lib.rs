@@ -4,6 +4,8 @@
 //!
 //! Modules:
 //! - [`agent`]: [`agent::AgentCore`], one agent of the distributed swarm, sans-IO.
+//! - [`body`]: robot bodies: the [`body::Body`] trait and the Khepera III / IV
+//!   drivers over `embedded_hal` I2C (not yet wired into the binary).
 //! - [`node`]: [`node::AgentNode`], every decision of the `robot-agent` process
 //!   (history, outages, linger, abandonment), with time passed in.
 //! - [`controller`]: the two-neuron recurrent controller of SPEC §3 (24 weights).
@@ -16,6 +18,7 @@
 
 pub mod agent;
 pub mod benchmark;
+pub mod body;
 pub mod controller;
 pub mod evaluation;
 pub mod fitness;
