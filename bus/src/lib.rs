@@ -460,9 +460,15 @@ pub async fn fetch_experiment(
     run: &str,
     patience: std::time::Duration,
 ) -> anyhow::Result<protocol::Experiment> {
+    if !protocol::is_run_name(run) {
+        anyhow::bail!(
+            "run name `{run}`: use 1 to 64 letters, digits, `-` or `_` (it is a chunk of every key)"
+        );
+    }
     let key = protocol::keys::config(run);
     let deadline = tokio::time::Instant::now() + patience;
     let drops = Drops::default();
+    let mut refused: Option<String> = None;
     loop {
         let replies = session
             .get(&key)
@@ -477,11 +483,15 @@ pub async fn fetch_experiment(
                     Ok(e) => return Ok(e),
                     Err(e) => {
                         drops.count(e.kind(), from, &e.to_string());
+                        refused = Some(e.to_string());
                     }
                 }
             }
         }
         if tokio::time::Instant::now() > deadline {
+            if let Some(why) = refused {
+                anyhow::bail!("the experiment served on {key} was refused: {why}");
+            }
             anyhow::bail!(
                 "nobody answered on {key} within {} s: start `coordinator run --transport zenoh --run {run}` (or launch/spawn.sh); \
                  once a run has started its agents answer too",

@@ -267,6 +267,15 @@ impl AgentCore {
                     particles: sum.particles,
                 })),
                 Output::Finished => {}
+                Output::AdoptedStale {
+                    particle,
+                    iteration,
+                    now,
+                } => out.push(Outgoing::Alarm(format!(
+                    "adopted particle {particle} from its state after iteration {iteration} \
+                     while this agent is in iteration {now}: carried on from there, so this run \
+                     differs from an undisturbed one"
+                ))),
             }
         }
         out

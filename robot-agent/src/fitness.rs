@@ -26,8 +26,10 @@ pub enum FitnessVariant {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SpeedSource {
-    /// The measured wheel speeds of each observation (the study's intent: what the
-    /// robot did).
+    /// The measured wheel speeds of each observation: the wheels' own speeds (the
+    /// motor model's, or the encoders'), which a command flipping every tick
+    /// cannot fake. A wheel that turns against a wall still counts as speed; the
+    /// IR term is what penalises it.
     #[default]
     Measured,
     /// The commanded speeds after clamping: what the controller asked for. An
@@ -71,8 +73,11 @@ impl Fitness {
         }
     }
 
-    /// Adds one tick: the wheel speeds (measured or commanded, m/s) and the
-    /// readings of the same tick.
+    /// Adds one tick: the wheel speeds (m/s) and the readings of one observation.
+    /// Measured speeds are those of the period that ended with the readings, so
+    /// the first tick after a placement adds 0 (V is at most (T − 1)/T of an
+    /// evaluation of T ticks); commanded speeds are the command computed from
+    /// the readings.
     pub fn add(&mut self, left: f64, right: f64, readings: &[f64; NUM_SENSORS]) {
         let v = (left.abs() + right.abs()) / (2.0 * self.max_speed);
         let dv = (left - right).abs() / (2.0 * self.max_speed);

@@ -264,6 +264,17 @@ pub enum Output {
     IterationDone(IterationSummary),
     /// The last iteration finished: the run is over for this swarm.
     Finished,
+    /// An adopted particle's last state did not fit this swarm's iteration: it
+    /// was carried on from that state as if it had done iteration `now`, so the
+    /// run is no longer the undisturbed one (a fault to report).
+    AdoptedStale {
+        /// The particle.
+        particle: ParticleId,
+        /// The iteration its state was the end of.
+        iteration: u32,
+        /// This swarm's iteration.
+        now: u32,
+    },
 }
 
 /// Why an input was not used.
@@ -467,24 +478,23 @@ impl Swarm {
         let n = self.params.population;
         // This swarm is evaluating iteration k, or done with k and waiting.
         let k = self.iteration.max(1);
-        // All or nothing: every state is checked before any is taken, so that a
-        // refused adoption leaves the swarm as it was and loses no particle.
+        // All or nothing: every id is checked before any particle is taken, so a
+        // refused adoption leaves the swarm as it was.
+        if let Some(&(id, _)) = states.iter().find(|(id, _)| *id >= n) {
+            return Err(Rejected::Unadoptable {
+                particle: id,
+                iteration: 0,
+            });
+        }
         let mut take = Vec::new();
         for (id, state) in states {
             let held =
                 self.particles.contains_key(&id) || self.orphans.iter().any(|(p, _)| p.id == id);
-            if held {
-                continue; // already ours: nothing to adopt
+            if !held {
+                take.push((id, state));
             }
-            let done_iteration = state.as_ref().map_or(0, |s| s.iteration);
-            if id >= n || (done_iteration != k && done_iteration + 1 != k) {
-                return Err(Rejected::Unadoptable {
-                    particle: id,
-                    iteration: done_iteration,
-                });
-            }
-            take.push((id, state));
         }
+        let mut out = Vec::new();
         let mut redo = Vec::new();
         for (id, state) in take {
             let (particle, done_iteration) = match state {
@@ -501,15 +511,27 @@ impl Swarm {
                 ),
                 None => (Self::initial(&self.params, self.seed, id), 0),
             };
-            if done_iteration == k {
-                // It has done iteration k already: just carry it on.
-                self.particles.insert(id, particle);
-            } else {
+            if done_iteration + 1 == k {
                 redo.push((particle, done_iteration));
+            } else {
+                if done_iteration != k {
+                    // A state that does not fit where this swarm is (its holder was
+                    // further behind or ahead than a ring neighbour can be): carry it
+                    // on from there rather than lose it, and say so. Its neighbours
+                    // would otherwise wait for its best forever.
+                    out.push(Output::AdoptedStale {
+                        particle: id,
+                        iteration: done_iteration,
+                        now: k,
+                    });
+                }
+                // It has done iteration k (or is carried on as if it had).
+                self.particles.insert(id, particle);
             }
         }
         self.orphans.extend(redo);
-        Ok(self.retry_orphans())
+        out.extend(self.retry_orphans());
+        Ok(out)
     }
 
     /// Redoes iteration k for the adopted particles whose neighbours' bests after
@@ -1118,7 +1140,7 @@ mod tests {
     }
 
     #[test]
-    fn an_adoption_with_one_unadoptable_state_takes_none_of_them() {
+    fn an_adoption_takes_every_particle_and_says_which_state_did_not_fit() {
         let params = small(10, 6, 1);
         let mut s = Swarm::new(params.clone(), 5, block(10, 2, 0), slots_per_phase(10, 2));
         s.start();
@@ -1135,22 +1157,24 @@ mod tests {
                 best_evaluations: 2,
             }
         };
+        // An id outside the population refuses the whole adoption.
         let before: Vec<Particle> = s.particles().cloned().collect();
-        // Particle 6 from iteration 4 cannot be carried on in iteration 1.
-        let adopt = vec![(5, None), (6, Some(state(6, 4))), (7, None)];
-        assert_eq!(
-            s.handle(Input::Adopt(adopt)),
-            Err(Rejected::Unadoptable {
-                particle: 6,
-                iteration: 4
-            })
-        );
+        assert!(s.handle(Input::Adopt(vec![(5, None), (10, None)])).is_err());
         assert_eq!(s.particles().cloned().collect::<Vec<_>>(), before);
-        // The same particles without the bad state are all taken, once.
-        let out = s.handle(Input::Adopt(vec![(5, None), (7, None)])).unwrap();
+        // Particle 6's state is from iteration 4 while this swarm is in iteration 1:
+        // it is carried on from there, and said so; 5 and 7 redo iteration 1.
+        let adopt = vec![(5, None), (6, Some(state(6, 4))), (7, None)];
+        let out = s.handle(Input::Adopt(adopt)).unwrap();
+        assert!(out.contains(&Output::AdoptedStale {
+            particle: 6,
+            iteration: 4,
+            now: 1
+        }));
         assert_eq!(jobs(&out).len(), 2 * 2);
+        assert_eq!(s.particles().count(), 8, "no particle is lost");
+        // A particle adopted twice is taken once.
         assert!(s.handle(Input::Adopt(vec![(5, None)])).unwrap().is_empty());
-        assert_eq!(s.particles().count(), 7);
+        assert_eq!(s.particles().count(), 8);
     }
 
     #[test]

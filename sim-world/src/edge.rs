@@ -90,7 +90,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         let events = tokio::select! {
             // The pause check first: after a stop, nothing else may run before it.
             biased;
-            Err(gap) = pause.tick() => {
+            Err(gap) = pause.tick(), if node.is_running() => {
                 anyhow::bail!(
                     "the world was stopped for {:.1} s, longer than its lease: the agents have paused; \
                      start it again (sim-world --run {run} ...) and it resumes the run",

@@ -157,6 +157,12 @@ impl WorldNode {
         &self.lockstep
     }
 
+    /// Whether the run is under way (started, not over): only then does a pause
+    /// of this process matter to the agents.
+    pub fn is_running(&self) -> bool {
+        self.phase == Phase::Running
+    }
+
     /// Whether this world resumes a run in progress.
     pub fn is_restart(&self) -> bool {
         self.restart

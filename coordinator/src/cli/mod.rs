@@ -504,6 +504,9 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
         }
         Transport::Zenoh => {
             let run = a.bus_run.clone().unwrap_or_else(|| config.name.clone());
+            if !protocol::is_run_name(&run) {
+                bail!("`--run {run}`: use 1 to 64 letters, digits, `-` or `_` (it is a chunk of every key)");
+            }
             async_runtime()?.block_on(crate::run::zenoh::run_zenoh(
                 &config,
                 &run,

@@ -153,6 +153,9 @@ impl RunConfig {
         if self.world.ticks_for(self.eval_span_s) == 0 {
             return invalid("eval_span_s", "is shorter than one control period".into());
         }
+        if self.world.ticks_for(self.final_span_s) == 0 {
+            return invalid("final_span_s", "is shorter than one control period".into());
+        }
         Ok(())
     }
 
@@ -205,7 +208,12 @@ impl RunConfig {
             &format!("the experiment of run `{}`", e.run),
         )?;
         c.validate()?;
-        if c.seed != e.seed || c.limits() != e.limits || c.eval_ticks() != e.eval_ticks {
+        if c.seed != e.seed
+            || c.limits() != e.limits
+            || c.eval_ticks() != e.eval_ticks
+            || c.final_ticks() != e.final_ticks
+            || c.final_evaluations != e.final_evaluations
+        {
             return Err(ConfigError::Invalid {
                 field: "coordinator".into(),
                 problem: format!(

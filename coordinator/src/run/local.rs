@@ -124,7 +124,8 @@ impl LocalSwarms {
                 // Kept for adopters after a fault; nobody dies in one process.
                 Output::PublishState(_) => {}
                 Output::IterationDone(summary) => self.add_summary(summary),
-                Output::Finished => {}
+                // Nobody dies in one process: there is no adoption here.
+                Output::Finished | Output::AdoptedStale { .. } => {}
             }
         }
     }

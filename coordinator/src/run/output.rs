@@ -74,7 +74,9 @@ pub struct Summary {
     pub simulated_seconds: f64,
     /// Wall time, s.
     pub wall_seconds: f64,
-    /// Personal bests passed between agents.
+    /// Swarm messages: personal bests that reached an agent holding a particle
+    /// that needed them (each iteration's best of a particle once per agent),
+    /// counted the same way by every driver.
     pub messages: u64,
     /// What the robots did in the final test (local runs; over zenoh the poses
     /// stay in the world).

@@ -679,9 +679,36 @@ fn run_one(spec: &SweepSpec, point: &Point, run: u32, dir: &Path) -> anyhow::Res
 }
 
 /// Makes `dir` the home of experiment `text`, or checks that it already is.
+/// The model a sweep folder's runs were made with: the protocol version, bumped
+/// with every change of the model (the motor model and measured speeds are 2).
+/// A folder of another model is never resumed, so that no table mixes two models.
+const MODEL_FILE: &str = "model-version";
+
+/// Refuses a sweep folder made with another model than this build's.
+fn same_model(dir: &Path) -> anyhow::Result<()> {
+    let ours = protocol::PROTOCOL_VERSION.to_string();
+    // Folders from before the version file are of the first model.
+    let theirs = fs::read_to_string(dir.join(MODEL_FILE)).unwrap_or_else(|_| "1".into());
+    if theirs.trim() != ours {
+        bail!(
+            "{} holds runs of another model (version {}, this build is {ours}; version 2 brought \
+             the motor model and the measured-speed fitness): choose another --out",
+            dir.display(),
+            theirs.trim()
+        );
+    }
+    Ok(())
+}
+
 fn claim(dir: &Path, spec: &SweepSpec, text: &str) -> anyhow::Result<()> {
     fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let file = dir.join("experiment.toml");
+    let model = dir.join(MODEL_FILE);
+    if file.exists() {
+        same_model(dir)?;
+    } else {
+        write_atomic(&model, protocol::PROTOCOL_VERSION.to_string().as_bytes())?;
+    }
     match fs::read_to_string(&file) {
         Ok(existing) => {
             let other = SweepSpec::from_toml_str(&existing, &file.display().to_string())?;
@@ -855,6 +882,7 @@ pub fn merge(out: &Path, shards: &[PathBuf]) -> anyhow::Result<usize> {
             )
         })?;
         let spec = SweepSpec::from_toml_str(&t, &file.display().to_string())?;
+        same_model(shard)?;
         match &text {
             None => {
                 claim(out, &spec, &t)?;
