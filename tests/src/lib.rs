@@ -217,6 +217,20 @@ pub fn run_args(
     v
 }
 
+/// The flags that make `coordinator run` hand run `run` to the swarm at `endpoint`.
+pub fn zenoh_args(run: &str, endpoint: &str) -> Vec<String> {
+    strings(&[
+        "--transport",
+        "zenoh",
+        "--run",
+        run,
+        "--connect",
+        endpoint,
+        "--patience",
+        "60",
+    ])
+}
+
 /// Waits for `child` to end within `limit`.
 pub fn wait(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
     let deadline = Instant::now() + limit;
@@ -296,16 +310,7 @@ pub fn distributed(
     let (mut procs, endpoint) = swarm(run, robots, dir);
     let out = dir.join("out");
     let mut args = run_args(robots, population, iterations, span, &out);
-    args.extend(strings(&[
-        "--transport",
-        "zenoh",
-        "--run",
-        run,
-        "--connect",
-        &endpoint,
-        "--patience",
-        "60",
-    ]));
+    args.extend(zenoh_args(run, &endpoint));
     procs
         .0
         .push(spawn("coordinator", "coordinator", &args, dir));

@@ -80,14 +80,7 @@ fn kill_the_coordinator_and_attach(
 ) -> serde_json::Value {
     let (mut procs, endpoint) = swarm(run, robots, dir);
     let mut args = run_args(robots, population, 12, 4.0, &dir.join("first"));
-    args.extend(strings(&[
-        "--transport",
-        "zenoh",
-        "--run",
-        run,
-        "--connect",
-        &endpoint,
-    ]));
+    args.extend(zenoh_args(run, &endpoint));
     procs
         .0
         .push(spawn("coordinator", "coordinator", &args, dir));
