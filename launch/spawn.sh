@@ -2,7 +2,7 @@
 # Starts a distributed run on this machine: one sim-world, N robot-agents and the
 # coordinator, each a separate process talking over zenoh on loopback.
 #
-#   launch/spawn.sh N [--run NAME] [--out DIR] [coordinator run options...]
+#   launch/spawn.sh N [--run NAME] [--out DIR] [--realtime] [coordinator run options...]
 #
 # With no options, N robots run the limited-time experiment of SPEC §7
 # (experiments/limited-time.toml: Np 24, Ni 30, te 20 s, Nre 1). Options after N are
@@ -11,21 +11,25 @@
 # while it runs: the swarm heals. Kill the world and start it again with the
 # command printed at the start: the run resumes. Kill the coordinator: learning goes
 # on, and the printed `coordinator attach` command collects the results. Ctrl-C
-# stops everything. The script exits with the coordinator's status.
+# stops everything. --realtime paces the world to the wall clock (sim-world
+# --realtime): a rehearsal of a run on real robots, at robot pace (a 20 s
+# evaluation takes 20 s). The script exits with the coordinator's status.
 set -euo pipefail
 
-usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 [[ $# -ge 1 ]] || usage
 [[ "$1" =~ ^[0-9]+$ && "$1" -ge 1 ]] || { echo "spawn.sh: N must be a number of robots ≥ 1, got '$1'" >&2; usage; }
 n=$1; shift
 root=$(cd "$(dirname "$0")/.." && pwd)
 run="spawn-$$"
 out=""
+world_flags=()
 pass=()
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --run) run=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
+    --realtime) world_flags+=(--realtime); shift ;;
     -h|--help) usage ;;
     *) pass+=("$1"); shift ;;
   esac
@@ -47,7 +51,7 @@ cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; }
 trap 'cleanup; exit 130' INT TERM
 trap cleanup EXIT
 
-"$bin/sim-world" --run "$run" --listen "$endpoint" >"$out/logs/world.log" 2>&1 &
+"$bin/sim-world" --run "$run" --listen "$endpoint" "${world_flags[@]}" >"$out/logs/world.log" 2>&1 &
 pids+=($!); echo "world     pid $! (log $out/logs/world.log)"
 agents=()
 for ((i = 0; i < n; i++)); do
@@ -62,7 +66,7 @@ set +e
   --out "$out" "${pass[@]}" 2> >(tee "$out/logs/coordinator.log" >&2) &
 coordinator=$!
 pids+=($coordinator); echo "coordinator pid $coordinator (log $out/logs/coordinator.log)"
-echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint >>$out/logs/world.log 2>&1 &"
+echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint ${world_flags[*]} >>$out/logs/world.log 2>&1 &"
 echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out"
 wait $coordinator
 status=$?

@@ -52,6 +52,33 @@ pub struct FinalReport {
     pub bests_used: u64,
     /// Invalid messages it dropped.
     pub dropped: u64,
+    /// How its control ticks kept time, for an agent that drove a body in real
+    /// time (`None` in the lockstep with a simulated world).
+    pub timing: Option<TickTiming>,
+}
+
+/// How an agent's control ticks kept time on the wall clock, and how its body
+/// answered.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TickTiming {
+    /// The control period, s.
+    pub period_s: f64,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Mean lateness of a tick's start after its deadline, s.
+    pub mean_late_s: f64,
+    /// Largest lateness, s.
+    pub max_late_s: f64,
+    /// Ticks that started more than one period late.
+    pub over_period: u64,
+    /// Deadlines skipped because an earlier tick ran past them (the time base
+    /// is kept; nothing is skipped silently).
+    pub skipped: u64,
+    /// Ticks whose body read or drive failed (the previous readings were used
+    /// once).
+    pub bus_errors: u64,
+    /// Ticks of the recovery phases before the evaluations.
+    pub recovery_ticks: u64,
 }
 
 /// What one agent knows of the run's bookkeeping, served on its history

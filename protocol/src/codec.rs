@@ -8,7 +8,7 @@
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the wire format; bump it on any change of a message type.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Upper bound on a decoded message, so hostile input cannot make us allocate much.
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
@@ -119,9 +119,12 @@ mod tests {
         fn final_reports_round_trip(robot: u16, best_particle: u32, best_fitness in finite(),
                                     best_evaluations: u32, best_weights in vec24(), final_fitness in vec24(),
                                     particles in prop::collection::vec(any::<u32>(), 0..10),
-                                    evaluations: u64, bests_used: u64, dropped: u64) {
+                                    evaluations: u64, bests_used: u64, dropped: u64, timed: bool,
+                                    late in finite(), ticks: u64) {
+            let timing = timed.then_some(crate::TickTiming { period_s: 0.032, ticks, mean_late_s: late,
+                max_late_s: late, over_period: ticks / 2, skipped: 1, bus_errors: 2, recovery_ticks: 3 });
             round_trips(FinalReport { robot, best_particle, best_fitness, best_evaluations, best_weights,
-                final_fitness, particles, evaluations, bests_used, dropped });
+                final_fitness, particles, evaluations, bests_used, dropped, timing });
         }
 
         #[test]
@@ -144,7 +147,7 @@ mod tests {
             }).collect();
             let final_report = with_final.then(|| FinalReport { robot, best_particle: 3, best_fitness: 0.7,
                 best_evaluations: 4, best_weights: best.clone(), final_fitness: best, particles: vec![1, 2],
-                evaluations: 9, bests_used: 4, dropped: 1 });
+                evaluations: 9, bests_used: 4, dropped: 1, timing: None });
             let outages = outages.into_iter().map(|(iteration, seconds)| Outage { iteration, seconds }).collect();
             round_trips(History { robot, reports, final_report, outages });
         }

@@ -28,7 +28,9 @@ pub mod validate;
 pub mod world_to_agent;
 
 pub use agent_to_agent::{ParticleBest, ParticleState};
-pub use agent_to_coordinator::{FinalReport, History, IterationReport, Outage, ParticleSummary};
+pub use agent_to_coordinator::{
+    FinalReport, History, IterationReport, Outage, ParticleSummary, TickTiming,
+};
 pub use agent_to_world::{Command, Intent};
 pub use codec::{decode, encode, DecodeError, PROTOCOL_VERSION};
 pub use coordinator_to_all::{Collected, Experiment};

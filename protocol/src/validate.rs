@@ -203,6 +203,9 @@ impl Validate for FinalReport {
         for p in &self.particles {
             particle(*p, limits)?;
         }
+        if let Some(t) = &self.timing {
+            finite(&[t.period_s, t.mean_late_s, t.max_late_s], "tick timing")?;
+        }
         Ok(())
     }
 }

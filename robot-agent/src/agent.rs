@@ -1,26 +1,25 @@
-//! [`AgentCore`]: one robot agent of the distributed swarm, sans-IO.
+//! [`AgentCore`]: one robot agent of the distributed swarm in the lockstep of a
+//! simulated world, sans-IO; and what every agent needs to know of the run
+//! ([`AgentConfig`]) and sends ([`Outgoing`]).
 //!
-//! It holds this robot's share of the swarm, walks its evaluation slots, runs the
-//! controller of the evaluation in progress on each observation, and answers every
-//! observation with exactly one [`Command`] whose [`Intent`] drives the world's
-//! lockstep (see `sim_world::lockstep`). It trades personal bests and particle
-//! states with the other agents, adopts the particles of a dead agent (the next
-//! live agent in ring order takes them from their last published state), and at
-//! the end runs the final test of the best personal best of the whole population.
+//! The learning itself (the swarm share, the evaluation schedule, bests, states,
+//! adoption, the final test) is the [`Learner`]'s. `AgentCore` is its body
+//! adapter for `sim-world`: it runs the controller of the evaluation in progress
+//! on each observation, and answers every observation with exactly one
+//! [`Command`] whose [`Intent`] drives the world's lockstep (see
+//! `sim_world::lockstep`). [`crate::realtime::RealtimeAgent`] is the other one.
 //!
 //! The zenoh edge of the `robot-agent` binary only moves these values on and off
 //! the bus; a driver in one process can run the same cores and must get the local
 //! driver's result bit for bit.
 
-use std::collections::BTreeMap;
-
 use protocol::{
-    Command, FinalReport, Intent, IterationReport, Observation, ParticleBest, ParticleId,
-    ParticleState, RobotId, SlotId,
+    Command, FinalReport, Intent, IterationReport, Observation, ParticleBest, ParticleState,
+    RobotId, SlotId,
 };
 use serde::{Deserialize, Serialize};
 
-use crate::swarm::{block, slots_per_phase, Input, Job, Output};
+use crate::learner::{Assignment, Learner, Next};
 use crate::{Evaluation, FitnessConfig, PsoParams, Swarm};
 
 /// What an agent needs to know of the run.
@@ -44,6 +43,13 @@ pub struct AgentConfig {
     pub max_wheel_speed: f64,
     /// How the fitness is computed.
     pub fitness: FitnessConfig,
+    /// IR sensors of the body (9 in the simulated world and on a Khepera III, 8
+    /// on a Khepera IV): the controller has 2·(sensors + 3) weights.
+    pub sensors: usize,
+    /// The control period, s.
+    pub control_period_s: f64,
+    /// The run's bodies.
+    pub body: crate::body::BodyConfig,
 }
 
 /// The agents' section of an experiment ([`protocol::Experiment::agent`]): what
@@ -58,6 +64,11 @@ pub struct LearningConfig {
     pub fitness: FitnessConfig,
     /// Top wheel speed of the robots, m/s: the controller's output scale.
     pub max_wheel_speed: f64,
+    /// The control period, s (a real-time body ticks at it).
+    pub control_period_s: f64,
+    /// The run's bodies.
+    #[serde(default)]
+    pub body: crate::body::BodyConfig,
 }
 
 impl LearningConfig {
@@ -87,11 +98,24 @@ pub struct ExperimentError {
 
 impl AgentConfig {
     /// The configuration of robot `robot` in the experiment handed out by the
-    /// coordinator: its own section, checked against the typed fields.
+    /// coordinator, for a simulated body: [`AgentConfig::for_body`].
     pub fn from_experiment(
         robot: RobotId,
         e: &protocol::Experiment,
     ) -> Result<AgentConfig, ExperimentError> {
+        AgentConfig::for_body(robot, e, crate::body::Kind::Sim)
+    }
+
+    /// The configuration of robot `robot` driving a body of kind `body` in the
+    /// experiment handed out by the coordinator: its own section, checked
+    /// against the typed fields and against the body (the run's bodies must be
+    /// of that kind, and the controller's weights are the search's dimension).
+    pub fn for_body(
+        robot: RobotId,
+        e: &protocol::Experiment,
+        body: crate::body::Kind,
+    ) -> Result<AgentConfig, ExperimentError> {
+        let sensors = body.sensors();
         let bad = |field: &str, problem: String| {
             Err(ExperimentError {
                 field: field.into(),
@@ -114,6 +138,46 @@ impl AgentConfig {
                     format!("is {ours} but the experiment's limits say {theirs}"),
                 );
             }
+        }
+        if v.body.kind != body {
+            return bad(
+                "agent.body.kind",
+                format!(
+                    "is `{}` (the run's bodies), but this agent drives a `{body}` body: start it \
+                     with `--body {}`, or set `[body] kind = \"{body}\"` in the run's configuration",
+                    v.body.kind, v.body.kind
+                ),
+            );
+        }
+        if !(v.control_period_s.is_finite() && v.control_period_s > 0.0) {
+            return bad(
+                "agent.control_period_s",
+                format!(
+                    "must be a positive number of seconds, got {}",
+                    v.control_period_s
+                ),
+            );
+        }
+        if !(v.body.recovery_s.is_finite() && v.body.recovery_s >= 0.0) {
+            return bad(
+                "agent.body.recovery_s",
+                format!(
+                    "must be 0 or a positive number of seconds, got {}",
+                    v.body.recovery_s
+                ),
+            );
+        }
+        let weights = crate::body::weights_for(sensors);
+        if v.pso.dim != weights {
+            return bad(
+                "agent.pso.dim",
+                format!(
+                    "is {}, but this robot's body has {sensors} IR sensors, so its controller has \
+                     {weights} weights (set `pso.dim = {weights}` and the body in the run's \
+                     configuration)",
+                    v.pso.dim
+                ),
+            );
         }
         if robot >= e.robots {
             return bad(
@@ -144,6 +208,9 @@ impl AgentConfig {
             final_ticks: e.final_ticks,
             max_wheel_speed: v.max_wheel_speed,
             fitness: v.fitness,
+            sensors,
+            control_period_s: v.control_period_s,
+            body: v.body,
         })
     }
 }
@@ -168,35 +235,20 @@ pub enum Outgoing {
 
 #[derive(Debug, Clone)]
 struct Running {
-    slot: SlotId,
     epoch: u64,
-    /// The learning job, or `None` for a final-test evaluation.
-    job: Option<Job>,
+    assignment: Assignment,
     eval: Evaluation,
     ticks: u64,
-    total: u64,
 }
 
-/// One agent.
+/// One agent in the lockstep of `sim-world`: the body adapter that maps a
+/// [`Learner`] onto the world's vocabulary (Place, Wait, Drive, Done).
 #[derive(Debug, Clone)]
 pub struct AgentCore {
-    cfg: AgentConfig,
-    swarm: Swarm,
-    queue: BTreeMap<(u32, u32), Job>,
+    learner: Learner,
     current: Option<Running>,
     /// The last intent sent, to know that a placement was ours.
     asked: Option<SlotId>,
-    /// Latest personal best of every particle, own and peers'.
-    bests: BTreeMap<ParticleId, ParticleBest>,
-    /// Latest state of every particle, own and peers'.
-    states: BTreeMap<ParticleId, ParticleState>,
-    /// Which robot holds each particle.
-    holder: Vec<RobotId>,
-    live: Vec<bool>,
-    best: Option<ParticleBest>,
-    final_values: Vec<f64>,
-    reported: bool,
-    rejected: u64,
     /// The last command sent and the (epoch, tick) it answered.
     last: Option<((u64, u64), Command)>,
 }
@@ -204,206 +256,64 @@ pub struct AgentCore {
 impl AgentCore {
     /// The agent of `cfg.robot`, with the jobs of iteration 1 queued.
     pub fn new(cfg: AgentConfig) -> (AgentCore, Vec<Outgoing>) {
-        let n = cfg.robots as u32;
-        let np = cfg.pso.population;
-        let k = slots_per_phase(np, n);
-        let swarm = Swarm::new(cfg.pso.clone(), cfg.seed, block(np, n, cfg.robot as u32), k);
-        let holder = (0..np).map(|p| (p / k) as RobotId).collect();
-        let mut core = AgentCore {
-            live: vec![true; cfg.robots as usize],
-            cfg,
-            swarm,
-            queue: BTreeMap::new(),
+        let (learner, out) = Learner::new(cfg);
+        let core = AgentCore {
+            learner,
             current: None,
             asked: None,
-            bests: BTreeMap::new(),
-            states: BTreeMap::new(),
-            holder,
-            best: None,
-            final_values: Vec::new(),
-            reported: false,
-            rejected: 0,
             last: None,
         };
-        let start = core.swarm.start();
-        let out = core.process(start);
         (core, out)
+    }
+
+    /// The learning inside.
+    pub fn learner(&self) -> &Learner {
+        &self.learner
+    }
+
+    /// The learning inside, for the messages of the other agents.
+    pub fn learner_mut(&mut self) -> &mut Learner {
+        &mut self.learner
     }
 
     /// The swarm share this agent holds.
     pub fn swarm(&self) -> &Swarm {
-        &self.swarm
+        self.learner.swarm()
     }
 
     /// Whether the agent has finished the run and sent its final report.
     pub fn is_done(&self) -> bool {
-        self.reported
+        self.learner.is_done()
     }
 
     /// Inputs the swarm refused (counted, never applied).
     pub fn rejected(&self) -> u64 {
-        self.rejected
-    }
-
-    fn process(&mut self, outputs: Vec<Output>) -> Vec<Outgoing> {
-        let mut out = Vec::new();
-        for o in outputs {
-            match o {
-                Output::StartEvaluation(job) => {
-                    self.queue.insert((job.iteration, job.slot), job);
-                }
-                Output::PublishBest(b) => {
-                    self.bests.insert(b.particle, b.clone());
-                    out.push(Outgoing::Best(b));
-                }
-                Output::PublishState(s) => {
-                    self.states.insert(s.particle, s.clone());
-                    out.push(Outgoing::State(s));
-                }
-                Output::IterationDone(sum) => out.push(Outgoing::Report(IterationReport {
-                    robot: self.cfg.robot,
-                    iteration: sum.iteration,
-                    evaluations: sum.evaluations,
-                    particles: sum.particles,
-                })),
-                Output::Finished => {}
-                Output::AdoptedStale {
-                    particle,
-                    iteration,
-                    now,
-                } => out.push(Outgoing::Alarm(format!(
-                    "adopted particle {particle} from its state after iteration {iteration} \
-                     while this agent is in iteration {now}: carried on from there, so this run \
-                     differs from an undisturbed one"
-                ))),
-            }
-        }
-        out
-    }
-
-    fn feed(&mut self, input: Input) -> Vec<Outgoing> {
-        match self.swarm.handle(input) {
-            Ok(outputs) => self.process(outputs),
-            Err(_) => {
-                self.rejected += 1;
-                Vec::new()
-            }
-        }
+        self.learner.rejected()
     }
 
     /// A personal best from another agent.
     pub fn on_best(&mut self, best: ParticleBest) -> Vec<Outgoing> {
-        let newer = self
-            .bests
-            .get(&best.particle)
-            .is_none_or(|b| b.iteration < best.iteration);
-        if newer {
-            self.bests.insert(best.particle, best.clone());
-        }
-        self.feed(Input::PeerBest(best))
+        self.learner.on_best(best)
     }
 
     /// A particle state from another agent.
     pub fn on_state(&mut self, state: ParticleState) {
-        let newer = self
-            .states
-            .get(&state.particle)
-            .is_none_or(|s| s.iteration < state.iteration);
-        if newer {
-            self.states.insert(state.particle, state);
-        }
+        self.learner.on_state(state)
     }
 
     /// Another agent died: its particles go to the next live agent in ring order;
     /// if that is this one, it adopts them.
     pub fn on_agent_lost(&mut self, robot: RobotId) -> Vec<Outgoing> {
-        let r = robot as usize;
-        if r >= self.live.len() || !self.live[r] || robot == self.cfg.robot {
-            return Vec::new();
-        }
-        self.live[r] = false;
-        let n = self.live.len();
-        // The next live agent in ring order that holds particles: its block is the
-        // ring neighbour of the dead one's, so it is at most one iteration apart.
-        // (An agent holding none has raced through its empty iterations.)
-        let holds = |a: usize| self.holder.iter().any(|h| *h as usize == a);
-        let ring = (1..n).map(|i| (r + i) % n).filter(|a| self.live[*a]);
-        let Some(adopter) = ring
-            .clone()
-            .find(|a| holds(*a))
-            .or_else(|| ring.clone().next())
-        else {
-            return Vec::new();
-        };
-        let orphans: Vec<ParticleId> = (0..self.holder.len() as u32)
-            .filter(|p| self.holder[*p as usize] == robot)
-            .collect();
-        for p in &orphans {
-            self.holder[*p as usize] = adopter as RobotId;
-        }
-        if adopter != self.cfg.robot as usize || orphans.is_empty() {
-            return Vec::new();
-        }
-        let states = orphans
-            .iter()
-            .map(|p| (*p, self.states.get(p).cloned()))
-            .collect();
-        match self.swarm.handle(Input::Adopt(states)) {
-            Ok(outputs) => self.process(outputs),
-            Err(e) => {
-                self.rejected += 1;
-                vec![Outgoing::Alarm(format!(
-                    "could not adopt particles {orphans:?} of agent {robot}: {e}; they are lost to the run"
-                ))]
-            }
-        }
-    }
-
-    /// The best personal best of the whole population after the last iteration,
-    /// once every particle's is known; ties go to the lowest id.
-    fn final_best(&mut self) -> Option<ParticleBest> {
-        if self.best.is_none() {
-            let last = self.cfg.pso.iterations;
-            let complete = self.bests.len() == self.cfg.pso.population as usize
-                && self.bests.values().all(|b| b.iteration == last);
-            if complete {
-                let mut best: Option<&ParticleBest> = None;
-                for b in self.bests.values() {
-                    if best.is_none_or(|x| b.fitness > x.fitness) {
-                        best = Some(b);
-                    }
-                }
-                self.best = best.cloned();
-            }
-        }
-        self.best.clone()
+        self.learner.on_agent_lost(robot)
     }
 
     /// What to ask of the world when no evaluation is in progress.
     fn intent(&mut self) -> Intent {
-        if let Some(((iteration, slot), _)) = self.queue.first_key_value() {
-            return Intent::Place(SlotId {
-                iteration: *iteration,
-                slot: *slot,
-            });
+        match self.learner.what_next() {
+            Next::Evaluate(s) => Intent::Place(s),
+            Next::Wait { next } => Intent::Wait { next },
+            Next::Done => Intent::Done,
         }
-        let last = self.cfg.pso.iterations;
-        if !self.swarm.is_finished() {
-            return Intent::Wait {
-                next: SlotId {
-                    iteration: self.swarm.iteration() + 1,
-                    slot: 0,
-                },
-            };
-        }
-        let next_final = SlotId::final_test(last, self.final_values.len() as u32);
-        if self.final_best().is_none() {
-            return Intent::Wait { next: next_final };
-        }
-        if (self.final_values.len() as u32) < self.cfg.final_evaluations {
-            return Intent::Place(next_final);
-        }
-        Intent::Done
     }
 
     /// Answers one observation: exactly one command, plus what to publish. An
@@ -425,10 +335,10 @@ impl AgentCore {
     fn answer(&mut self, obs: &Observation) -> Vec<Outgoing> {
         let mut out = Vec::new();
         if let Some(run) = &mut self.current {
-            if obs.slot == Some(run.slot) && obs.epoch == run.epoch {
+            if obs.slot == Some(run.assignment.slot) && obs.epoch == run.epoch {
                 let (left, right) = run.eval.tick(&obs.readings, obs.wheel_speeds);
                 run.ticks += 1;
-                let finished = run.ticks >= run.total;
+                let finished = run.ticks >= run.assignment.ticks;
                 out.push(self.command(obs, left, right, Intent::Drive));
                 if finished {
                     out.extend(self.finish_evaluation());
@@ -437,36 +347,21 @@ impl AgentCore {
             }
             // The world restarted or moved on under us: redo this evaluation.
             let run = self.current.take().expect("checked above");
-            if let Some(job) = run.job {
-                self.queue.insert((job.iteration, job.slot), job);
-            }
+            self.learner.abandon(run.assignment);
         }
         let intent = self.intent();
         if let Intent::Place(s) = intent {
             if obs.slot == Some(s) && self.asked == Some(s) {
                 // Our slot has just been placed: start it with these readings.
-                let (weights, job, total) = match self.queue.remove(&(s.iteration, s.slot)) {
-                    Some(job) => (job.weights.clone(), Some(job), self.cfg.eval_ticks),
-                    None => (
-                        self.best
-                            .as_ref()
-                            .expect("final slots need the best")
-                            .position
-                            .clone(),
-                        None,
-                        self.cfg.final_ticks,
-                    ),
-                };
-                let mut eval =
-                    Evaluation::new(&weights, self.cfg.max_wheel_speed, self.cfg.fitness);
+                let assignment = self.learner.start(s).expect("the slot just named");
+                let mut eval = self.learner.evaluation(&assignment);
                 let (left, right) = eval.tick(&obs.readings, obs.wheel_speeds);
+                let total = assignment.ticks;
                 self.current = Some(Running {
-                    slot: s,
                     epoch: obs.epoch,
-                    job,
+                    assignment,
                     eval,
                     ticks: 1,
-                    total,
                 });
                 self.asked = None;
                 out.push(self.command(obs, left, right, Intent::Drive));
@@ -480,9 +375,8 @@ impl AgentCore {
             Intent::Place(s) => Some(s),
             _ => None,
         };
-        if intent == Intent::Done && !self.reported {
-            self.reported = true;
-            out.push(Outgoing::Final(self.final_report()));
+        if intent == Intent::Done {
+            out.extend(self.learner.report());
         }
         out.insert(0, self.command(obs, 0.0, 0.0, intent));
         out
@@ -491,7 +385,7 @@ impl AgentCore {
     fn command(&self, obs: &Observation, left: f64, right: f64, intent: Intent) -> Outgoing {
         Outgoing::Command(Command {
             tick: obs.tick,
-            robot: self.cfg.robot,
+            robot: self.learner.config().robot,
             left,
             right,
             intent,
@@ -501,33 +395,7 @@ impl AgentCore {
     fn finish_evaluation(&mut self) -> Vec<Outgoing> {
         let run = self.current.take().expect("an evaluation is in progress");
         let fitness = run.eval.fitness();
-        match run.job {
-            Some(job) => self.feed(Input::EvaluationDone {
-                iteration: job.iteration,
-                slot: job.slot,
-                fitness,
-            }),
-            None => {
-                self.final_values.push(fitness);
-                Vec::new()
-            }
-        }
-    }
-
-    fn final_report(&self) -> FinalReport {
-        let best = self.best.clone().expect("the final test ran with a best");
-        FinalReport {
-            robot: self.cfg.robot,
-            best_particle: best.particle,
-            best_fitness: best.fitness,
-            best_evaluations: best.evaluations,
-            best_weights: best.position,
-            final_fitness: self.final_values.clone(),
-            particles: self.swarm.particles().map(|p| p.id).collect(),
-            evaluations: self.swarm.evaluations(),
-            bests_used: self.swarm.bests_used(),
-            dropped: self.rejected,
-        }
+        self.learner.finish(run.assignment, fitness)
     }
 }
 
@@ -551,6 +419,9 @@ mod tests {
             final_ticks: 3,
             max_wheel_speed: 0.25,
             fitness: FitnessConfig::default(),
+            sensors: 9,
+            control_period_s: 0.032,
+            body: Default::default(),
         }
     }
 

@@ -1,7 +1,8 @@
-//! The controller of SPEC §3: two sigmoid neurons, one per wheel, each with 12
-//! weighted inputs.
+//! The controller of SPEC §3: two sigmoid neurons, one per wheel, each with
+//! n + 3 weighted inputs for a ring of n IR sensors (12 on the Khepera III's 9;
+//! 11 on the Khepera IV's 8: [`Controller::for_sensors`]).
 //!
-//! Weight layout (the particle's position, 24 numbers):
+//! Weight layout (the particle's position, 24 numbers for 9 sensors):
 //! - `w[0..12]`: neuron 0, the **left** wheel;
 //! - `w[12..24]`: neuron 1, the **right** wheel;
 //!
@@ -10,16 +11,21 @@
 
 use protocol::NUM_SENSORS;
 
-/// Number of weights of the controller, the dimension of the search.
+/// Number of weights of the controller of the simulated Khepera III (9 sensors),
+/// the dimension of the search.
 pub const WEIGHTS: usize = 2 * PER_NEURON;
 const PER_NEURON: usize = NUM_SENSORS + 3;
+/// The most sensors a controller takes (the Khepera III's ring).
+pub const MAX_SENSORS: usize = NUM_SENSORS;
 /// Scale that maps a raw reading to [0, 1] (SPEC §3: raw / 4096).
 const READING_SCALE: f64 = 4096.0;
 
 /// The two-neuron recurrent controller, with its previous outputs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Controller {
+    /// The first 2·(sensors + 3) are used.
     weights: [f64; WEIGHTS],
+    sensors: usize,
     max_speed: f64,
     /// Previous outputs mapped to [0, 1]; 0.5 at the start (SPEC §3).
     previous: [f64; 2],
@@ -30,18 +36,31 @@ fn sigmoid(x: f64) -> f64 {
 }
 
 impl Controller {
-    /// A controller with `weights` (the first 24 are used; missing ones are 0) for
-    /// wheels of top speed `max_speed`.
+    /// A controller for the 9 sensors of a Khepera III with `weights` (the first
+    /// 24 are used; missing ones are 0) for wheels of top speed `max_speed`.
     pub fn new(weights: &[f64], max_speed: f64) -> Controller {
+        Controller::for_sensors(NUM_SENSORS, weights, max_speed)
+    }
+
+    /// A controller for a ring of `sensors` IR sensors (at most [`MAX_SENSORS`]):
+    /// the first 2·(sensors + 3) of `weights` are used, missing ones are 0.
+    pub fn for_sensors(sensors: usize, weights: &[f64], max_speed: f64) -> Controller {
+        let sensors = sensors.min(MAX_SENSORS);
         let mut w = [0.0; WEIGHTS];
-        for (dst, src) in w.iter_mut().zip(weights) {
+        for (dst, src) in w.iter_mut().zip(weights).take(2 * (sensors + 3)) {
             *dst = *src;
         }
         Controller {
             weights: w,
+            sensors,
             max_speed,
             previous: [0.5, 0.5],
         }
+    }
+
+    /// The IR sensors this controller reads.
+    pub fn sensors(&self) -> usize {
+        self.sensors
     }
 
     /// Forgets the previous outputs, as at the start of an evaluation.
@@ -49,21 +68,24 @@ impl Controller {
         self.previous = [0.5, 0.5];
     }
 
-    /// The wheel speeds (left, right) in m/s for one tick's raw readings.
-    pub fn step(&mut self, readings: &[f64; NUM_SENSORS]) -> (f64, f64) {
-        let mut s = [0.0; NUM_SENSORS];
-        for (sk, raw) in s.iter_mut().zip(readings) {
+    /// The wheel speeds (left, right) in m/s for one tick's raw readings (the
+    /// first [`Controller::sensors`] are used; missing ones read 0).
+    pub fn step(&mut self, readings: &[f64]) -> (f64, f64) {
+        let n = self.sensors;
+        let per = n + 3;
+        let mut s = [0.0; MAX_SENSORS];
+        for (sk, raw) in s[..n].iter_mut().zip(readings) {
             *sk = raw / READING_SCALE;
         }
         let mut out = [0.0; 2];
         for (j, o) in out.iter_mut().enumerate() {
-            let w = &self.weights[j * PER_NEURON..(j + 1) * PER_NEURON];
-            let mut a = w[NUM_SENSORS]; // bias
-            for k in 0..NUM_SENSORS {
+            let w = &self.weights[j * per..(j + 1) * per];
+            let mut a = w[n]; // bias
+            for k in 0..n {
                 a += w[k] * s[k];
             }
-            a += w[NUM_SENSORS + 1] * self.previous[j];
-            a += w[NUM_SENSORS + 2] * self.previous[1 - j];
+            a += w[n + 1] * self.previous[j];
+            a += w[n + 2] * self.previous[1 - j];
             *o = self.max_speed * (2.0 * sigmoid(a) - 1.0);
         }
         for j in 0..2 {
@@ -85,7 +107,7 @@ pub enum WeightsError {
         problem: String,
     },
     /// Another number of weights than the controller has.
-    #[error("{origin}: {found} weights, but the controller has {expected}")]
+    #[error("{origin}: {found} weights, but the controller of a body with {sensors} IR sensors has {expected}{hint}", sensors = expected / 2 - 3, hint = count_hint(*found, *expected))]
     Count {
         /// The file.
         origin: String,
@@ -104,10 +126,30 @@ pub enum WeightsError {
     },
 }
 
-/// The weights in a weights file: a TOML file with `weights = [...]` (such as
-/// `experiments/controllers/avoider.toml`) or a run's `summary.json`, whose
-/// `best_weights` are the learned controller. `origin` names the file in errors.
+fn count_hint(found: usize, expected: usize) -> &'static str {
+    match (found, expected) {
+        (24, 22) => " (these were learned for a Khepera III's 9 sensors; a Khepera IV has 8)",
+        (22, 24) => " (these were learned for a Khepera IV's 8 sensors; a Khepera III has 9)",
+        _ => "",
+    }
+}
+
+/// The weights in a weights file for the simulated Khepera III's 9 sensors: a
+/// TOML file with `weights = [...]` (such as `experiments/controllers/avoider.toml`)
+/// or a run's `summary.json`, whose `best_weights` are the learned controller.
+/// `origin` names the file in errors.
 pub fn parse_weights(text: &str, origin: &str) -> Result<Vec<f64>, WeightsError> {
+    parse_weights_for(NUM_SENSORS, text, origin)
+}
+
+/// [`parse_weights`] for a body of `sensors` IR sensors: a file learned for
+/// another body (another number of weights) is refused.
+pub fn parse_weights_for(
+    sensors: usize,
+    text: &str,
+    origin: &str,
+) -> Result<Vec<f64>, WeightsError> {
+    let expected = 2 * (sensors + 3);
     #[derive(serde::Deserialize)]
     struct Toml {
         weights: Vec<f64>,
@@ -129,11 +171,11 @@ pub fn parse_weights(text: &str, origin: &str) -> Result<Vec<f64>, WeightsError>
             .map_err(|e| format(e.to_string()))?
             .weights
     };
-    if weights.len() != WEIGHTS {
+    if weights.len() != expected {
         return Err(WeightsError::Count {
             origin: origin.to_string(),
             found: weights.len(),
-            expected: WEIGHTS,
+            expected,
         });
     }
     if let Some(index) = weights.iter().position(|w| !w.is_finite()) {
@@ -153,6 +195,30 @@ pub fn learned_avoider() -> Vec<f64> {
 }
 
 const AVOIDER: &str = include_str!("../../experiments/controllers/avoider.toml");
+
+/// [`braitenberg_weights`] for a ring of `sensors`: the Khepera III's 9 or the
+/// Khepera IV's 8 (back-left, left, front-left, front, front-right, right,
+/// back-right, back); `None` for another count.
+pub fn braitenberg_for(sensors: usize) -> Option<Vec<f64>> {
+    match sensors {
+        NUM_SENSORS => Some(braitenberg_weights().to_vec()),
+        8 => {
+            let per = 11;
+            let left_side = [0.0, 4.0, 10.0, 0.0, -10.0, -4.0, 0.0, 0.0];
+            let mut w = vec![0.0; 2 * per];
+            for k in 0..8 {
+                w[k] = left_side[k];
+                w[per + k] = -left_side[k];
+            }
+            w[8] = 2.0;
+            w[per + 8] = 2.0;
+            // The front sensor turns the robot (asymmetric).
+            w[3] += 12.0;
+            Some(w)
+        }
+        _ => None,
+    }
+}
 
 /// A hand-made Braitenberg obstacle avoider in the layout above: both wheels
 /// forward, an obstacle on one side speeds up the wheel on that side. Useful to
@@ -190,6 +256,35 @@ mod tests {
     }
 
     #[test]
+    fn an_eight_sensor_controller_reads_eight_sensors_and_its_own_weight_layout() {
+        // Left neuron: bias 50 (index 8), right neuron: bias −50 (index 11 + 8).
+        let mut w = vec![0.0; 22];
+        w[8] = 50.0;
+        w[11 + 8] = -50.0;
+        let mut c = Controller::for_sensors(8, &w, 0.25);
+        assert_eq!(c.sensors(), 8);
+        let (l, r) = c.step(&[0.0; 8]);
+        assert!(
+            (l - 0.25).abs() < 1e-9 && (r + 0.25).abs() < 1e-9,
+            "{l} {r}"
+        );
+        // A ninth reading is not read.
+        let mut c9 = Controller::for_sensors(8, &w, 0.25);
+        let mut nine = [0.0; 9];
+        nine[8] = 4000.0;
+        assert_eq!(c9.step(&nine), (l, r));
+        // The Braitenberg avoider of a Khepera IV turns away from a left obstacle.
+        let b = braitenberg_for(8).unwrap();
+        let mut c = Controller::for_sensors(8, &b, 0.25);
+        let mut left = [0.0; 8];
+        left[1] = 3000.0;
+        left[2] = 3000.0;
+        let (l, r) = c.step(&left);
+        assert!(l > r, "{l} {r}");
+        assert!(braitenberg_for(5).is_none());
+    }
+
+    #[test]
     fn weights_files_are_read_from_toml_or_a_summary_and_checked() {
         assert_eq!(learned_avoider().len(), WEIGHTS);
         let json = format!("{{\"run\": \"x\", \"best_weights\": {:?}}}", vec![0.5; 24]);
@@ -197,8 +292,21 @@ mod tests {
         let short = parse_weights("weights = [1.0, 2.0]", "w.toml").unwrap_err();
         assert_eq!(
             short.to_string(),
-            "w.toml: 2 weights, but the controller has 24"
+            "w.toml: 2 weights, but the controller of a body with 9 IR sensors has 24"
         );
+        // A file learned on one Khepera is refused by the other, saying why.
+        let k3 = parse_weights_for(8, &json, "s.json").unwrap_err();
+        assert!(
+            k3.to_string()
+                .contains("learned for a Khepera III's 9 sensors"),
+            "{k3}"
+        );
+        let k4 = format!("weights = {:?}", vec![0.5; 22]);
+        assert_eq!(parse_weights_for(8, &k4, "k4.toml"), Ok(vec![0.5; 22]));
+        assert!(parse_weights(&k4, "k4.toml")
+            .unwrap_err()
+            .to_string()
+            .contains("Khepera IV"));
         let nan = format!("weights = [{}nan]", "1.0, ".repeat(23));
         assert!(matches!(
             parse_weights(&nan, "w.toml"),

@@ -16,16 +16,50 @@ use protocol::{
     encode, Collected, IterationReport, Observation, ParticleBest, ParticleState, RobotId,
 };
 use robot_agent::agent::{AgentConfig, Outgoing};
+use robot_agent::body::Kind;
 use robot_agent::node::{AgentEvent, AgentNode, Leaving, NodeConfig};
+use robot_agent::realtime::{RealtimeAgent, RealtimeConfig};
 use serde_json::json;
 /// One robot of the distributed swarm: runs its controller in its own body,
 /// evaluates the particles it holds and trades bests with its ring neighbours.
+///
+/// With `--body sim` (the default) the body is a robot of a `sim-world`, in
+/// lockstep; with `--body khepera3|khepera4` it is a real robot over I2C (the
+/// Linux bus, or a relay on the robot), ticking at the control period of the
+/// wall clock, with no world.
 #[derive(Debug, clap::Parser)]
-#[command(name = "robot-agent", version)]
+#[command(
+    name = "robot-agent",
+    version,
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
+pub struct Cli {
+    /// Learn (no subcommand), or another task.
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// Learning flags.
+    #[command(flatten)]
+    pub learn: Args,
+}
+
+/// What else the binary does.
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Runs a learned controller on a real body without learning, for a
+    /// demonstration; prints one JSON line of statistics at the end.
+    Replay(crate::drive::ReplayArgs),
+    /// Serves a robot's I2C bus over TCP, for an agent that runs on another
+    /// computer (`--i2c tcp:HOST:PORT` there). Runs on the robot.
+    Relay(crate::drive::RelayArgs),
+}
+
+/// Flags of learning.
+#[derive(Debug, clap::Args)]
 pub struct Args {
     /// This robot's id, 0..N.
-    #[arg(long)]
-    pub id: RobotId,
+    #[arg(long, required = true)]
+    pub id: Option<RobotId>,
     /// Run name: the key prefix `swarm/<run>/`.
     #[arg(long, default_value = "swarm")]
     pub run: String,
@@ -44,12 +78,24 @@ pub struct Args {
     /// A zenoh configuration file (JSON5): the same as `--zenoh-config`.
     #[arg(long, value_name = "FILE", conflicts_with = "zenoh_config")]
     pub config: Option<std::path::PathBuf>,
+    /// The body.
+    #[command(flatten)]
+    pub body: crate::drive::BodyArgs,
+}
+
+/// Runs the command line.
+pub async fn main(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Some(Command::Replay(a)) => crate::drive::replay(a).await,
+        Some(Command::Relay(a)) => crate::drive::relay(a).await,
+        None => run(cli.learn).await,
+    }
 }
 
 /// Runs the agent until its run is over.
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let id = args.id;
-    let result = learn(args).await;
+    let id = args.id.expect("clap requires --id");
+    let result = learn(args, id).await;
     let line = match &result {
         Ok(reason) => json!({"event": "left", "robot": id, "ok": true, "reason": reason}),
         Err(e) => json!({"event": "left", "robot": id, "ok": false, "reason": format!("{e:#}")}),
@@ -58,7 +104,13 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     result.map(|_| ())
 }
 
-async fn learn(args: Args) -> anyhow::Result<&'static str> {
+async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
+    let kind = args.body.body;
+    // A real body is opened (and checked) before anything else.
+    let body = match kind {
+        Kind::Sim => None,
+        _ => Some(crate::drive::open(&args.body)?),
+    };
     let session = bus::open(
         &args.zenoh.with_config(args.config.as_deref()),
         &["tcp/127.0.0.1:0"],
@@ -68,10 +120,17 @@ async fn learn(args: Args) -> anyhow::Result<&'static str> {
     let run = args.run.clone();
     let experiment =
         bus::fetch_experiment(&session, &run, Duration::from_secs(args.patience)).await?;
-    let cfg = AgentConfig::from_experiment(args.id, &experiment)?;
+    let cfg = AgentConfig::for_body(id, &experiment, kind)?;
+    let period = Duration::from_secs_f64(cfg.control_period_s);
     let inbox = bus::Inbox::new(&run, experiment.limits);
-    let (_obs_sub, mut observations) =
-        bus::subscribe(&session, &keys::observation(&run, args.id)).await?;
+    // Only a simulated body hears the world.
+    let (_obs_sub, mut observations) = match kind {
+        Kind::Sim => {
+            let (s, r) = bus::subscribe(&session, &keys::observation(&run, id)).await?;
+            (Some(s), r)
+        }
+        _ => (None, tokio::sync::mpsc::unbounded_channel().1),
+    };
     let (_best_sub, mut bests) = bus::subscribe(&session, &pattern::bests(&run)).await?;
     let (_state_sub, mut states) = bus::subscribe(&session, &pattern::states(&run)).await?;
     let (_alive_sub, mut alive) = bus::watch(&session, &pattern::alive(&run)).await?;
@@ -79,13 +138,28 @@ async fn learn(args: Args) -> anyhow::Result<&'static str> {
     // Every agent keeps every report, so a coordinator that attaches later gets
     // those of agents that have died since.
     let (_report_sub, mut reports) = bus::subscribe(&session, &pattern::reports(&run)).await?;
-    let commands = bus::fast_publisher(&session, keys::command(&run, args.id)).await?;
+    let commands = bus::fast_publisher(&session, keys::command(&run, id)).await?;
     let clock = tokio::time::Instant::now();
     let node_config = NodeConfig {
         linger: Duration::from_secs(args.linger),
         ..NodeConfig::default()
     };
-    let (node, first) = AgentNode::new(cfg, node_config, clock.elapsed());
+    let (node, first) = match body {
+        None => {
+            let (n, first) = AgentNode::new(cfg, node_config, clock.elapsed());
+            (Node::Lockstep(n), first)
+        }
+        Some(_) => {
+            let rt = RealtimeConfig {
+                recovery_ticks: (cfg.body.recovery_s / cfg.control_period_s).round() as u64,
+                max_bus_failures: args.body.max_bus_failures,
+            };
+            let (n, first) = AgentNode::realtime(cfg, rt, node_config, clock.elapsed());
+            (Node::Realtime(n), first)
+        }
+    };
+    // Stops the wheels when dropped: at the end, on an error, and on a panic.
+    let mut wheels = body.map(crate::drive::Wheels::new);
     let node = Arc::new(Mutex::new(node));
     // Serve the experiment (for a restarted world or coordinator) and our history.
     let experiment_bytes = encode(&experiment);
@@ -94,14 +168,14 @@ async fn learn(args: Args) -> anyhow::Result<&'static str> {
     })
     .await?;
     let served = node.clone();
-    let _history_q = bus::serve(&session, keys::history(&run, args.id), move || {
+    let _history_q = bus::serve(&session, keys::history(&run, id), move || {
         served.lock().expect("not poisoned").history_chunks()
     })
     .await?;
     // The token last: when others see it, our subscribers are in place.
     let _token = session
         .liveliness()
-        .declare_token(keys::alive(&run, Role::Agent, args.id as u32))
+        .declare_token(keys::alive(&run, Role::Agent, id as u32))
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut started_token = None;
@@ -115,16 +189,25 @@ async fn learn(args: Args) -> anyhow::Result<&'static str> {
             edge.send(o).await?;
         }
     }
-    tracing::info!(robot = args.id, run = %run, "agent ready");
+    tracing::info!(robot = id, run = %run, body = %kind, "agent ready");
     println!(
         "{}",
-        json!({"event": "ready", "robot": args.id, "run": run})
+        json!({"event": "ready", "robot": id, "run": run, "body": kind.name()})
     );
     let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
+    let mut ticks = crate::drive::Deadlines::new(period);
+    let mut signals = crate::drive::Signals::new()?;
     loop {
+        let ticking = wheels.is_some() && !node.lock().expect("not poisoned").is_done();
         let events = tokio::select! {
             // The pause check first: after a stop, nothing else may run before it.
             biased;
+            why = signals.recv() => {
+                if let Some(w) = wheels.as_mut() {
+                    w.stop();
+                }
+                anyhow::bail!("{why}: wheels stopped; leaving");
+            }
             tick = pause.tick() => {
                 if let Err(gap) = tick {
                     anyhow::bail!(
@@ -134,6 +217,19 @@ async fn learn(args: Args) -> anyhow::Result<&'static str> {
                     );
                 }
                 node.lock().expect("not poisoned").on_timer(clock.elapsed())
+            }
+            (late, skipped) = ticks.next(), if ticking => {
+                let w = wheels.as_mut().expect("ticking needs a body");
+                let reading = w.read();
+                let mut n = node.lock().expect("not poisoned");
+                let ((left, right), mut events) = n.on_tick(reading, late, skipped, clock.elapsed());
+                if let Err(e) = w.drive(left, right) {
+                    events.extend(n.on_drive_failed(&e));
+                }
+                if n.is_done() {
+                    w.stop();
+                }
+                events
             }
             Some(sample) = observations.recv() => match inbox.take::<Observation>(&sample) {
                 Some(obs) => node.lock().expect("not poisoned").on_observation(&obs, clock.elapsed()),
@@ -179,38 +275,35 @@ async fn learn(args: Args) -> anyhow::Result<&'static str> {
                     started_token = Some(
                         session
                             .liveliness()
-                            .declare_token(keys::started(&run, args.id))
+                            .declare_token(keys::started(&run, id))
                             .await
                             .map_err(|e| anyhow::anyhow!("{e}"))?,
                     );
                 }
-                AgentEvent::AgentLost(r) => tracing::warn!(robot = args.id, lost = r, "agent lost"),
+                AgentEvent::AgentLost(r) => tracing::warn!(robot = id, lost = r, "agent lost"),
                 AgentEvent::WorldLost => {
-                    tracing::warn!(robot = args.id, "world lost: pausing until it is back")
+                    tracing::warn!(robot = id, "world lost: pausing until it is back")
                 }
                 AgentEvent::WorldBack(s) => {
-                    tracing::info!(robot = args.id, "world back after {s:.1} s")
+                    tracing::info!(robot = id, "world back after {s:.1} s")
                 }
                 AgentEvent::RunOver => tracing::info!(
-                    robot = args.id,
+                    robot = id,
                     "run over; waiting up to {} s for a coordinator to collect the results",
                     args.linger
                 ),
                 AgentEvent::Leave(Ok(why)) => {
                     let drops = inbox.drops();
-                    tracing::info!(robot = args.id, dropped = drops.total(), kinds = ?drops.snapshot(), "agent done");
+                    tracing::info!(robot = id, dropped = drops.total(), kinds = ?drops.snapshot(), "agent done");
                     drop(started_token);
                     return Ok(match why {
                         Leaving::Collected => {
-                            tracing::info!(
-                                robot = args.id,
-                                "the coordinator has our results; leaving"
-                            );
+                            tracing::info!(robot = id, "the coordinator has our results; leaving");
                             "collected"
                         }
                         Leaving::LingerOver => {
                             tracing::warn!(
-                                robot = args.id,
+                                robot = id,
                                 "no coordinator collected the results within {} s; leaving",
                                 args.linger
                             );
@@ -221,6 +314,83 @@ async fn learn(args: Args) -> anyhow::Result<&'static str> {
                 AgentEvent::Leave(Err(e)) => return Err(e.into()),
             }
         }
+    }
+}
+
+/// The agent's state machine, with the body adapter it was started with.
+enum Node {
+    Lockstep(AgentNode),
+    Realtime(AgentNode<RealtimeAgent>),
+}
+
+/// Calls the same method on either node.
+macro_rules! both {
+    ($node:expr, $n:ident => $call:expr) => {
+        match $node {
+            Node::Lockstep($n) => $call,
+            Node::Realtime($n) => $call,
+        }
+    };
+}
+
+impl Node {
+    fn is_done(&self) -> bool {
+        both!(self, n => robot_agent::node::Adapter::learner(n.core()).is_done())
+    }
+    fn on_timer(&mut self, now: Duration) -> Vec<AgentEvent> {
+        both!(self, n => n.on_timer(now))
+    }
+    fn on_observation(&mut self, obs: &Observation, now: Duration) -> Vec<AgentEvent> {
+        match self {
+            Node::Lockstep(n) => n.on_observation(obs, now),
+            Node::Realtime(_) => Vec::new(),
+        }
+    }
+    fn on_tick(
+        &mut self,
+        reading: Result<robot_agent::body::Reading, String>,
+        late: Duration,
+        skipped: u64,
+        now: Duration,
+    ) -> ((f64, f64), Vec<AgentEvent>) {
+        match self {
+            Node::Realtime(n) => n.on_tick(reading, late, skipped, now),
+            Node::Lockstep(_) => ((0.0, 0.0), Vec::new()),
+        }
+    }
+    fn on_drive_failed(&mut self, why: &str) -> Vec<AgentEvent> {
+        match self {
+            Node::Realtime(n) => n.on_drive_failed(why),
+            Node::Lockstep(_) => Vec::new(),
+        }
+    }
+    fn on_report(&mut self, r: IterationReport) {
+        both!(self, n => n.on_report(r))
+    }
+    fn on_collected(&mut self, c: &Collected) -> Vec<AgentEvent> {
+        both!(self, n => n.on_collected(c))
+    }
+    fn on_best(&mut self, b: ParticleBest, now: Duration) -> Vec<AgentEvent> {
+        both!(self, n => n.on_best(b, now))
+    }
+    fn on_state(&mut self, s: ParticleState) {
+        both!(self, n => n.on_state(s))
+    }
+    fn on_world(&mut self, up: bool, now: Duration) -> Vec<AgentEvent> {
+        match self {
+            Node::Lockstep(n) => n.on_world(up, now),
+            // A real body has no world: a stray world process changes nothing.
+            Node::Realtime(_) => Vec::new(),
+        }
+    }
+    fn on_agent(&mut self, r: RobotId, up: bool, now: Duration) -> Vec<AgentEvent> {
+        both!(self, n => n.on_agent(r, up, now))
+    }
+    fn set_edge_drops(&mut self, d: u64) {
+        both!(self, n => n.set_edge_drops(d))
+    }
+    fn history_chunks(&self) -> Vec<Vec<u8>> {
+        both!(self, n => n.history_chunks())
     }
 }
 

@@ -3,7 +3,6 @@
 
 use crate::fitness::{FitnessConfig, SpeedSource};
 use crate::{Controller, Fitness};
-use protocol::NUM_SENSORS;
 
 /// A controller being evaluated.
 #[derive(Debug, Clone)]
@@ -15,10 +14,21 @@ pub struct Evaluation {
 }
 
 impl Evaluation {
-    /// Starts evaluating `weights` on wheels of top speed `max_speed`.
+    /// Starts evaluating `weights` on the 9 sensors of a Khepera III, wheels of
+    /// top speed `max_speed`.
     pub fn new(weights: &[f64], max_speed: f64, fitness: FitnessConfig) -> Evaluation {
+        Evaluation::for_sensors(protocol::NUM_SENSORS, weights, max_speed, fitness)
+    }
+
+    /// Starts evaluating `weights` on a ring of `sensors` IR sensors.
+    pub fn for_sensors(
+        sensors: usize,
+        weights: &[f64],
+        max_speed: f64,
+        fitness: FitnessConfig,
+    ) -> Evaluation {
         Evaluation {
-            controller: Controller::new(weights, max_speed),
+            controller: Controller::for_sensors(sensors, weights, max_speed),
             fitness: Fitness::new(max_speed, fitness.variant),
             max_speed,
             source: fitness.speed_source,
@@ -29,7 +39,7 @@ impl Evaluation {
     /// period that ended with them in, the clamped wheel command out. The fitness
     /// accumulates the readings with the measured speeds, or with this command
     /// under [`SpeedSource::Commanded`].
-    pub fn tick(&mut self, readings: &[f64; NUM_SENSORS], measured: [f64; 2]) -> (f64, f64) {
+    pub fn tick(&mut self, readings: &[f64], measured: [f64; 2]) -> (f64, f64) {
         let (l, r) = self.controller.step(readings);
         let (l, r) = (
             l.clamp(-self.max_speed, self.max_speed),

@@ -6,7 +6,6 @@
 //! fitness scores what the wheels did, so a controller that flips its command
 //! every tick cannot pass for one that drives.
 
-use protocol::NUM_SENSORS;
 use serde::{Deserialize, Serialize};
 
 const READING_SCALE: f64 = 4096.0;
@@ -78,7 +77,7 @@ impl Fitness {
     /// the first tick after a placement adds 0 (V is at most (T − 1)/T of an
     /// evaluation of T ticks); commanded speeds are the command computed from
     /// the readings.
-    pub fn add(&mut self, left: f64, right: f64, readings: &[f64; NUM_SENSORS]) {
+    pub fn add(&mut self, left: f64, right: f64, readings: &[f64]) {
         let v = (left.abs() + right.abs()) / (2.0 * self.max_speed);
         let dv = (left - right).abs() / (2.0 * self.max_speed);
         let i = readings.iter().fold(0.0f64, |m, r| m.max(*r)) / READING_SCALE;

@@ -1,5 +1,6 @@
 //! `robot-agent`: one robot of the distributed swarm. See `--help`.
 
+mod drive;
 mod edge;
 
 use clap::Parser;
@@ -7,5 +8,5 @@ use clap::Parser;
 #[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> std::process::ExitCode {
     bus::init_tracing("info,zenoh=warn");
-    bus::exit_code(edge::run(edge::Args::parse()).await)
+    bus::exit_code(edge::main(edge::Cli::parse()).await)
 }

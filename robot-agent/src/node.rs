@@ -14,6 +14,35 @@ use protocol::{
 };
 
 use crate::agent::{AgentConfig, AgentCore, Outgoing};
+use crate::learner::Learner;
+use crate::realtime::{RealtimeAgent, RealtimeConfig};
+
+/// A body adapter around a [`Learner`]: [`AgentCore`] (the lockstep of a
+/// simulated world) or [`RealtimeAgent`] (a real body in real time).
+pub trait Adapter {
+    /// The learning inside.
+    fn learner(&self) -> &Learner;
+    /// The learning inside, for the messages of the other agents.
+    fn learner_mut(&mut self) -> &mut Learner;
+}
+
+impl Adapter for AgentCore {
+    fn learner(&self) -> &Learner {
+        AgentCore::learner(self)
+    }
+    fn learner_mut(&mut self) -> &mut Learner {
+        AgentCore::learner_mut(self)
+    }
+}
+
+impl Adapter for RealtimeAgent {
+    fn learner(&self) -> &Learner {
+        RealtimeAgent::learner(self)
+    }
+    fn learner_mut(&mut self) -> &mut Learner {
+        RealtimeAgent::learner_mut(self)
+    }
+}
 
 /// The timings of an agent node.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,6 +81,9 @@ pub enum AgentFailure {
          this agent dead (and the others adopted its particles); leaving"
     )]
     Abandoned(f64),
+    /// The body failed too many ticks in a row.
+    #[error("{0}; leaving (the others adopt this agent's particles)")]
+    Body(#[from] crate::realtime::BodyFailure),
 }
 
 /// What the node asks the edge to do or to tell.
@@ -73,9 +105,9 @@ pub enum AgentEvent {
     Leave(Result<Leaving, AgentFailure>),
 }
 
-/// The agent process's state machine.
-pub struct AgentNode {
-    core: AgentCore,
+/// The agent process's state machine, around a body adapter.
+pub struct AgentNode<A = AgentCore> {
+    core: A,
     config: NodeConfig,
     history: History,
     started: bool,
@@ -89,8 +121,9 @@ pub struct AgentNode {
     iterations: u32,
 }
 
-impl AgentNode {
-    /// The agent of `cfg.robot` at `now`, with what it publishes first.
+impl AgentNode<AgentCore> {
+    /// The agent of `cfg.robot` in the lockstep of a simulated world at `now`,
+    /// with what it publishes first.
     pub fn new(
         cfg: AgentConfig,
         config: NodeConfig,
@@ -99,6 +132,74 @@ impl AgentNode {
         let robot = cfg.robot;
         let iterations = cfg.pso.iterations;
         let (core, first) = AgentCore::new(cfg);
+        AgentNode::around(core, first, robot, iterations, config, now)
+    }
+
+    /// An observation for this robot (checked against its key and the limits).
+    pub fn on_observation(&mut self, obs: &Observation, now: Duration) -> Vec<AgentEvent> {
+        self.last_observation = now;
+        let mut events = Vec::new();
+        if !self.started {
+            // Tells a restarted world that this run is in progress.
+            self.started = true;
+            events.push(AgentEvent::DeclareStarted);
+        }
+        let out = self.core.on_observation(obs);
+        events.extend(self.emit(out, now));
+        events
+    }
+}
+
+impl AgentNode<RealtimeAgent> {
+    /// The agent of `cfg.robot` on a real body at `now`, with what it
+    /// publishes first.
+    pub fn realtime(
+        cfg: AgentConfig,
+        rt: RealtimeConfig,
+        config: NodeConfig,
+        now: Duration,
+    ) -> (AgentNode<RealtimeAgent>, Vec<AgentEvent>) {
+        let robot = cfg.robot;
+        let iterations = cfg.pso.iterations;
+        let (core, first) = RealtimeAgent::new(cfg, rt);
+        AgentNode::around(core, first, robot, iterations, config, now)
+    }
+
+    /// One control tick of the body (see [`RealtimeAgent::tick`]): the wheel
+    /// speeds to set, and the events. A body that failed too often gives
+    /// `Leave(Err(..))` and wheels at 0.
+    pub fn on_tick(
+        &mut self,
+        reading: Result<crate::body::Reading, String>,
+        late: Duration,
+        skipped: u64,
+        now: Duration,
+    ) -> ((f64, f64), Vec<AgentEvent>) {
+        self.last_observation = now;
+        match self.core.tick(reading, late, skipped) {
+            Ok(t) => (t.drive, self.emit(t.out, now)),
+            Err(e) => ((0.0, 0.0), vec![AgentEvent::Leave(Err(e.into()))]),
+        }
+    }
+
+    /// The wheels could not be set this tick.
+    pub fn on_drive_failed(&mut self, why: &str) -> Vec<AgentEvent> {
+        match self.core.drive_failed(why) {
+            Ok(()) => Vec::new(),
+            Err(e) => vec![AgentEvent::Leave(Err(e.into()))],
+        }
+    }
+}
+
+impl<A: Adapter> AgentNode<A> {
+    fn around(
+        core: A,
+        first: Vec<Outgoing>,
+        robot: RobotId,
+        iterations: u32,
+        config: NodeConfig,
+        now: Duration,
+    ) -> (AgentNode<A>, Vec<AgentEvent>) {
         let mut node = AgentNode {
             core,
             config,
@@ -118,8 +219,8 @@ impl AgentNode {
         (node, out)
     }
 
-    /// The core inside.
-    pub fn core(&self) -> &AgentCore {
+    /// The body adapter inside.
+    pub fn core(&self) -> &A {
         &self.core
     }
 
@@ -157,36 +258,22 @@ impl AgentNode {
             };
             events.push(AgentEvent::Send(o));
         }
-        if self.core.is_done() && self.linger_until.is_none() {
+        if self.core.learner().is_done() && self.linger_until.is_none() {
             self.linger_until = Some(now + self.config.linger);
             events.push(AgentEvent::RunOver);
         }
         events
     }
 
-    /// An observation for this robot (checked against its key and the limits).
-    pub fn on_observation(&mut self, obs: &Observation, now: Duration) -> Vec<AgentEvent> {
-        self.last_observation = now;
-        let mut events = Vec::new();
-        if !self.started {
-            // Tells a restarted world that this run is in progress.
-            self.started = true;
-            events.push(AgentEvent::DeclareStarted);
-        }
-        let out = self.core.on_observation(obs);
-        events.extend(self.emit(out, now));
-        events
-    }
-
     /// Another agent's personal best.
     pub fn on_best(&mut self, best: ParticleBest, now: Duration) -> Vec<AgentEvent> {
-        let out = self.core.on_best(best);
+        let out = self.core.learner_mut().on_best(best);
         self.emit(out, now)
     }
 
     /// Another agent's particle state.
     pub fn on_state(&mut self, state: ParticleState) {
-        self.core.on_state(state);
+        self.core.learner_mut().on_state(state);
     }
 
     /// An iteration report heard on the bus: kept for a coordinator that attaches
@@ -202,7 +289,7 @@ impl AgentNode {
         if up || robot == self.robot() {
             return Vec::new();
         }
-        let out = self.core.on_agent_lost(robot);
+        let out = self.core.learner_mut().on_agent_lost(robot);
         let mut events = vec![AgentEvent::AgentLost(robot)];
         events.extend(self.emit(out, now));
         events
@@ -211,9 +298,9 @@ impl AgentNode {
     /// The world's liveliness changed.
     pub fn on_world(&mut self, up: bool, now: Duration) -> Vec<AgentEvent> {
         let mut events = Vec::new();
-        let learning = self.started && !self.core.is_done();
+        let learning = self.started && !self.core.learner().is_done();
         if !up && self.world_up && learning {
-            self.outage = Some((now, self.core.swarm().iteration_under_way()));
+            self.outage = Some((now, self.core.learner().swarm().iteration_under_way()));
             events.push(AgentEvent::WorldLost);
         }
         if up {
@@ -233,7 +320,7 @@ impl AgentNode {
 
     /// A coordinator says whose results it has.
     pub fn on_collected(&mut self, c: &Collected) -> Vec<AgentEvent> {
-        if self.core.is_done() && c.robots.contains(&self.robot()) {
+        if self.core.learner().is_done() && c.robots.contains(&self.robot()) {
             return vec![AgentEvent::Leave(Ok(Leaving::Collected))];
         }
         Vec::new()
@@ -242,7 +329,11 @@ impl AgentNode {
     /// The clock: abandonment by a live world, and the end of the linger time.
     pub fn on_timer(&mut self, now: Duration) -> Vec<AgentEvent> {
         let silent = now.saturating_sub(self.last_observation);
-        if self.world_up && self.started && !self.core.is_done() && silent > self.config.abandoned {
+        if self.world_up
+            && self.started
+            && !self.core.learner().is_done()
+            && silent > self.config.abandoned
+        {
             return vec![AgentEvent::Leave(Err(AgentFailure::Abandoned(
                 silent.as_secs_f64(),
             )))];
@@ -307,6 +398,9 @@ mod tests {
             final_ticks: 2,
             max_wheel_speed: 0.25,
             fitness: Default::default(),
+            sensors: 9,
+            control_period_s: 0.032,
+            body: Default::default(),
         }
     }
 

@@ -38,6 +38,46 @@ pub struct Args {
     /// A zenoh configuration file (JSON5): the same as `--zenoh-config`.
     #[arg(long, value_name = "FILE", conflicts_with = "zenoh_config")]
     pub config: Option<std::path::PathBuf>,
+    /// Pace the world to the wall clock: a tick no faster than the control
+    /// period (32 ms by default), so the whole distributed system runs at
+    /// robot pace, as a rehearsal of a run on real robots.
+    #[arg(long)]
+    pub realtime: bool,
+}
+
+/// Holds each new tick's observations back until its deadline on the wall
+/// clock; a world that falls behind by more than a period starts again from
+/// now instead of rushing to catch up.
+struct Pace {
+    period: Duration,
+    last_tick: Option<u64>,
+    deadline: tokio::time::Instant,
+}
+
+impl Pace {
+    fn new(period: Duration) -> Pace {
+        Pace {
+            period,
+            last_tick: None,
+            deadline: tokio::time::Instant::now(),
+        }
+    }
+
+    async fn wait(&mut self, tick: u64) {
+        let now = tokio::time::Instant::now();
+        match self.last_tick {
+            Some(last) if tick > last => {
+                self.deadline += self.period * (tick - last).min(u32::MAX as u64) as u32;
+                if self.deadline + self.period < now {
+                    self.deadline = now;
+                }
+            }
+            Some(_) => return, // a resend, or an older tick
+            None => self.deadline = now,
+        }
+        self.last_tick = Some(tick);
+        tokio::time::sleep_until(self.deadline).await;
+    }
 }
 
 /// Runs the world until every live agent is done and has left.
@@ -59,6 +99,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let (config, seed) = world_from_experiment(&experiment)
         .with_context(|| format!("the experiment of run `{run}`"))?;
     let robots = config.robots;
+    let period = Duration::from_secs_f64(config.control_period);
     let inbox = bus::Inbox::new(&run, experiment.limits);
     // A new epoch for every start, so agents notice a restarted world.
     let epoch = std::time::SystemTime::now()
@@ -78,6 +119,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let (_alive_sub, mut alive) =
         bus::watch(&session, &pattern::alive_of(&run, Role::Agent)).await?;
     let (_started_sub, mut started) = bus::watch(&session, &pattern::started(&run)).await?;
+    let mut pace = args.realtime.then(|| Pace::new(period));
     let mut publishers = Vec::with_capacity(robots);
     for r in 0..robots {
         publishers.push(bus::fast_publisher(&session, keys::observation(&run, r as u16)).await?);
@@ -115,6 +157,9 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         for event in events {
             match event {
                 WorldEvent::Publish(obs) => {
+                    if let Some(p) = pace.as_mut() {
+                        p.wait(obs.tick).await;
+                    }
                     let _ = publishers[obs.robot as usize].put(encode(&obs)).await;
                 }
                 WorldEvent::Started { live, restart } => {

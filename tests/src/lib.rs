@@ -5,6 +5,8 @@
 //! stdout (never on log text), checks every process's exit status, and kills
 //! every child at the end.
 
+pub mod khepera;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};

@@ -480,6 +480,14 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
         );
     }
     let progress = display(a.quiet);
+    if a.transport == Transport::Local && !config.body.kind.needs_world() {
+        bail!(
+            "`body.kind = \"{}\"`: real bodies learn over zenoh (`--transport zenoh`, with one \
+             `robot-agent --body {}` per robot and no sim-world)",
+            config.body.kind,
+            config.body.kind
+        );
+    }
     match a.transport {
         Transport::Local => {
             // The final test is always recorded, to measure what the robots did;
@@ -544,6 +552,24 @@ fn save_zenoh(out: &Path, outcome: &crate::run::zenoh::ZenohOutcome) -> anyhow::
         .iter()
         .map(|(r, ps)| (r.to_string(), ps.clone()))
         .collect();
+    summary.tick_timing = outcome
+        .timing
+        .iter()
+        .map(|(r, t)| (r.to_string(), t.clone()))
+        .collect();
+    for (r, t) in &outcome.timing {
+        eprintln!(
+            "robot {r}: {} ticks of {:.0} ms, late {:.2} ms on average, {:.2} ms at most, {} over a \
+             period, {} deadlines skipped, {} body errors",
+            t.ticks,
+            t.period_s * 1e3,
+            t.mean_late_s * 1e3,
+            t.max_late_s * 1e3,
+            t.over_period,
+            t.skipped,
+            t.bus_errors
+        );
+    }
     finish_run(out, &outcome.result, &summary)
 }
 

@@ -28,6 +28,10 @@ pub struct RunConfig {
     pub pso: PsoParams,
     /// Arena and robot model (`world.robots` is set from `robots`).
     pub world: WorldConfig,
+    /// The robots' bodies: `kind = "sim"` (a `sim-world`, the default) or
+    /// `"khepera3"` / `"khepera4"` (real robots in real time, no world; zenoh
+    /// transport only), and the real bodies' `recovery_s`.
+    pub body: robot_agent::body::BodyConfig,
 }
 
 impl Default for RunConfig {
@@ -42,6 +46,7 @@ impl Default for RunConfig {
             fitness: FitnessConfig::default(),
             pso: PsoParams::obstacle_avoidance(),
             world: WorldConfig::default(),
+            body: robot_agent::body::BodyConfig::default(),
         }
     }
 }
@@ -132,13 +137,23 @@ impl RunConfig {
             field: format!("pso.{}", e.field),
             problem: e.problem,
         })?;
-        if self.pso.dim != robot_agent::WEIGHTS {
+        let sensors = self.body.kind.sensors();
+        let weights = robot_agent::body::weights_for(sensors);
+        if self.pso.dim != weights {
             return invalid(
                 "pso.dim",
                 format!(
-                    "the controller has {} weights, got {}",
-                    robot_agent::WEIGHTS,
-                    self.pso.dim
+                    "the controller of a `{}` body ({sensors} IR sensors) has {weights} weights, got {}",
+                    self.body.kind, self.pso.dim
+                ),
+            );
+        }
+        if !(self.body.recovery_s.is_finite() && self.body.recovery_s >= 0.0) {
+            return invalid(
+                "body.recovery_s",
+                format!(
+                    "must be 0 or a positive number of seconds, got {}",
+                    self.body.recovery_s
                 ),
             );
         }
@@ -167,6 +182,8 @@ impl RunConfig {
             pso: self.pso.clone(),
             fitness: self.fitness,
             max_wheel_speed: self.world.robot.max_wheel_speed,
+            control_period_s: self.world.control_period,
+            body: self.body,
         };
         protocol::Experiment {
             run: run.to_string(),

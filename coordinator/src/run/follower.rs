@@ -29,6 +29,8 @@ pub struct ZenohOutcome {
     pub dropped: u64,
     /// The particles each agent held at the end.
     pub holders: BTreeMap<RobotId, Vec<u32>>,
+    /// How each real-time agent's control ticks kept time (real bodies only).
+    pub timing: BTreeMap<RobotId, protocol::TickTiming>,
 }
 
 /// Something worth telling the operator.
@@ -55,6 +57,8 @@ pub struct Follower {
     final_evaluations: u64,
     agents: Vec<bool>,
     world: bool,
+    /// The robots are real bodies: no world takes part.
+    worldless: bool,
     world_lost: Option<(usize, Duration)>,
     reports: Vec<IterationReport>,
     seen: BTreeSet<Vec<u8>>,
@@ -78,7 +82,9 @@ impl Follower {
             iterations: config.pso.iterations,
             final_evaluations: config.final_evaluations as u64,
             agents: vec![false; robots],
-            world: false,
+            // Real bodies need no world: it is never waited for.
+            world: !config.body.kind.needs_world(),
+            worldless: !config.body.kind.needs_world(),
             world_lost: None,
             reports: Vec::new(),
             seen: BTreeSet::new(),
@@ -144,6 +150,7 @@ impl Follower {
         let at_s = now.saturating_sub(self.started).as_secs_f64();
         let mut notes = Vec::new();
         match role {
+            Role::World if self.worldless => {}
             Role::World => {
                 if up && !self.world {
                     if let Some((i, since)) = self.world_lost.take() {
@@ -357,11 +364,17 @@ impl Follower {
             .iter()
             .map(|(r, f)| (*r, f.particles.clone()))
             .collect();
+        let timing = self
+            .finals
+            .iter()
+            .filter_map(|(r, f)| Some((*r, f.timing.clone()?)))
+            .collect();
         Ok(ZenohOutcome {
             result,
             faults,
             dropped,
             holders,
+            timing,
         })
     }
 }
@@ -415,6 +428,7 @@ mod tests {
             evaluations: 8,
             bests_used: 3,
             dropped: 1,
+            timing: None,
         }
     }
 

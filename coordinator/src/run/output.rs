@@ -88,6 +88,12 @@ pub struct Summary {
     /// The particles each agent held at the end, its own and adopted ones (zenoh
     /// transport): together they are the whole population, each once.
     pub holders: std::collections::BTreeMap<String, Vec<u32>>,
+    /// How each agent on a real body kept time, by robot (real bodies only):
+    /// its control period, ticks run, mean and largest lateness of a tick's
+    /// start, ticks started more than a period late, deadlines skipped, failed
+    /// body ticks and recovery ticks.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub tick_timing: std::collections::BTreeMap<String, protocol::TickTiming>,
     /// The whole configuration, to rerun it.
     pub config: RunConfig,
 }
@@ -126,6 +132,7 @@ impl Summary {
             faults,
             dropped_messages: 0,
             holders: Default::default(),
+            tick_timing: Default::default(),
             config: c.clone(),
         }
     }

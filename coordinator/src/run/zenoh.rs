@@ -30,7 +30,13 @@ pub async fn run_zenoh(
     progress: &dyn Progress,
     save: Save<'_>,
 ) -> anyhow::Result<ZenohOutcome> {
-    let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
+    // With real bodies there is no world: the coordinator is the meeting point,
+    // listening where the agents look for a world by default.
+    let session = if config.body.kind.needs_world() {
+        bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?
+    } else {
+        bus::open(zargs, &[bus::WORLD_ENDPOINT], &[]).await?
+    };
     let mut edge = Edge::open(&session, run, config.limits()).await?;
     let experiment = encode(&config.experiment(run));
     let _queryable = bus::serve(

@@ -14,6 +14,91 @@
 
 pub mod khepera3;
 pub mod khepera4;
+pub mod linux;
+pub mod relay;
+
+use serde::{Deserialize, Serialize};
+
+/// What carries the agents' controllers out in a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kind {
+    /// A robot of `sim-world`, in its lockstep (the study).
+    #[default]
+    Sim,
+    /// A Khepera III over I2C, in real time.
+    Khepera3,
+    /// A Khepera IV over I2C, in real time.
+    Khepera4,
+}
+
+impl Kind {
+    /// IR sensors of the body's ring.
+    pub fn sensors(self) -> usize {
+        match self {
+            Kind::Sim | Kind::Khepera3 => khepera3::SENSORS,
+            Kind::Khepera4 => khepera4::SENSORS,
+        }
+    }
+
+    /// Its name in configurations and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Sim => "sim",
+            Kind::Khepera3 => "khepera3",
+            Kind::Khepera4 => "khepera4",
+        }
+    }
+
+    /// Whether a run of such bodies needs a `sim-world` process.
+    pub fn needs_world(self) -> bool {
+        self == Kind::Sim
+    }
+}
+
+impl std::fmt::Display for Kind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Kind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Kind, String> {
+        match s {
+            "sim" => Ok(Kind::Sim),
+            "khepera3" => Ok(Kind::Khepera3),
+            "khepera4" => Ok(Kind::Khepera4),
+            _ => Err(format!(
+                "unknown body `{s}`: expected sim, khepera3 or khepera4"
+            )),
+        }
+    }
+}
+
+/// The run's bodies: the `[body]` table of a run configuration, handed to the
+/// agents in the experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BodyConfig {
+    /// What the robots are: `sim` (a `sim-world` process, in lockstep),
+    /// `khepera3` or `khepera4` (real bodies in real time, no world).
+    pub kind: Kind,
+    /// Seconds of a fixed obstacle avoider before each evaluation on a real
+    /// body, so that a new controller does not start pressed against a wall
+    /// (real robots are not placed); 0 disables it. Not used in simulation,
+    /// where every evaluation starts from a placement.
+    pub recovery_s: f64,
+}
+
+impl Default for BodyConfig {
+    fn default() -> Self {
+        BodyConfig {
+            kind: Kind::Sim,
+            recovery_s: 3.0,
+        }
+    }
+}
 
 /// One tick's reading of a body.
 #[derive(Debug, Clone, PartialEq)]

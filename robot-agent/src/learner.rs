@@ -1,0 +1,359 @@
+//! [`Learner`]: the learning of one agent, with no notion of how its ticks
+//! happen. It holds this robot's share of the swarm and walks its evaluation
+//! slots, keeps the latest personal best and state of every particle, adopts the
+//! particles of a dead agent (the next live agent in ring order takes them from
+//! their last published state), and at the end picks the best personal best of
+//! the whole population for the final test.
+//!
+//! A body adapter asks it what to do next ([`Learner::what_next`]), starts the
+//! evaluation of a slot ([`Learner::start`]), runs it tick by tick in whatever
+//! body it drives, and hands the fitness back ([`Learner::finish`]):
+//! - [`crate::agent::AgentCore`] maps it onto the lockstep of `sim-world`;
+//! - [`crate::realtime::RealtimeAgent`] runs it on a [`crate::body::Body`] at the
+//!   control period of the wall clock.
+
+use std::collections::BTreeMap;
+
+use protocol::{
+    FinalReport, IterationReport, ParticleBest, ParticleId, ParticleState, RobotId, SlotId,
+};
+
+use crate::agent::{AgentConfig, Outgoing};
+use crate::swarm::{block, slots_per_phase, Input, Job, Output};
+use crate::{Evaluation, Swarm};
+
+/// What the learner wants done when no evaluation is in progress.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Next {
+    /// Evaluate this slot (a learning job or a final-test evaluation).
+    Evaluate(SlotId),
+    /// Nothing to evaluate until the neighbours' bests of this slot's iteration
+    /// (or the whole population's, for the final test) arrive.
+    Wait {
+        /// The slot that comes next.
+        next: SlotId,
+    },
+    /// Every evaluation is done.
+    Done,
+}
+
+/// One evaluation handed to a body adapter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Assignment {
+    /// Its slot.
+    pub slot: SlotId,
+    /// The weights under test.
+    pub weights: Vec<f64>,
+    /// Ticks it lasts.
+    pub ticks: u64,
+    /// The learning job, or `None` for a final-test evaluation.
+    job: Option<Job>,
+}
+
+/// The learning of one agent.
+#[derive(Debug, Clone)]
+pub struct Learner {
+    cfg: AgentConfig,
+    swarm: Swarm,
+    queue: BTreeMap<(u32, u32), Job>,
+    /// Latest personal best of every particle, own and peers'.
+    bests: BTreeMap<ParticleId, ParticleBest>,
+    /// Latest state of every particle, own and peers'.
+    states: BTreeMap<ParticleId, ParticleState>,
+    /// Which robot holds each particle.
+    holder: Vec<RobotId>,
+    live: Vec<bool>,
+    best: Option<ParticleBest>,
+    final_values: Vec<f64>,
+    reported: bool,
+    rejected: u64,
+}
+
+impl Learner {
+    /// The learner of `cfg.robot`, with the jobs of iteration 1 queued and what
+    /// it publishes first.
+    pub fn new(cfg: AgentConfig) -> (Learner, Vec<Outgoing>) {
+        let n = cfg.robots as u32;
+        let np = cfg.pso.population;
+        let k = slots_per_phase(np, n);
+        let swarm = Swarm::new(cfg.pso.clone(), cfg.seed, block(np, n, cfg.robot as u32), k);
+        let holder = (0..np).map(|p| (p / k) as RobotId).collect();
+        let mut learner = Learner {
+            live: vec![true; cfg.robots as usize],
+            cfg,
+            swarm,
+            queue: BTreeMap::new(),
+            bests: BTreeMap::new(),
+            states: BTreeMap::new(),
+            holder,
+            best: None,
+            final_values: Vec::new(),
+            reported: false,
+            rejected: 0,
+        };
+        let start = learner.swarm.start();
+        let out = learner.process(start);
+        (learner, out)
+    }
+
+    /// The run as this agent sees it.
+    pub fn config(&self) -> &AgentConfig {
+        &self.cfg
+    }
+
+    /// The swarm share this agent holds.
+    pub fn swarm(&self) -> &Swarm {
+        &self.swarm
+    }
+
+    /// Whether the agent has finished the run and sent its final report.
+    pub fn is_done(&self) -> bool {
+        self.reported
+    }
+
+    /// Inputs the swarm refused (counted, never applied).
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    fn process(&mut self, outputs: Vec<Output>) -> Vec<Outgoing> {
+        let mut out = Vec::new();
+        for o in outputs {
+            match o {
+                Output::StartEvaluation(job) => {
+                    self.queue.insert((job.iteration, job.slot), job);
+                }
+                Output::PublishBest(b) => {
+                    self.bests.insert(b.particle, b.clone());
+                    out.push(Outgoing::Best(b));
+                }
+                Output::PublishState(s) => {
+                    self.states.insert(s.particle, s.clone());
+                    out.push(Outgoing::State(s));
+                }
+                Output::IterationDone(sum) => out.push(Outgoing::Report(IterationReport {
+                    robot: self.cfg.robot,
+                    iteration: sum.iteration,
+                    evaluations: sum.evaluations,
+                    particles: sum.particles,
+                })),
+                Output::Finished => {}
+                Output::AdoptedStale {
+                    particle,
+                    iteration,
+                    now,
+                } => out.push(Outgoing::Alarm(format!(
+                    "adopted particle {particle} from its state after iteration {iteration} \
+                     while this agent is in iteration {now}: carried on from there, so this run \
+                     differs from an undisturbed one"
+                ))),
+            }
+        }
+        out
+    }
+
+    fn feed(&mut self, input: Input) -> Vec<Outgoing> {
+        match self.swarm.handle(input) {
+            Ok(outputs) => self.process(outputs),
+            Err(_) => {
+                self.rejected += 1;
+                Vec::new()
+            }
+        }
+    }
+
+    /// A personal best from another agent.
+    pub fn on_best(&mut self, best: ParticleBest) -> Vec<Outgoing> {
+        let newer = self
+            .bests
+            .get(&best.particle)
+            .is_none_or(|b| b.iteration < best.iteration);
+        if newer {
+            self.bests.insert(best.particle, best.clone());
+        }
+        self.feed(Input::PeerBest(best))
+    }
+
+    /// A particle state from another agent.
+    pub fn on_state(&mut self, state: ParticleState) {
+        let newer = self
+            .states
+            .get(&state.particle)
+            .is_none_or(|s| s.iteration < state.iteration);
+        if newer {
+            self.states.insert(state.particle, state);
+        }
+    }
+
+    /// Another agent died: its particles go to the next live agent in ring order;
+    /// if that is this one, it adopts them.
+    pub fn on_agent_lost(&mut self, robot: RobotId) -> Vec<Outgoing> {
+        let r = robot as usize;
+        if r >= self.live.len() || !self.live[r] || robot == self.cfg.robot {
+            return Vec::new();
+        }
+        self.live[r] = false;
+        let n = self.live.len();
+        // The next live agent in ring order that holds particles: its block is the
+        // ring neighbour of the dead one's, so it is at most one iteration apart.
+        // (An agent holding none has raced through its empty iterations.)
+        let holds = |a: usize| self.holder.iter().any(|h| *h as usize == a);
+        let ring = (1..n).map(|i| (r + i) % n).filter(|a| self.live[*a]);
+        let Some(adopter) = ring
+            .clone()
+            .find(|a| holds(*a))
+            .or_else(|| ring.clone().next())
+        else {
+            return Vec::new();
+        };
+        let orphans: Vec<ParticleId> = (0..self.holder.len() as u32)
+            .filter(|p| self.holder[*p as usize] == robot)
+            .collect();
+        for p in &orphans {
+            self.holder[*p as usize] = adopter as RobotId;
+        }
+        if adopter != self.cfg.robot as usize || orphans.is_empty() {
+            return Vec::new();
+        }
+        let states = orphans
+            .iter()
+            .map(|p| (*p, self.states.get(p).cloned()))
+            .collect();
+        match self.swarm.handle(Input::Adopt(states)) {
+            Ok(outputs) => self.process(outputs),
+            Err(e) => {
+                self.rejected += 1;
+                vec![Outgoing::Alarm(format!(
+                    "could not adopt particles {orphans:?} of agent {robot}: {e}; they are lost to the run"
+                ))]
+            }
+        }
+    }
+
+    /// The best personal best of the whole population after the last iteration,
+    /// once every particle's is known; ties go to the lowest id.
+    fn final_best(&mut self) -> Option<ParticleBest> {
+        if self.best.is_none() {
+            let last = self.cfg.pso.iterations;
+            let complete = self.bests.len() == self.cfg.pso.population as usize
+                && self.bests.values().all(|b| b.iteration == last);
+            if complete {
+                let mut best: Option<&ParticleBest> = None;
+                for b in self.bests.values() {
+                    if best.is_none_or(|x| b.fitness > x.fitness) {
+                        best = Some(b);
+                    }
+                }
+                self.best = best.cloned();
+            }
+        }
+        self.best.clone()
+    }
+
+    /// What to do next, when no evaluation is in progress. Asking twice gives
+    /// the same answer until something arrives or an evaluation starts.
+    pub fn what_next(&mut self) -> Next {
+        if let Some(((iteration, slot), _)) = self.queue.first_key_value() {
+            return Next::Evaluate(SlotId {
+                iteration: *iteration,
+                slot: *slot,
+            });
+        }
+        let last = self.cfg.pso.iterations;
+        if !self.swarm.is_finished() {
+            return Next::Wait {
+                next: SlotId {
+                    iteration: self.swarm.iteration() + 1,
+                    slot: 0,
+                },
+            };
+        }
+        let next_final = SlotId::final_test(last, self.final_values.len() as u32);
+        if self.final_best().is_none() {
+            return Next::Wait { next: next_final };
+        }
+        if (self.final_values.len() as u32) < self.cfg.final_evaluations {
+            return Next::Evaluate(next_final);
+        }
+        Next::Done
+    }
+
+    /// Takes slot `slot` (the one [`Learner::what_next`] named) out of the queue for
+    /// evaluation; `None` if it is not to be evaluated (any more).
+    pub fn start(&mut self, slot: SlotId) -> Option<Assignment> {
+        if let Some(job) = self.queue.remove(&(slot.iteration, slot.slot)) {
+            return Some(Assignment {
+                slot,
+                weights: job.weights.clone(),
+                ticks: self.cfg.eval_ticks,
+                job: Some(job),
+            });
+        }
+        let next_final =
+            SlotId::final_test(self.cfg.pso.iterations, self.final_values.len() as u32);
+        let best = self.best.as_ref()?;
+        (slot == next_final && (self.final_values.len() as u32) < self.cfg.final_evaluations).then(
+            || Assignment {
+                slot,
+                weights: best.position.clone(),
+                ticks: self.cfg.final_ticks,
+                job: None,
+            },
+        )
+    }
+
+    /// A fresh evaluation of `a`'s weights on this agent's body.
+    pub fn evaluation(&self, a: &Assignment) -> Evaluation {
+        Evaluation::for_sensors(
+            self.cfg.sensors,
+            &a.weights,
+            self.cfg.max_wheel_speed,
+            self.cfg.fitness,
+        )
+    }
+
+    /// An evaluation that could not finish (its world restarted, its body
+    /// failed): it goes back into the queue, to be done again.
+    pub fn abandon(&mut self, a: Assignment) {
+        if let Some(job) = a.job {
+            self.queue.insert((job.iteration, job.slot), job);
+        }
+    }
+
+    /// The fitness of a finished evaluation.
+    pub fn finish(&mut self, a: Assignment, fitness: f64) -> Vec<Outgoing> {
+        match a.job {
+            Some(job) => self.feed(Input::EvaluationDone {
+                iteration: job.iteration,
+                slot: job.slot,
+                fitness,
+            }),
+            None => {
+                self.final_values.push(fitness);
+                Vec::new()
+            }
+        }
+    }
+
+    /// The final report, once, when [`Learner::what_next`] says [`Next::Done`].
+    pub fn report(&mut self) -> Option<Outgoing> {
+        if self.reported || self.what_next() != Next::Done {
+            return None;
+        }
+        self.reported = true;
+        let best = self.best.clone().expect("the final test ran with a best");
+        Some(Outgoing::Final(FinalReport {
+            robot: self.cfg.robot,
+            best_particle: best.particle,
+            best_fitness: best.fitness,
+            best_evaluations: best.evaluations,
+            best_weights: best.position,
+            final_fitness: self.final_values.clone(),
+            particles: self.swarm.particles().map(|p| p.id).collect(),
+            evaluations: self.swarm.evaluations(),
+            bests_used: self.swarm.bests_used(),
+            dropped: self.rejected,
+            timing: None,
+        }))
+    }
+}

@@ -1,0 +1,264 @@
+//! Real bodies: `robot-agent --body khepera3|khepera4` processes learning over
+//! zenoh with no `sim-world`, through the real Khepera drivers, the TCP I2C
+//! relay, and fake robots at register level (`e2e::khepera`: the only mocks,
+//! standing in for the robots' I2C buses; the Khepera IIIs' motion and IR
+//! readings come from a `sim-world` World stepped on the wall clock).
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use e2e::khepera::{Arena, Khepera4};
+use e2e::{bin, free_port, spawn, strings, summary, temp, wait, wait_for_event, Procs};
+
+/// A worldless run: the coordinator listens, the agents connect to it.
+fn config(dir: &Path, text: &str) -> String {
+    let path = dir.join("run.toml");
+    std::fs::write(&path, text).unwrap();
+    path.display().to_string()
+}
+
+fn coordinator(run: &str, config: &str, endpoint: &str, out: &Path, dir: &Path) -> e2e::Proc {
+    spawn(
+        "coordinator",
+        "coordinator",
+        &strings(&[
+            "run",
+            "-q",
+            "--config",
+            config,
+            "--transport",
+            "zenoh",
+            "--run",
+            run,
+            "--listen",
+            endpoint,
+            "--patience",
+            "60",
+            "--out",
+            &out.display().to_string(),
+        ]),
+        dir,
+    )
+}
+
+fn agent(run: &str, id: usize, body: &str, i2c: &str, endpoint: &str, dir: &Path) -> e2e::Proc {
+    spawn(
+        "robot-agent",
+        &format!("agent-{id}"),
+        &strings(&[
+            "--run",
+            run,
+            "--id",
+            &id.to_string(),
+            "--body",
+            body,
+            "--i2c",
+            i2c,
+            "--connect",
+            endpoint,
+            "--patience",
+            "60",
+        ]),
+        dir,
+    )
+}
+
+#[test]
+fn two_khepera3_agents_learn_together_over_zenoh_with_no_world_and_the_learned_controller_drives() {
+    let dir = temp("k3-learn");
+    let period = Duration::from_millis(16);
+    // A small arena, so that an evaluation of 2 s meets walls and robots.
+    let arena = Arena::new(2, 0.7, period, 7);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = config(
+        &dir,
+        "name = \"k3\"\nseed = 3\nrobots = 2\neval_span_s = 2.0\nfinal_evaluations = 2\n\
+         final_span_s = 2.0\n[pso]\npopulation = 6\niterations = 5\nreevals = 0\n\
+         [world]\ncontrol_period = 0.016\n[body]\nkind = \"khepera3\"\nrecovery_s = 0.5\n",
+    );
+    let out = dir.join("out");
+    let mut procs = Procs(vec![coordinator("k3", &cfg, &endpoint, &out, &dir)]);
+    for r in 0..2 {
+        procs
+            .0
+            .push(agent("k3", r, "khepera3", &arena.i2c(r), &endpoint, &dir));
+    }
+    procs.finish(Duration::from_secs(180));
+    let s = summary(&out);
+    // Every evaluation went through the driver: 3 particles × 5 iterations per
+    // agent, each of 125 ticks after 31 recovery ticks, and the final test.
+    assert_eq!(s["evaluations"], 6 * 5);
+    let weights = s["best_weights"].as_array().unwrap();
+    assert_eq!(weights.len(), 24);
+    for r in 0..2 {
+        let t = &s["tick_timing"][r.to_string()];
+        let ticks = t["ticks"].as_u64().unwrap();
+        assert!(ticks >= 15 * (125 + 31) + 2 * (125 + 31), "{t}");
+        // No tick was skipped silently: every tick the agent counted read the
+        // ring once, and a missed deadline is counted as skipped.
+        assert_eq!(arena.robot(r).ir_requests, ticks, "{t}");
+        assert!(t["mean_late_s"].as_f64().unwrap() >= 0.0, "{t}");
+        // The run is over: both wheels stopped.
+        let k = arena.robot(r);
+        assert_eq!((k.set_point(0), k.set_point(1)), (0, 0));
+        // Start-up put both motors in normal mode, speed control, from I2C.
+        for m in 0..2 {
+            assert_eq!(
+                (k.motors[m][0x28], k.motors[m][0x2C], k.motors[m][0x29]),
+                (1, 3, 0)
+            );
+        }
+    }
+    // The fitness came from the encoders: a robot that stood still scores 0.
+    assert!(
+        s["best_fitness"].as_f64().unwrap() > 0.05,
+        "{}",
+        s["best_fitness"]
+    );
+
+    // The learned controller, replayed on robot 0 put down in the middle, drives.
+    arena.set_pose(
+        0,
+        sim_world::Pose {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.3,
+        },
+    );
+    let from = arena.steps();
+    let replay = Command::new(bin("robot-agent"))
+        .args(strings(&[
+            "replay",
+            "--body",
+            "khepera3",
+            "--i2c",
+            &arena.i2c(0),
+            "--weights",
+            &out.join("summary.json").display().to_string(),
+            "--seconds",
+            "4",
+            "--period-ms",
+            "16",
+        ]))
+        .stderr(Stdio::inherit())
+        .output()
+        .unwrap();
+    assert!(replay.status.success());
+    let line: serde_json::Value =
+        serde_json::from_slice(replay.stdout.split(|b| *b == b'\n').next().unwrap()).unwrap();
+    assert_eq!(line["event"], "replayed");
+    let moved = arena.displacement_1s(0, from);
+    assert!(
+        moved > 0.05,
+        "mean displacement over 1 s {moved:.3} m: {line}"
+    );
+    eprintln!("replayed: mean displacement over 1 s {moved:.3} m; {line}");
+    let k = arena.robot(0);
+    assert_eq!((k.set_point(0), k.set_point(1)), (0, 0));
+
+    // A controller learned on a Khepera III is refused by a Khepera IV, saying why.
+    let refused = Command::new(bin("robot-agent"))
+        .args(strings(&[
+            "replay",
+            "--body",
+            "khepera4",
+            "--i2c",
+            "tcp:127.0.0.1:1",
+            "--weights",
+            &out.join("summary.json").display().to_string(),
+        ]))
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("24 weights") && err.contains("Khepera III"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_khepera4_agent_learns_at_an_8_ms_period_through_its_register_map_and_reports_its_lateness() {
+    let dir = temp("k4-learn");
+    let (k4, i2c, stop) = Khepera4::serve([120, 300, 900, 2500, 900, 300, 120, 60]);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = config(
+        &dir,
+        "name = \"k4\"\nseed = 5\nrobots = 1\neval_span_s = 0.4\nfinal_evaluations = 2\n\
+         final_span_s = 0.4\n[pso]\npopulation = 3\niterations = 3\nreevals = 1\ndim = 22\n\
+         [world]\ncontrol_period = 0.008\n[body]\nkind = \"khepera4\"\nrecovery_s = 0.08\n",
+    );
+    let out = dir.join("out");
+    let mut procs = Procs(vec![
+        coordinator("k4", &cfg, &endpoint, &out, &dir),
+        agent("k4", 0, "khepera4", &i2c, &endpoint, &dir),
+    ]);
+    procs.finish(Duration::from_secs(120));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let s = summary(&out);
+    assert_eq!(s["evaluations"], 3 * 3 * 2);
+    assert_eq!(s["best_weights"].as_array().unwrap().len(), 22);
+    let t = &s["tick_timing"]["0"];
+    let ticks = t["ticks"].as_u64().unwrap();
+    // 18 evaluations and 2 final ones of 50 ticks, each after 10 recovery ticks.
+    assert!(ticks > 20 * 60, "{t}");
+    assert_eq!(t["recovery_ticks"], 20 * 10);
+    assert_eq!(k4.ir_reads(), ticks, "every tick read the ring once: {t}");
+    for key in [
+        "mean_late_s",
+        "max_late_s",
+        "over_period",
+        "skipped",
+        "bus_errors",
+    ] {
+        assert!(t[key].is_number(), "{key} in {t}");
+    }
+    assert!((t["period_s"].as_f64().unwrap() - 0.008).abs() < 1e-12);
+    eprintln!("8 ms period: {t}");
+    // Speed control was set at start-up, and the wheels are stopped at the end.
+    assert_eq!(k4.u8_at(0x17), 1);
+    assert_eq!((k4.i16_at(0x18), k4.i16_at(0x1A)), (0, 0));
+}
+
+#[test]
+fn sigterm_mid_evaluation_stops_both_wheels() {
+    let dir = temp("k3-sigterm");
+    let arena = Arena::new(1, 1.0, Duration::from_millis(32), 9);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = config(
+        &dir,
+        "name = \"stop\"\nrobots = 1\neval_span_s = 5.0\n[pso]\npopulation = 2\niterations = 5\n\
+         [body]\nkind = \"khepera3\"\nrecovery_s = 0.0\n",
+    );
+    let out = dir.join("out");
+    let mut procs = Procs(vec![
+        coordinator("stop", &cfg, &endpoint, &out, &dir),
+        agent("stop", 0, "khepera3", &arena.i2c(0), &endpoint, &dir),
+    ]);
+    wait_for_event(&dir.join("agent-0.out"), "ready", Duration::from_secs(60));
+    // Wait until the wheels turn (the first evaluation is under way).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while arena.robot(0).set_point(0) == 0 && arena.robot(0).set_point(1) == 0 {
+        assert!(Instant::now() < deadline, "the wheels never turned");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let pid = procs.get("agent-0").pid();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let status = wait(&mut procs.get("agent-0").child, Duration::from_secs(10)).expect("it leaves");
+    assert!(!status.success(), "a signal is not a finished run");
+    let k = arena.robot(0);
+    assert_eq!((k.set_point(0), k.set_point(1)), (0, 0));
+    let left = wait_for_event(&dir.join("agent-0.out"), "left", Duration::from_secs(1));
+    assert!(
+        left["reason"].as_str().unwrap().contains("SIGTERM"),
+        "{left}"
+    );
+    for p in &mut procs.0 {
+        p.kill();
+    }
+}
