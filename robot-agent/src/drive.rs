@@ -401,3 +401,50 @@ pub async fn relay(a: RelayArgs) -> anyhow::Result<()> {
         a.i2c.display()
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::{Arc, Mutex};
+
+    /// A body that records what it was told (no bus).
+    struct Recorder(Arc<Mutex<Vec<(f64, f64)>>>);
+
+    impl Body for Recorder {
+        type Error = BodyError;
+        fn sensors(&self) -> usize {
+            9
+        }
+        fn read(&mut self) -> Result<Reading, BodyError> {
+            Ok(Reading {
+                ir: vec![0.0; 9],
+                wheel_speeds: [0.0; 2],
+            })
+        }
+        fn drive(&mut self, left: f64, right: f64) -> Result<(), BodyError> {
+            self.0.lock().unwrap().push((left, right));
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_panic_while_driving_stops_the_wheels() {
+        let log = Arc::new(Mutex::new(Vec::new()));
+        let body: DynBody = Box::new(Recorder(log.clone()));
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || {
+            let mut w = Wheels::new(body);
+            w.drive(0.2, 0.1).unwrap();
+            panic!("a bug mid-tick");
+        }));
+        assert!(r.is_err());
+        assert_eq!(*log.lock().unwrap(), vec![(0.2, 0.1), (0.0, 0.0)]);
+    }
+
+    #[test]
+    fn addresses_are_7_bit_hex() {
+        assert_eq!(hex("0x31").unwrap(), 0x31);
+        assert_eq!(hex("2a").unwrap(), 0x2a);
+        assert!(hex("0x80").is_err());
+        assert!(hex("zz").is_err());
+    }
+}

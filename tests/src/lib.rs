@@ -11,14 +11,18 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-/// The path of a workspace binary, checked to exist.
+/// The path of a workspace binary, checked to exist: next to the test
+/// executables, or in `$E2E_BIN_DIR` (for measurements with release binaries).
 pub fn bin(name: &str) -> PathBuf {
-    let dir = std::env::current_exe()
-        .expect("the test knows where it is")
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<test>")
-        .to_path_buf();
+    let dir = match std::env::var_os("E2E_BIN_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => std::env::current_exe()
+            .expect("the test knows where it is")
+            .parent()
+            .and_then(Path::parent)
+            .expect("target/<profile>/deps/<test>")
+            .to_path_buf(),
+    };
     let path = dir.join(name);
     assert!(
         path.exists(),

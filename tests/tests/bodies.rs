@@ -262,3 +262,59 @@ fn sigterm_mid_evaluation_stops_both_wheels() {
         p.kill();
     }
 }
+
+/// A measurement, not a check (run it by hand, with release binaries):
+/// `cargo build --release --workspace && E2E_BIN_DIR=target/release cargo test
+/// --release -p e2e --test bodies -- --ignored --nocapture`. Four Khepera III
+/// agents at the real 32 ms period; prints each one's tick timing and peak
+/// resident memory.
+#[test]
+#[ignore]
+fn measure_four_khepera3_agents_at_32_ms() {
+    let dir = temp("k3-measure");
+    let arena = Arena::new(4, 1.0, Duration::from_millis(32), 3);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = config(
+        &dir,
+        "name = \"measure\"\nseed = 1\nrobots = 4\neval_span_s = 3.0\nfinal_evaluations = 2\n\
+         final_span_s = 3.0\n[pso]\npopulation = 8\niterations = 4\nreevals = 0\n\
+         [body]\nkind = \"khepera3\"\nrecovery_s = 1.0\n",
+    );
+    let out = dir.join("out");
+    let mut procs = Procs(vec![coordinator("measure", &cfg, &endpoint, &out, &dir)]);
+    for r in 0..4 {
+        procs.0.push(agent(
+            "measure",
+            r,
+            "khepera3",
+            &arena.i2c(r),
+            &endpoint,
+            &dir,
+        ));
+    }
+    let pids: Vec<u32> = procs.0[1..].iter().map(|p| p.pid()).collect();
+    let mut peak = vec![0u64; 4];
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while !std::fs::exists(out.join("summary.json")).unwrap() && Instant::now() < deadline {
+        for (k, pid) in pids.iter().enumerate() {
+            let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+            if let Some(kb) = status
+                .lines()
+                .find_map(|l| l.strip_prefix("VmHWM:"))
+                .and_then(|v| v.trim().trim_end_matches(" kB").trim().parse::<u64>().ok())
+            {
+                peak[k] = peak[k].max(kb);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    procs.finish(Duration::from_secs(60));
+    let s = summary(&out);
+    for r in 0..4 {
+        println!(
+            "robot {r}: peak RSS {} kB, timing {}",
+            peak[r],
+            s["tick_timing"][r.to_string()]
+        );
+    }
+}
