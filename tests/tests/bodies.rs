@@ -293,7 +293,7 @@ fn measure_four_khepera3_agents_at_32_ms() {
         ));
     }
     let pids: Vec<u32> = procs.0[1..].iter().map(|p| p.pid()).collect();
-    let mut peak = vec![0u64; 4];
+    let mut peak = [0u64; 4];
     let deadline = Instant::now() + Duration::from_secs(300);
     while !std::fs::exists(out.join("summary.json")).unwrap() && Instant::now() < deadline {
         for (k, pid) in pids.iter().enumerate() {
