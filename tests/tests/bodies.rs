@@ -318,3 +318,55 @@ fn measure_four_khepera3_agents_at_32_ms() {
         );
     }
 }
+
+#[test]
+fn a_realtime_world_runs_the_distributed_swarm_at_robot_pace() {
+    let dir = temp("realtime-world");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut procs = Procs(vec![spawn(
+        "sim-world",
+        "world",
+        &strings(&[
+            "--run",
+            "paced",
+            "--listen",
+            &endpoint,
+            "--patience",
+            "60",
+            "--realtime",
+        ]),
+        &dir,
+    )]);
+    procs.0.push(spawn(
+        "robot-agent",
+        "agent-0",
+        &strings(&[
+            "--run",
+            "paced",
+            "--id",
+            "0",
+            "--connect",
+            &endpoint,
+            "--patience",
+            "60",
+        ]),
+        &dir,
+    ));
+    let out = dir.join("out");
+    let mut args = e2e::run_args(1, 2, 1, 1.0, &out);
+    args.extend(e2e::zenoh_args("paced", &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    procs.finish(Duration::from_secs(120));
+    let f = wait_for_event(&dir.join("world.out"), "finished", Duration::from_secs(1));
+    let (ticks, seconds) = (f["ticks"].as_f64().unwrap(), f["seconds"].as_f64().unwrap());
+    // 4 evaluations of 1 s and 3 final ones of 2 s: about 310 ticks, none
+    // faster than the 32 ms period (an unpaced world runs them in a fraction of
+    // a second).
+    assert!(ticks > 300.0, "{f}");
+    assert!(
+        seconds >= (ticks - 2.0) * 0.032,
+        "{ticks} ticks in {seconds} s: {f}"
+    );
+}
