@@ -19,6 +19,9 @@ pub struct SensorModel {
     /// Unit directions in the robot frame.
     directions: [[f64; 2]; NUM_SENSORS],
     range: f64,
+    /// Farthest a sensor can see from the robot's centre: the farthest sensor
+    /// origin plus the range.
+    reach: f64,
     table: Vec<TableRow>,
     noise: bool,
 }
@@ -70,10 +73,15 @@ impl SensorModel {
             let a = s.direction_deg.to_radians();
             directions[k] = [a.cos(), a.sin()];
         }
+        let farthest = origins
+            .iter()
+            .map(|[x, y]| (x * x + y * y).sqrt())
+            .fold(0.0f64, f64::max);
         SensorModel {
             origins,
             directions,
             range: robot.sensor_range,
+            reach: farthest + robot.sensor_range,
             table: robot.table.clone(),
             noise: robot.sensor_noise,
         }
@@ -109,6 +117,18 @@ impl SensorModel {
         }
         let z: f64 = rng.sample(StandardNormal);
         (value + z * rel * value).clamp(0.0, MAX_READING)
+    }
+
+    /// Whether a disc of radius `r` centred at `centre` can change a reading of
+    /// the robot centred at `at`. One farther away is hit, if at all, beyond the
+    /// sensors' range, where every distance reads the table's last row, the same
+    /// as nothing hit: leaving it out of [`SensorModel::distances`] changes no
+    /// reading (a test checks it), and makes the sensing of a large swarm cost
+    /// what its near neighbours cost instead of every pair.
+    pub fn within_reach(&self, at: [f64; 2], centre: [f64; 2], r: f64) -> bool {
+        let (dx, dy) = (centre[0] - at[0], centre[1] - at[1]);
+        let limit = self.reach + r;
+        dx * dx + dy * dy <= limit * limit
     }
 
     /// Distances seen by the 9 sensors of the robot at `pose` (x, y, cos θ, sin θ),
@@ -163,6 +183,39 @@ mod tests {
             None
         );
         assert_eq!(ray_to_disc([0.0, 0.0], [0.0, 1.0], [0.3, 0.0], 0.064), None);
+    }
+
+    #[test]
+    fn leaving_out_discs_beyond_reach_changes_no_reading() {
+        use rand::{Rng, SeedableRng};
+        let m = SensorModel::new(&KheperaConfig::default());
+        let r = 0.064;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut culled = 0;
+        for _ in 0..20_000 {
+            let pose = [rng.random_range(-0.4..0.4), rng.random_range(-0.4..0.4)];
+            let theta: f64 = rng.random_range(-3.2..3.2);
+            let others: Vec<[f64; 2]> = (0..6)
+                .map(|_| [rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5)])
+                .collect();
+            let near: Vec<[f64; 2]> = others
+                .iter()
+                .copied()
+                .filter(|c| m.within_reach(pose, *c, r))
+                .collect();
+            culled += others.len() - near.len();
+            let p = [pose[0], pose[1], theta.cos(), theta.sin()];
+            let all = m.distances(p, 0.5, others.iter().copied(), r);
+            let some = m.distances(p, 0.5, near.iter().copied(), r);
+            for k in 0..NUM_SENSORS {
+                assert_eq!(
+                    m.table_at(all[k]),
+                    m.table_at(some[k]),
+                    "{pose:?} {others:?}"
+                );
+            }
+        }
+        assert!(culled > 20_000, "the test must leave discs out: {culled}");
     }
 
     #[test]

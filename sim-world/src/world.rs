@@ -330,6 +330,9 @@ impl World {
     }
 
     fn sense(&mut self) {
+        /// Discs gathered on the stack per robot; more (robots squeezed together
+        /// beyond what non-overlapping discs allow) take the slower path.
+        const NEAR: usize = 16;
         let half = self.config.arena_side / 2.0;
         let radius = self.config.robot.radius;
         for r in 0..self.config.robots {
@@ -338,18 +341,35 @@ impl World {
                 continue;
             }
             let p = self.poses[r];
-            let others = self
-                .poses
-                .iter()
-                .enumerate()
-                .filter(move |(j, _)| *j != r)
-                .map(|(_, q)| [q.x, q.y]);
-            let distances = self.model.distances(
-                [p.x, p.y, p.theta.cos(), p.theta.sin()],
-                half,
-                others,
-                radius,
-            );
+            // Only the discs within the sensors' reach can change a reading: they
+            // are gathered once per robot (a handful at most, as discs cannot
+            // overlap), so sensing costs what the near neighbours cost.
+            let mut near = [[0.0; 2]; NEAR];
+            let mut n = 0;
+            for (j, q) in self.poses.iter().enumerate() {
+                if j != r && self.model.within_reach([p.x, p.y], [q.x, q.y], radius) {
+                    if n < NEAR {
+                        near[n] = [q.x, q.y];
+                    }
+                    n += 1;
+                }
+            }
+            let pose = [p.x, p.y, p.theta.cos(), p.theta.sin()];
+            let distances = if n <= NEAR {
+                self.model
+                    .distances(pose, half, near[..n].iter().copied(), radius)
+            } else {
+                let model = &self.model;
+                let others = self
+                    .poses
+                    .iter()
+                    .enumerate()
+                    .filter(move |(j, q)| {
+                        *j != r && model.within_reach([p.x, p.y], [q.x, q.y], radius)
+                    })
+                    .map(|(_, q)| [q.x, q.y]);
+                self.model.distances(pose, half, others, radius)
+            };
             let rng = &mut self.noise[r];
             for (k, d) in distances.iter().enumerate() {
                 self.readings[r][k] = self.model.reading(*d, rng);

@@ -47,6 +47,10 @@ pub enum Command {
     /// robot-agents against a bare zenoh echo floor (starts the binaries next to
     /// this one).
     BenchLockstep(BenchLockstepArgs),
+    /// What a robot-tick of real learning costs (one thread, 1/2/4/8 robots)
+    /// against the bare Rapier step of the same motion, and the projected wall
+    /// time of every experiments/fig*.toml sweep.
+    BenchStudy(BenchStudyArgs),
     /// Every point × run of an experiment (experiments/fig*.toml), resumable.
     Sweep(SweepArgs),
     /// Joins the folders of several shards of one sweep into one.
@@ -299,6 +303,30 @@ pub struct BenchSimArgs {
     pub json: bool,
 }
 
+/// Flags of `coordinator bench-study`.
+#[derive(Debug, Args)]
+pub struct BenchStudyArgs {
+    /// Robot counts to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    pub robots: Vec<usize>,
+    /// Wall seconds of learning measured per robot count, at least (runs of
+    /// successive seeds are added until then).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Iterations of each measured learning run.
+    #[arg(long, default_value_t = 5)]
+    pub iterations: u32,
+    /// The sweeps to project: their folder (every fig*.toml in it).
+    #[arg(long, default_value = "experiments", value_name = "DIR")]
+    pub experiments: PathBuf,
+    /// Cores of the projection [default: all of this machine's; 8 is also shown].
+    #[arg(long, value_name = "J")]
+    pub jobs: Option<usize>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
 /// Flags of `coordinator bench-lockstep`.
 #[derive(Debug, Args)]
 pub struct BenchLockstepArgs {
@@ -334,6 +362,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(a) => cmd_plan(a),
         Command::BenchSim(a) => cmd_bench_sim(a),
         Command::BenchLockstep(a) => cmd_bench_lockstep(a),
+        Command::BenchStudy(a) => cmd_bench_study(a),
         Command::Sweep(a) => cmd_sweep(a),
         Command::Merge(a) => cmd_merge(a),
         Command::Report(a) => cmd_report(a),
@@ -824,36 +853,67 @@ pub fn default_out(config: &RunConfig) -> PathBuf {
     Path::new("runs").join(format!("{}-seed{}", config.name, config.seed))
 }
 
-/// Sweep progress on stderr: one line per finished run with an ETA.
+/// Sweep progress on stderr: one line per finished run, with the robot-ticks
+/// per second so far and the ETA of the whole sweep from them (from runs, for a
+/// function sweep).
 struct SweepDisplay {
     quiet: bool,
     todo: AtomicU64,
     done: AtomicU64,
+    ticks_todo: AtomicU64,
+    ticks_done: AtomicU64,
     started: std::time::Instant,
 }
 
+/// `s` seconds as `1h 02m`, `3m 20s` or `12 s`.
+fn duration_text(s: f64) -> String {
+    if !s.is_finite() {
+        return "?".into();
+    }
+    let t = s.round() as u64;
+    match t {
+        0..=99 => format!("{t} s"),
+        100..=3599 => format!("{}m {:02}s", t / 60, t % 60),
+        _ => format!("{}h {:02}m", t / 3600, t % 3600 / 60),
+    }
+}
+
 impl crate::study::sweep::SweepProgress for SweepDisplay {
-    fn start(&self, todo: usize, skipped: usize) {
+    fn start(&self, todo: usize, skipped: usize, robot_ticks: u64) {
         self.todo.store(todo as u64, Ordering::Relaxed);
+        self.ticks_todo.store(robot_ticks, Ordering::Relaxed);
         if !self.quiet {
-            eprintln!("{todo} runs to do, {skipped} already complete");
+            eprintln!(
+                "{todo} runs to do ({robot_ticks:.3e} robot-ticks), {skipped} already complete",
+                robot_ticks = robot_ticks as f64
+            );
         }
     }
-    fn finished(&self, row: &crate::study::sweep::Row) {
+    fn finished(&self, row: &crate::study::sweep::Row, robot_ticks: u64) {
         let done = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        let ticks = self.ticks_done.fetch_add(robot_ticks, Ordering::Relaxed) + robot_ticks;
         if self.quiet {
             return;
         }
         let todo = self.todo.load(Ordering::Relaxed);
+        let ticks_todo = self.ticks_todo.load(Ordering::Relaxed);
         let elapsed = self.started.elapsed().as_secs_f64();
-        let eta = elapsed / done as f64 * (todo - done) as f64;
+        let (rate, eta) = if ticks_todo > 0 && ticks > 0 {
+            let rate = ticks as f64 / elapsed;
+            (
+                format!(", {rate:.3e} robot-ticks/s"),
+                ticks_todo.saturating_sub(ticks) as f64 / rate,
+            )
+        } else {
+            (String::new(), elapsed / done as f64 * (todo - done) as f64)
+        };
         eprintln!(
-            "[{done}/{todo}] {} run {}: {:.4}  (elapsed {:.0} s, eta {:.0} s)",
+            "[{done}/{todo}] {} run {}: {:.4}  (elapsed {}{rate}, eta {})",
             row.point,
             row.run,
             row.y().unwrap_or(f64::NAN),
-            elapsed,
-            eta
+            duration_text(elapsed),
+            duration_text(eta)
         );
     }
 }
@@ -883,12 +943,40 @@ fn cmd_sweep(a: SweepArgs) -> anyhow::Result<()> {
                 plan.function_evaluations as f64
             );
         }
+        if !plan.simulated_s_by_robots.is_empty() {
+            // The cost of a robot-tick measured now, as `bench-study` does, for
+            // the robot counts of this sweep (2 s each).
+            let counts: Vec<usize> = plan.simulated_s_by_robots.keys().copied().collect();
+            eprintln!("measuring the cost of a robot-tick at {counts:?} robot(s)...");
+            let table: Vec<_> = counts
+                .iter()
+                .map(|n| crate::bench::study::bench(*n, 2.0, 2))
+                .collect();
+            for b in &table {
+                println!(
+                    "  {} robot(s): {:.3} µs per robot-tick (one core)",
+                    b.robots, b.us_per_robot_tick
+                );
+            }
+            let s = crate::bench::study::project(
+                &plan.simulated_s_by_robots,
+                spec.base.world.control_period,
+                &table,
+                jobs,
+            );
+            println!(
+                "  projected wall time: {} with {jobs} job(s) (function evaluations not counted)",
+                duration_text(s)
+            );
+        }
         return Ok(());
     }
     let progress = SweepDisplay {
         quiet: a.quiet,
         todo: AtomicU64::new(0),
         done: AtomicU64::new(0),
+        ticks_todo: AtomicU64::new(0),
+        ticks_done: AtomicU64::new(0),
         started: std::time::Instant::now(),
     };
     let started = std::time::Instant::now();
@@ -909,6 +997,84 @@ fn cmd_sweep(a: SweepArgs) -> anyhow::Result<()> {
         started.elapsed().as_secs_f64(),
         out.join("runs.csv").display()
     );
+    Ok(())
+}
+
+fn cmd_bench_study(a: BenchStudyArgs) -> anyhow::Result<()> {
+    use crate::bench::study;
+    if a.robots.is_empty() || a.robots.contains(&0) || !(a.seconds.is_finite() && a.seconds >= 0.0)
+    {
+        bail!("`--robots` must list counts ≥ 1 and `--seconds` must be 0 or more");
+    }
+    if a.iterations == 0 {
+        bail!("`--iterations` must be at least 1");
+    }
+    let jobs = a.jobs.unwrap_or_else(cores).max(1);
+    let mut table = Vec::new();
+    for &n in &a.robots {
+        if !a.json {
+            eprintln!("measuring {n} robot(s) for {} s...", a.seconds);
+        }
+        table.push(study::bench(n, a.seconds, a.iterations));
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&a.experiments)
+        .with_context(|| format!("reading {}", a.experiments.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            name.starts_with("fig") && name.ends_with(".toml") && !name.contains("functions")
+        })
+        .collect();
+    files.sort();
+    let mut projections = Vec::new();
+    for f in &files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+        let origin = f.display().to_string();
+        let spec = crate::study::sweep::SweepSpec::from_toml_str(&text, &origin)?;
+        let plan = crate::study::sweep::plan_sweep(&text, &origin, None)?;
+        let period = spec.base.world.control_period;
+        let robot_ticks: f64 = plan
+            .simulated_s_by_robots
+            .iter()
+            .map(|(r, s)| s / period * *r as f64)
+            .sum();
+        projections.push(serde_json::json!({
+            "experiment": origin,
+            "runs": plan.runs,
+            "robot_ticks": robot_ticks,
+            "hours_on_jobs": study::project(&plan.simulated_s_by_robots, period, &table, jobs) / 3600.0,
+            "hours_on_8": study::project(&plan.simulated_s_by_robots, period, &table, 8) / 3600.0,
+        }));
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({"robots": table, "jobs": jobs, "projections": projections})
+        );
+        return Ok(());
+    }
+    println!("robots  runs  robot-ticks   µs/robot-tick  bare Rapier µs  learning/bare");
+    for b in &table {
+        println!(
+            "{:>6}  {:>4}  {:>11}  {:>14.3}  {:>14.3}  {:>13.2}",
+            b.robots, b.runs, b.robot_ticks, b.us_per_robot_tick, b.bare_us_per_robot_tick, b.ratio
+        );
+    }
+    println!(
+        "\nprojected wall time of each sweep (100 runs per point; function sweeps not counted):"
+    );
+    println!("experiment                       runs   robot-ticks  hours on {jobs:>2} core(s)  hours on 8");
+    for p in &projections {
+        println!(
+            "{:<32} {:>5}  {:>12.3e}  {:>19.1}  {:>10.1}",
+            p["experiment"].as_str().unwrap_or(""),
+            p["runs"],
+            p["robot_ticks"].as_f64().unwrap_or(0.0),
+            p["hours_on_jobs"].as_f64().unwrap_or(0.0),
+            p["hours_on_8"].as_f64().unwrap_or(0.0)
+        );
+    }
     Ok(())
 }
 

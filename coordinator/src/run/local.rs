@@ -263,6 +263,7 @@ fn run_slot(
     work: &SlotWork,
     ticks: u64,
     mut record: Option<&mut Vec<Vec<Pose>>>,
+    mut commands: Option<&mut Vec<Wheels>>,
 ) -> Vec<Option<f64>> {
     let max = config.world.robot.max_wheel_speed;
     let mut evals: Vec<Option<Evaluation>> = work
@@ -289,6 +290,9 @@ fn run_slot(
             };
         }
         world.step(&wheels);
+        if let Some(c) = commands.as_deref_mut() {
+            c.extend_from_slice(&wheels);
+        }
     }
     evals
         .iter()
@@ -297,8 +301,19 @@ fn run_slot(
 }
 
 /// What one simulated slot gave: each robot's fitness (`None` if idle) and, if
-/// recorded, the poses of every tick.
-type SlotOutcome = (Vec<Option<f64>>, Vec<Vec<Pose>>);
+/// recorded, the poses of every tick and the wheel commands of every tick
+/// (`ticks × robots`, robot by robot within a tick).
+type SlotOutcome = (Vec<Option<f64>>, Vec<Vec<Pose>>, Vec<Wheels>);
+
+/// The wheel commands of one simulated slot, every tick's robot by robot: what
+/// `bench-study` replays with bare Rapier steps.
+#[derive(Debug, Clone)]
+pub struct SlotCommands {
+    /// The slot.
+    pub id: SlotId,
+    /// `ticks × robots` commands.
+    pub wheels: Vec<Wheels>,
+}
 
 /// Simulates `work` on `threads` threads, each with its own world; results in order.
 fn run_slots(
@@ -307,6 +322,7 @@ fn run_slots(
     ticks: u64,
     threads: usize,
     record: bool,
+    commands: bool,
     progress: &dyn Progress,
 ) -> Vec<SlotOutcome> {
     crate::pool::map(
@@ -314,10 +330,17 @@ fn run_slots(
         threads,
         || World::new(config.world.clone(), config.seed).expect("the world config was validated"),
         |world, w| {
-            let mut poses = Vec::new();
-            let fitness = run_slot(world, config, w, ticks, record.then_some(&mut poses));
+            let (mut poses, mut wheels) = (Vec::new(), Vec::new());
+            let fitness = run_slot(
+                world,
+                config,
+                w,
+                ticks,
+                record.then_some(&mut poses),
+                commands.then_some(&mut wheels),
+            );
             progress.advance(1);
-            (fitness, poses)
+            (fitness, poses, wheels)
         },
     )
 }
@@ -327,6 +350,26 @@ pub fn run_learning(
     config: &RunConfig,
     options: &LocalOptions,
     progress: &dyn Progress,
+) -> RunResult {
+    learn(config, options, progress, None)
+}
+
+/// [`run_learning`], also keeping every slot's wheel commands, in slot order.
+pub fn run_learning_with_commands(
+    config: &RunConfig,
+    options: &LocalOptions,
+    progress: &dyn Progress,
+) -> (RunResult, Vec<SlotCommands>) {
+    let mut commands = Vec::new();
+    let result = learn(config, options, progress, Some(&mut commands));
+    (result, commands)
+}
+
+fn learn(
+    config: &RunConfig,
+    options: &LocalOptions,
+    progress: &dyn Progress,
+    mut commands: Option<&mut Vec<SlotCommands>>,
 ) -> RunResult {
     let started = Instant::now();
     let robots = config.robots;
@@ -360,8 +403,15 @@ pub fn run_learning(
             })
             .collect();
         let ticks = config.eval_ticks();
-        let results = run_slots(config, &work, ticks, options.threads, false, progress);
+        let keep = commands.is_some();
+        let results = run_slots(config, &work, ticks, options.threads, false, keep, progress);
         world_ticks += ticks * work.len() as u64;
+        if let Some(c) = commands.as_deref_mut() {
+            c.extend(work.iter().zip(&results).map(|(w, r)| SlotCommands {
+                id: w.id,
+                wheels: r.2.clone(),
+            }));
+        }
         let fitness: Vec<Vec<f64>> = jobs
             .iter()
             .enumerate()
@@ -389,11 +439,23 @@ pub fn run_learning(
         .collect();
     let ticks = config.final_ticks();
     let record = options.record_final_trajectories;
-    let results = run_slots(config, &work, ticks, options.threads, record, progress);
+    let keep = commands.is_some();
+    let results = run_slots(
+        config,
+        &work,
+        ticks,
+        options.threads,
+        record,
+        keep,
+        progress,
+    );
     world_ticks += ticks * work.len() as u64;
     let mut final_fitness = Vec::new();
     let mut trajectories = Vec::new();
-    for (w, (fitness, poses)) in work.iter().zip(results) {
+    for (w, (fitness, poses, wheels)) in work.iter().zip(results) {
+        if let Some(c) = commands.as_deref_mut() {
+            c.push(SlotCommands { id: w.id, wheels });
+        }
         final_fitness.extend(fitness.into_iter().flatten());
         if record {
             trajectories.push(Trajectory {

@@ -551,10 +551,21 @@ pub fn run_dir(dir: &Path, point: &str, run: u32) -> PathBuf {
 
 /// Progress of a sweep, for display.
 pub trait SweepProgress: Sync {
-    /// `todo` runs to do now, `skipped` already complete.
-    fn start(&self, _todo: usize, _skipped: usize) {}
-    /// One run finished.
-    fn finished(&self, _row: &Row) {}
+    /// `todo` runs to do now, of `robot_ticks` robot-ticks in all (0 for
+    /// function sweeps); `skipped` already complete.
+    fn start(&self, _todo: usize, _skipped: usize, _robot_ticks: u64) {}
+    /// One run finished, of `robot_ticks` robot-ticks.
+    fn finished(&self, _row: &Row, _robot_ticks: u64) {}
+}
+
+/// Robot-ticks of one run of `point` (world ticks × robots, learning and final
+/// test); 0 for a function point.
+pub fn robot_ticks(point: &Point) -> u64 {
+    point.run.as_ref().map_or(0, |c| {
+        let final_s = c.final_evaluations as f64 * c.final_span_s;
+        let s = c.wall_clock_evaluation_time_s() + final_s;
+        (s / c.world.control_period).round() as u64 * c.robots as u64
+    })
 }
 
 impl SweepProgress for Silent {}
@@ -793,7 +804,8 @@ pub fn run_sweep(
     let (done, todo): (Vec<_>, Vec<_>) = tasks
         .into_iter()
         .partition(|(p, r)| run_dir(dir, &points[*p].id, *r).join("row.json").exists());
-    progress.start(todo.len(), done.len());
+    let ticks: u64 = todo.iter().map(|(p, _)| robot_ticks(&points[*p])).sum();
+    progress.start(todo.len(), done.len(), ticks);
     crate::pool::try_map(
         &todo,
         jobs,
@@ -801,7 +813,7 @@ pub fn run_sweep(
         |_, &(p, r)| {
             let row = run_one(&spec, &points[p], r, dir)
                 .with_context(|| format!("run {r} of point `{}`", points[p].id))?;
-            progress.finished(&row);
+            progress.finished(&row, robot_ticks(&points[p]));
             anyhow::Ok(())
         },
     )?;

@@ -1,0 +1,165 @@
+//! `bench-study`: what a robot-tick of real learning costs, the figure that
+//! decides how long the study takes. Per robot count, a real local learning run
+//! on one thread (the study's arena and robot, the motor model, the
+//! limited-time schedule: Np = max(24, N), te 20 s, Nre 1), repeated with
+//! successive seeds until the measurement has lasted `seconds`; then the bare
+//! Rapier step of the very same motion (every slot's recorded wheel commands
+//! replayed with `World::step_bare`, no sensors, no controllers, Rapier on
+//! every step). From the per-robot-tick cost it projects the wall time of each
+//! sweep file on `jobs` cores.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use serde::Serialize;
+use sim_world::World;
+
+use crate::run::config::RunConfig;
+use crate::run::local::{run_learning_with_commands, LocalOptions, Silent};
+
+/// One robot count.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StudyBench {
+    /// Robots learning at once.
+    pub robots: usize,
+    /// Learning runs measured.
+    pub runs: u32,
+    /// Robot-ticks simulated (world ticks × robots).
+    pub robot_ticks: u64,
+    /// µs per robot-tick of real learning (physics, sensors, controllers,
+    /// fitness, the swarm), one thread.
+    pub us_per_robot_tick: f64,
+    /// µs per robot-tick of the bare Rapier step of the same motion.
+    pub bare_us_per_robot_tick: f64,
+    /// Learning / bare.
+    pub ratio: f64,
+}
+
+/// The learning run measured for `robots` robots with seed `seed`.
+pub fn config(robots: usize, seed: u64, iterations: u32) -> RunConfig {
+    let mut c = RunConfig {
+        name: "bench-study".into(),
+        seed,
+        robots,
+        eval_span_s: 20.0,
+        final_evaluations: 2,
+        final_span_s: 20.0,
+        ..RunConfig::default()
+    };
+    c.pso.population = 24.max(robots as u32);
+    c.pso.iterations = iterations;
+    c.pso.reevals = 1;
+    c.validate()
+        .expect("the benchmark's configuration is valid");
+    c
+}
+
+/// Measures `robots` robots for at least `seconds` of learning.
+pub fn bench(robots: usize, seconds: f64, iterations: u32) -> StudyBench {
+    let (mut learn_s, mut bare_s, mut robot_ticks, mut runs) = (0.0, 0.0, 0u64, 0u32);
+    while runs == 0 || learn_s < seconds {
+        let c = config(robots, 1 + runs as u64, iterations);
+        let options = LocalOptions {
+            threads: 1,
+            record_final_trajectories: false,
+        };
+        let start = Instant::now();
+        let (result, slots) = run_learning_with_commands(&c, &options, &Silent);
+        learn_s += start.elapsed().as_secs_f64();
+        let ticks = (result.simulated_seconds / c.world.control_period).round() as u64;
+        robot_ticks += ticks * robots as u64;
+        // The same motion, bare: Rapier on every step, nothing else.
+        let mut bare = c.world.clone();
+        bare.free_motion_shortcut = false;
+        let mut world = World::new(bare, c.seed).expect("validated");
+        let start = Instant::now();
+        for slot in &slots {
+            world.begin_slot(slot.id);
+            for tick in slot.wheels.chunks(robots) {
+                world.step_bare(tick);
+            }
+        }
+        bare_s += start.elapsed().as_secs_f64();
+        runs += 1;
+    }
+    let us = |s: f64| s * 1e6 / robot_ticks.max(1) as f64;
+    StudyBench {
+        robots,
+        runs,
+        robot_ticks,
+        us_per_robot_tick: us(learn_s),
+        bare_us_per_robot_tick: us(bare_s),
+        ratio: learn_s / bare_s.max(f64::MIN_POSITIVE),
+    }
+}
+
+/// µs per robot-tick at `robots`, interpolated linearly between the measured
+/// counts (the nearest one outside them).
+pub fn cost_at(table: &[StudyBench], robots: usize) -> f64 {
+    let mut t: Vec<&StudyBench> = table.iter().collect();
+    t.sort_by_key(|b| b.robots);
+    let n = robots as f64;
+    match t.iter().position(|b| b.robots >= robots) {
+        Some(0) => t[0].us_per_robot_tick,
+        Some(i) => {
+            let (a, b) = (t[i - 1], t[i]);
+            let f = (n - a.robots as f64) / (b.robots - a.robots) as f64;
+            a.us_per_robot_tick + f * (b.us_per_robot_tick - a.us_per_robot_tick)
+        }
+        None => t.last().map_or(f64::NAN, |b| b.us_per_robot_tick),
+    }
+}
+
+/// The projected wall time of a sweep, s, on `jobs` cores: its robot-ticks by
+/// robot count (from `plan`) at the measured costs. Function evaluations are
+/// not counted.
+pub fn project(
+    simulated_s_by_robots: &BTreeMap<usize, f64>,
+    control_period: f64,
+    table: &[StudyBench],
+    jobs: usize,
+) -> f64 {
+    let us: f64 = simulated_s_by_robots
+        .iter()
+        .map(|(robots, s)| s / control_period * *robots as f64 * cost_at(table, *robots))
+        .sum();
+    us / 1e6 / jobs.max(1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(robots: usize, us: f64) -> StudyBench {
+        StudyBench {
+            robots,
+            runs: 1,
+            robot_ticks: 1,
+            us_per_robot_tick: us,
+            bare_us_per_robot_tick: us / 2.0,
+            ratio: 2.0,
+        }
+    }
+
+    #[test]
+    fn costs_are_interpolated_between_measured_counts_and_projected_per_core() {
+        let t = [row(1, 1.0), row(2, 2.0), row(8, 5.0)];
+        assert_eq!(cost_at(&t, 1), 1.0);
+        assert_eq!(cost_at(&t, 5), 3.5);
+        assert_eq!(cost_at(&t, 64), 5.0);
+        // 3.2 s of 2 robots at 32 ms = 200 robot-ticks of 2 µs, on 2 cores.
+        let plan = BTreeMap::from([(2, 3.2)]);
+        let s = project(&plan, 0.032, &t, 2);
+        assert!((s - 200.0 * 2e-6 / 2.0).abs() < 1e-15, "{s}");
+    }
+
+    #[test]
+    fn a_measurement_counts_every_robot_tick_of_the_run() {
+        let b = bench(2, 0.0, 1);
+        let c = config(2, 1, 1);
+        // Np 24 over 2 robots: 12 slots × 2 phases, then 2 final evaluations.
+        let ticks = (24 + 2) * c.eval_ticks();
+        assert_eq!(b.robot_ticks, ticks * 2);
+        assert!(b.us_per_robot_tick > 0.0 && b.bare_us_per_robot_tick > 0.0);
+    }
+}
