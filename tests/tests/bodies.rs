@@ -370,3 +370,59 @@ fn a_realtime_world_runs_the_distributed_swarm_at_robot_pace() {
         "{ticks} ticks in {seconds} s: {f}"
     );
 }
+
+#[test]
+fn a_killed_real_body_agent_has_its_particles_adopted_by_the_survivors() {
+    let dir = temp("k3-kill");
+    let arena = Arena::new(3, 1.0, Duration::from_millis(16), 4);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = config(
+        &dir,
+        "name = \"kill\"\nseed = 2\nrobots = 3\neval_span_s = 0.5\nfinal_evaluations = 1\n\
+         final_span_s = 0.5\n[pso]\npopulation = 6\niterations = 6\nreevals = 0\n\
+         [world]\ncontrol_period = 0.016\n[body]\nkind = \"khepera3\"\nrecovery_s = 0.1\n",
+    );
+    let out = dir.join("out");
+    let mut procs = Procs(vec![coordinator("kill", &cfg, &endpoint, &out, &dir)]);
+    for r in 0..3 {
+        procs
+            .0
+            .push(agent("kill", r, "khepera3", &arena.i2c(r), &endpoint, &dir));
+    }
+    for r in 0..3 {
+        wait_for_event(
+            &dir.join(format!("agent-{r}.out")),
+            "ready",
+            Duration::from_secs(60),
+        );
+    }
+    // SIGKILL agent 1 mid-run (no chance to stop its wheels: a real robot would
+    // need its own watchdog, see the README).
+    std::thread::sleep(Duration::from_secs(3));
+    procs.get("agent-1").kill();
+    procs.finish(Duration::from_secs(120));
+    let s = summary(&out);
+    let faults = s["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["who"], "agent/1");
+    assert!(
+        faults[0]["what"]
+            .as_str()
+            .unwrap()
+            .contains("adopted by agent"),
+        "{faults:?}"
+    );
+    // The survivors hold the whole population and finished the run.
+    assert_eq!(
+        e2e::held(&s),
+        (0..6).collect::<Vec<u64>>(),
+        "{}",
+        s["holders"]
+    );
+    assert_eq!(s["evaluations"], 6 * 6);
+    for r in [0, 2] {
+        let k = arena.robot(r);
+        assert_eq!((k.set_point(0), k.set_point(1)), (0, 0));
+        assert!(s["tick_timing"][r.to_string()]["ticks"].as_u64().unwrap() > 0);
+    }
+}
