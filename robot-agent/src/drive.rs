@@ -372,12 +372,53 @@ pub struct RelayArgs {
     /// Address to listen on (one agent at a time).
     #[arg(long, default_value = "0.0.0.0:7700", value_name = "HOST:PORT")]
     pub listen: String,
+    /// The robot, whose wheels the relay stops when its agent goes silent or
+    /// away: khepera3 or khepera4.
+    #[arg(long, value_name = "KIND")]
+    pub body: Kind,
+    /// Its I2C addresses, as for learning (`DSPIC,LEFT,RIGHT` on a Khepera III,
+    /// `DSPIC` on a Khepera IV).
+    #[arg(long, value_name = "LIST")]
+    pub addresses: Option<String>,
+    /// Milliseconds without a request after which the wheels are stopped (the
+    /// agent ticks every 32 ms while it learns).
+    #[arg(long, default_value_t = 500, value_name = "MS")]
+    pub silence_ms: u64,
 }
 
-/// Serves the robot's I2C bus over TCP, one connection at a time.
+/// The writes (address, bytes) that stop a body's wheels.
+fn stop_writes(body: Kind, addresses: &[u8]) -> anyhow::Result<Vec<(u8, Vec<u8>)>> {
+    let k3 = |l, r| {
+        khepera3::stop_writes(l, r)
+            .into_iter()
+            .map(|(a, w)| (a, w.to_vec()))
+            .collect()
+    };
+    let k4 = |d| vec![(d, khepera4::set_points(0, 0).to_vec())];
+    Ok(match (body, addresses) {
+        (Kind::Khepera3, []) => k3(0x29, 0x2a),
+        (Kind::Khepera3, [_, l, r]) => k3(*l, *r),
+        (Kind::Khepera4, []) => k4(0x30),
+        (Kind::Khepera4, [d]) => k4(*d),
+        (Kind::Sim, _) => bail!("`relay --body sim`: a relay serves a real robot's bus"),
+        _ => bail!("`--addresses`: DSPIC,LEFT,RIGHT on a Khepera III, DSPIC on a Khepera IV"),
+    })
+}
+
+/// Serves the robot's I2C bus over TCP, one connection at a time, stopping the
+/// wheels whenever the agent goes silent or away.
 pub async fn relay(a: RelayArgs) -> anyhow::Result<()> {
+    let addresses: Vec<u8> = match &a.addresses {
+        Some(list) => list.split(',').map(hex).collect::<anyhow::Result<_>>()?,
+        None => Vec::new(),
+    };
+    let stops = stop_writes(a.body, &addresses)?;
+    if a.silence_ms == 0 {
+        bail!("`--silence-ms` must be at least 1");
+    }
     #[cfg(target_os = "linux")]
     {
+        use embedded_hal::i2c::I2c;
         let mut bus = robot_agent::body::linux::LinuxBus::open(&a.i2c)?;
         let listener = std::net::TcpListener::bind(&a.listen)
             .with_context(|| format!("listening on {}", a.listen))?;
@@ -385,21 +426,32 @@ pub async fn relay(a: RelayArgs) -> anyhow::Result<()> {
             "{}",
             json!({"event": "relaying", "i2c": a.i2c.display().to_string(), "listen": listener.local_addr()?.to_string()})
         );
+        let silence = Duration::from_millis(a.silence_ms);
+        let mut stop = |b: &mut robot_agent::body::linux::LinuxBus| {
+            for (address, bytes) in &stops {
+                if let Err(e) = b.write(*address, bytes) {
+                    tracing::error!("could not stop the wheels at {address:#04x}: {e}");
+                }
+            }
+        };
         tokio::task::block_in_place(|| loop {
             let (mut stream, peer) = listener.accept()?;
             stream.set_nodelay(true)?;
             tracing::info!(%peer, "agent connected");
-            match relay::serve(&mut stream, &mut bus) {
-                Ok(n) => tracing::info!(%peer, transactions = n, "agent left"),
-                Err(e) => tracing::warn!(%peer, "connection closed: {e}"),
+            match relay::serve_guarded(&mut stream, &mut bus, silence, &mut stop) {
+                Ok(n) => tracing::info!(%peer, transactions = n, "agent left; wheels stopped"),
+                Err(e) => tracing::warn!(%peer, "connection closed: {e}; wheels stopped"),
             }
         })
     }
     #[cfg(not(target_os = "linux"))]
-    bail!(
-        "`relay --i2c {}`: a local I2C bus needs Linux",
-        a.i2c.display()
-    )
+    {
+        let _ = stops;
+        bail!(
+            "`relay --i2c {}`: a local I2C bus needs Linux",
+            a.i2c.display()
+        )
+    }
 }
 
 #[cfg(test)]
@@ -438,6 +490,20 @@ mod tests {
         }));
         assert!(r.is_err());
         assert_eq!(*log.lock().unwrap(), vec![(0.2, 0.1), (0.0, 0.0)]);
+    }
+
+    #[test]
+    fn a_relay_knows_how_to_stop_each_body() {
+        let k3 = stop_writes(Kind::Khepera3, &[]).unwrap();
+        assert_eq!(k3.len(), 8);
+        assert_eq!(k3[3], (0x29, vec![0x2F, 0]));
+        assert_eq!(k3[7], (0x2a, vec![0x2F, 0]));
+        assert_eq!(
+            stop_writes(Kind::Khepera4, &[0x30]).unwrap(),
+            vec![(0x30, vec![0x18, 0, 0, 0, 0])]
+        );
+        assert!(stop_writes(Kind::Sim, &[]).is_err());
+        assert!(stop_writes(Kind::Khepera3, &[0x31]).is_err());
     }
 
     #[test]

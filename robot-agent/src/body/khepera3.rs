@@ -84,6 +84,16 @@ impl Default for Config {
     }
 }
 
+/// The writes that stop both wheels of a Khepera III whose motor controllers are
+/// at `left` and `right`: a zero set point, highest byte first, on each (what a
+/// relay sends when its agent has gone silent).
+pub fn stop_writes(left: u8, right: u8) -> Vec<(u8, [u8; 2])> {
+    [left, right]
+        .into_iter()
+        .flat_map(|m| write32(reg::SET_POINT, 0).map(|w| (m, w)))
+        .collect()
+}
+
 /// The IR proximity request `[size, 'N']`.
 pub fn ir_request() -> [u8; 2] {
     [0x02, b'N']

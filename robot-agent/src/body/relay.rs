@@ -134,38 +134,102 @@ pub fn read_request(r: &mut impl Read) -> std::io::Result<Option<(u8, Vec<Reques
 /// malformed frame (an error). Each request is carried out as one transaction.
 pub fn serve<B: I2c>(stream: &mut (impl Read + Write), bus: &mut B) -> std::io::Result<u64> {
     let mut served = 0;
-    while let Some((address, ops)) = read_request(stream)? {
-        let mut buffers: Vec<Vec<u8>> = ops
-            .iter()
-            .map(|op| match op {
-                RequestOp::Write(b) => b.clone(),
-                RequestOp::Read(n) => vec![0u8; *n],
-            })
-            .collect();
-        let result = {
-            let mut operations: Vec<Operation<'_>> = ops
-                .iter()
-                .zip(buffers.iter_mut())
-                .map(|(op, buf)| match op {
-                    RequestOp::Write(_) => Operation::Write(buf),
-                    RequestOp::Read(_) => Operation::Read(buf),
-                })
-                .collect();
-            bus.transaction(address, &mut operations)
-                .map_err(|e| embedded_hal::i2c::Error::kind(&e))
-        };
-        let mut reply = vec![status_of(&result)];
-        if result.is_ok() {
-            for (op, buf) in ops.iter().zip(&buffers) {
-                if matches!(op, RequestOp::Read(_)) {
-                    reply.extend_from_slice(buf);
-                }
-            }
-        }
-        stream.write_all(&reply)?;
+    while let Some(request) = read_request(stream)? {
+        stream.write_all(&carry_out(bus, request))?;
         served += 1;
     }
     Ok(served)
+}
+
+/// [`serve`] on a TCP connection, with a watchdog: when the agent has sent
+/// nothing for `silence` (a hung or killed agent, a cut link) or when the
+/// connection ends, `stop` is called once on the bus (it stops the wheels), and
+/// again after every later silence. Returns the transactions served.
+pub fn serve_guarded<B: I2c>(
+    stream: &mut TcpStream,
+    bus: &mut B,
+    silence: Duration,
+    stop: &mut dyn FnMut(&mut B),
+) -> std::io::Result<u64> {
+    stream.set_read_timeout(Some(silence))?;
+    let mut served = 0;
+    let mut stopped = false;
+    loop {
+        // Wait for the first byte of a request, the watchdog running.
+        let mut first = [0u8; 1];
+        match stream.read(&mut first) {
+            Ok(0) => break,
+            Ok(_) => {}
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                if !stopped {
+                    stop(bus);
+                    stopped = true;
+                }
+                continue;
+            }
+            Err(e) => {
+                stop(bus);
+                return Err(e);
+            }
+        }
+        stopped = false;
+        // The rest of the request is read as one.
+        let mut chained = std::io::Read::chain(&first[..], &mut *stream);
+        let request = read_request(&mut chained);
+        let request = match request {
+            Ok(Some(r)) => r,
+            Ok(None) => break,
+            Err(e) => {
+                stop(bus);
+                return Err(e);
+            }
+        };
+        let reply = carry_out(bus, request);
+        if let Err(e) = stream.write_all(&reply) {
+            stop(bus);
+            return Err(e);
+        }
+        served += 1;
+    }
+    stop(bus);
+    Ok(served)
+}
+
+/// One request carried out on `bus` as one transaction: the reply frame.
+fn carry_out<B: I2c>(bus: &mut B, (address, ops): (u8, Vec<RequestOp>)) -> Vec<u8> {
+    let mut buffers: Vec<Vec<u8>> = ops
+        .iter()
+        .map(|op| match op {
+            RequestOp::Write(b) => b.clone(),
+            RequestOp::Read(n) => vec![0u8; *n],
+        })
+        .collect();
+    let result = {
+        let mut operations: Vec<Operation<'_>> = ops
+            .iter()
+            .zip(buffers.iter_mut())
+            .map(|(op, buf)| match op {
+                RequestOp::Write(_) => Operation::Write(buf),
+                RequestOp::Read(_) => Operation::Read(buf),
+            })
+            .collect();
+        bus.transaction(address, &mut operations)
+            .map_err(|e| embedded_hal::i2c::Error::kind(&e))
+    };
+    let mut reply = vec![status_of(&result)];
+    if result.is_ok() {
+        for (op, buf) in ops.iter().zip(&buffers) {
+            if matches!(op, RequestOp::Read(_)) {
+                reply.extend_from_slice(buf);
+            }
+        }
+    }
+    reply
 }
 
 /// Why a relayed transaction failed.
@@ -356,6 +420,63 @@ mod tests {
                 *b = self.0.get(i).copied().unwrap_or(0xee);
             }
         }
+    }
+
+    /// A motor register file that records writes `[register, value]`.
+    struct Motor(std::sync::Arc<std::sync::Mutex<[u8; 64]>>);
+    impl fake::Device for Motor {
+        fn write(&mut self, bytes: &[u8]) {
+            if let [r, v] = bytes {
+                self.0.lock().unwrap()[*r as usize] = *v;
+            }
+        }
+        fn read(&mut self, _: &mut [u8]) {}
+    }
+
+    #[test]
+    fn a_silent_or_gone_agent_has_its_wheels_stopped_by_the_relay() {
+        use std::sync::{Arc, Mutex};
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = listener.local_addr().unwrap();
+        let regs = Arc::new(Mutex::new([0u8; 64]));
+        let r = regs.clone();
+        let server = std::thread::spawn(move || {
+            let mut bus = fake::Bus::default();
+            bus.devices.insert(0x29, Box::new(Motor(r)));
+            let (mut s, _) = listener.accept().unwrap();
+            let stops = std::cell::Cell::new(0);
+            let mut stop = |b: &mut fake::Bus| {
+                stops.set(stops.get() + 1);
+                for (m, w) in crate::body::khepera3::stop_writes(0x29, 0x29) {
+                    let _ = b.write(m, &w);
+                }
+            };
+            let served = serve_guarded(&mut s, &mut bus, Duration::from_millis(100), &mut stop);
+            (served.unwrap(), stops.get())
+        });
+        let set_point = |regs: &Mutex<[u8; 64]>| {
+            let g = regs.lock().unwrap();
+            i32::from_le_bytes([g[0x2F], g[0x30], g[0x31], g[0x32]])
+        };
+        let mut relay = RelayBus::connect(addr, Duration::from_secs(2)).unwrap();
+        for w in crate::body::khepera3::write32(0x2F, 5760) {
+            relay.write(0x29, &w).unwrap();
+        }
+        assert_eq!(set_point(&regs), 5760);
+        // The agent goes silent: within the watchdog's time the wheel stops.
+        std::thread::sleep(Duration::from_millis(300));
+        assert_eq!(set_point(&regs), 0);
+        // It speaks again: the set point holds while it does.
+        for w in crate::body::khepera3::write32(0x2F, -3000) {
+            relay.write(0x29, &w).unwrap();
+        }
+        assert_eq!(set_point(&regs), -3000);
+        // It goes away: stopped again.
+        drop(relay);
+        let (served, stops) = server.join().unwrap();
+        assert_eq!(set_point(&regs), 0);
+        assert_eq!(served, 8);
+        assert!(stops >= 2, "{stops}");
     }
 
     #[test]
