@@ -3,6 +3,11 @@
 //! Every received message goes through the [`bus::Inbox`] (decoded, validated,
 //! its key checked; refused ones counted); every decision is the node's.
 //!
+//! With a simulated body the clock of the run is the world's observations; with
+//! a real body (`--body khepera3|khepera4`) it is the control period on the wall
+//! clock: each deadline reads the body, ticks the node and drives the wheels
+//! (the body itself and the deadlines are in `drive.rs`).
+//!
 //! The agent also serves the experiment and its own history, so a restarted
 //! world or a coordinator that attaches later can pick the run up. On stdout it
 //! prints one JSON line when it is ready (`"event": "ready"`) and one when it
