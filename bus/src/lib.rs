@@ -36,6 +36,22 @@ pub struct ZenohArgs {
     /// Liveliness lease in ms: how fast others notice that this process hung.
     #[arg(long, default_value_t = 1000, value_name = "MS")]
     pub lease_ms: u64,
+    /// `peer`: a full mesh of direct links (the world, or the coordinator of a
+    /// run of real robots, is the meeting point); `client`: every message goes
+    /// through the router given with `--connect` (`coordinator router`, or
+    /// zenoh's `zenohd`), for networks where peers cannot reach each other.
+    #[arg(long, value_enum, default_value = "peer")]
+    pub mode: Mode,
+}
+
+/// How a process joins the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Mode {
+    /// A peer of the mesh.
+    #[default]
+    Peer,
+    /// A client of a router.
+    Client,
 }
 
 impl ZenohArgs {
@@ -132,7 +148,17 @@ pub fn config(
         c.insert_json5(key, &value)
             .map_err(|e| anyhow::anyhow!("zenoh configuration `{key}` = {value}: {e}"))
     };
-    set(&mut c, "mode", "\"peer\"".into())?;
+    let client = args.mode == Mode::Client;
+    if client && args.connect.is_empty() {
+        anyhow::bail!(
+            "`--mode client` needs `--connect ENDPOINT`: the router every message goes through"
+        );
+    }
+    set(
+        &mut c,
+        "mode",
+        if client { "\"client\"" } else { "\"peer\"" }.into(),
+    )?;
     set(&mut c, "scouting/multicast/enabled", "false".into())?;
     set(&mut c, "scouting/gossip/enabled", "true".into())?;
     set(
@@ -155,6 +181,8 @@ pub fn config(
         };
         serde_json::to_string(&v).expect("strings encode")
     };
+    // A client listens nowhere unless told to: it reaches everyone through its router.
+    let default_listen: &[&str] = if client { &[] } else { default_listen };
     set(
         &mut c,
         "listen/endpoints",
@@ -166,6 +194,29 @@ pub fn config(
         list(&args.connect, default_connect),
     )?;
     Ok(c)
+}
+
+/// Opens a zenoh router listening on `listen`: the process every client of a
+/// run connects to (`--mode client`), relaying between them. Multicast
+/// scouting stays off; `lease_ms` as for every process.
+pub async fn open_router(listen: &[String], lease_ms: u64) -> anyhow::Result<zenoh::Session> {
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow::anyhow!("zenoh configuration `{key}` = {value}: {e}"))
+    };
+    set(&mut c, "mode", "\"router\"".into())?;
+    set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    set(&mut c, "transport/link/tx/lease", lease_ms.to_string())?;
+    set(
+        &mut c,
+        "listen/endpoints",
+        serde_json::to_string(listen).expect("strings encode"),
+    )?;
+    zenoh::open(c)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("opening the zenoh router (is the endpoint free?)")
 }
 
 /// Opens a session with [`config`].
@@ -589,6 +640,7 @@ mod tests {
             listen: vec!["tcp/127.0.0.1:0".into()],
             config: None,
             lease_ms: 700,
+            mode: Mode::Peer,
         };
         let c = config(&args, &["tcp/127.0.0.1:9"], &[WORLD_ENDPOINT]).unwrap();
         let get = |k: &str| c.get_json(k).unwrap();
@@ -597,5 +649,21 @@ mod tests {
         assert_eq!(get("transport/link/tx/lease"), "700");
         assert!(get("listen/endpoints").contains("tcp/127.0.0.1:0"));
         assert!(get("connect/endpoints").contains("7447"));
+        // A client goes through its router, and must be told where it is.
+        let client = ZenohArgs {
+            mode: Mode::Client,
+            listen: vec![],
+            ..args.clone()
+        };
+        let err = config(&client, &["tcp/127.0.0.1:9"], &[WORLD_ENDPOINT]).unwrap_err();
+        assert!(err.to_string().contains("--connect"), "{err}");
+        let client = ZenohArgs {
+            connect: vec!["tcp/127.0.0.1:7000".into()],
+            ..client
+        };
+        let c = config(&client, &["tcp/127.0.0.1:9"], &[WORLD_ENDPOINT]).unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(c.get_json("listen/endpoints").unwrap(), "[]");
+        assert!(c.get_json("connect/endpoints").unwrap().contains("7000"));
     }
 }

@@ -132,16 +132,17 @@ impl Drop for Procs {
 }
 
 /// Starts binary `binary` as `name` with its stderr in `dir/NAME.log` and its
-/// stdout in `dir/NAME.out`.
+/// stdout in `dir/NAME.out`, with few zenoh threads (many processes share the
+/// cores).
 pub fn spawn(binary: &str, name: &str, args: &[String], dir: &Path) -> Proc {
     let log = dir.join(format!("{name}.log"));
     let out = dir.join(format!("{name}.out"));
     let child = Command::new(bin(binary))
-        .args(args)
         .env(
             "ZENOH_RUNTIME",
             "(rx: (handover: app), acc: (handover: app), tx: (handover: app))",
         )
+        .args(args)
         .env("RUST_LOG", "info,zenoh=warn")
         .stdin(Stdio::null())
         .stdout(std::fs::File::create(&out).unwrap())

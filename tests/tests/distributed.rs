@@ -282,6 +282,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
             listen: vec!["tcp/127.0.0.1:0".into()],
             config: None,
             lease_ms: 1000,
+            mode: bus::Mode::Peer,
         };
         let session = bus::open(&args, &[], &[]).await.unwrap();
         let best = |iteration, particle, dims, fitness| ParticleBest {
@@ -446,5 +447,68 @@ fn smoke_bench_lockstep_measures_the_floor_and_the_real_system() {
     for k in ["floor_ticks_per_s", "real_ticks_per_s", "ratio"] {
         assert!(row[k].as_f64().unwrap() > 0.0, "{k}: {row}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_swarm_of_clients_through_a_router_equals_the_local_driver() {
+    let dir = temp("router");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    // Started as every other process (with few zenoh threads): the router
+    // takes zenoh's own pools anyway.
+    let mut procs = Procs(vec![spawn(
+        "coordinator",
+        "router",
+        &strings(&["router", "--listen", &endpoint]),
+        &dir,
+    )]);
+    procs.0[0].expect = e2e::Expect::Anything;
+    wait_for_event(&dir.join("router.out"), "routing", Duration::from_secs(30));
+    let client = |extra: &[&str]| {
+        let mut v = strings(extra);
+        v.extend(strings(&[
+            "--mode",
+            "client",
+            "--connect",
+            &endpoint,
+            "--patience",
+            "60",
+        ]));
+        v
+    };
+    procs.0.push(spawn(
+        "sim-world",
+        "world",
+        &client(&["--run", "via"]),
+        &dir,
+    ));
+    for i in 0..4 {
+        let id = i.to_string();
+        procs.0.push(spawn(
+            "robot-agent",
+            &format!("agent-{i}"),
+            &client(&["--run", "via", "--id", &id]),
+            &dir,
+        ));
+    }
+    let out = dir.join("out");
+    let mut args = e2e::run_args(4, 8, 3, 2.0, &out);
+    args.extend(client(&["--transport", "zenoh", "--run", "via"]));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    // Everyone but the router ends by itself.
+    let router = procs.0.remove(0);
+    procs.finish(Duration::from_secs(180));
+    let z = summary(&out);
+    let l = local(4, 8, 3, 2.0, &dir.join("local"));
+    assert_eq!(z["best_weights"], l["best_weights"]);
+    assert_eq!(z["best_fitness"], l["best_fitness"]);
+    assert_eq!(z["final_fitness_mean"], l["final_fitness_mean"]);
+    assert_eq!(z["faults"].as_array().unwrap().len(), 0);
+    let zi = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
+    assert_eq!(zi, li);
+    drop(Procs(vec![router]));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -57,6 +57,21 @@ pub enum Command {
     Merge(MergeArgs),
     /// Figures, tables and tests of a sweep folder, as markdown with images.
     Report(ReportArgs),
+    /// A zenoh router for runs whose processes cannot reach each other directly
+    /// (a lab network with multicast off, robots on another subnet): start it,
+    /// then give every process `--mode client --connect ENDPOINT`.
+    Router(RouterArgs),
+}
+
+/// Flags of `coordinator router`.
+#[derive(Debug, Args)]
+pub struct RouterArgs {
+    /// Endpoints to listen on (repeatable).
+    #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447")]
+    pub listen: Vec<String>,
+    /// Liveliness lease in ms.
+    #[arg(long, default_value_t = 1000, value_name = "MS")]
+    pub lease_ms: u64,
 }
 
 /// Flags of `coordinator sweep`.
@@ -366,6 +381,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sweep(a) => cmd_sweep(a),
         Command::Merge(a) => cmd_merge(a),
         Command::Report(a) => cmd_report(a),
+        Command::Router(a) => cmd_router(a),
     }
 }
 
@@ -600,6 +616,36 @@ fn save_zenoh(out: &Path, outcome: &crate::run::zenoh::ZenohOutcome) -> anyhow::
         );
     }
     finish_run(out, &outcome.result, &summary)
+}
+
+fn cmd_router(a: RouterArgs) -> anyhow::Result<()> {
+    // A router relays everyone's traffic: it needs zenoh's own thread pools,
+    // not the few-threads setting (`ZENOH_RUNTIME` handing zenoh's work to the
+    // application's one worker) that launch/spawn.sh gives its processes. With
+    // it, the router falls behind its clients' keep-alives and they all lose it.
+    // (Still one thread here: zenoh reads the variable at its first use, below.)
+    std::env::remove_var("ZENOH_RUNTIME");
+    async_runtime()?.block_on(async {
+        let session = bus::open_router(&a.listen, a.lease_ms).await?;
+        // Tests and scripts wait for this line.
+        println!(
+            "{}",
+            serde_json::json!({"event": "routing", "listen": a.listen, "zid": session.zid().to_string()})
+        );
+        eprintln!(
+            "routing on {}: give every process `--mode client --connect {}`; Ctrl-C stops",
+            a.listen.join(", "),
+            a.listen[0]
+        );
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .context("listening for SIGTERM")?;
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+        session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(())
+    })
 }
 
 /// The runtime of the zenoh transport (zenoh needs a multi-thread one).
