@@ -60,6 +60,11 @@ fn hex(s: &str) -> anyhow::Result<u8> {
         .with_context(|| format!("`{s}` is not a 7-bit I2C address in hex (such as 0x31)"))
 }
 
+/// `--addresses`: a comma-separated list of 7-bit hex addresses (none if absent).
+fn addresses(list: Option<&str>) -> anyhow::Result<Vec<u8>> {
+    list.map_or(Ok(Vec::new()), |l| l.split(',').map(hex).collect())
+}
+
 /// Opens and starts the body `args` names (a real one).
 pub fn open(args: &BodyArgs) -> anyhow::Result<DynBody> {
     let Some(bus) = args.i2c.as_deref() else {
@@ -80,10 +85,7 @@ pub fn open(args: &BodyArgs) -> anyhow::Result<DynBody> {
             args.max_wheel_speed
         );
     }
-    let addresses: Vec<u8> = match &args.addresses {
-        Some(list) => list.split(',').map(hex).collect::<anyhow::Result<_>>()?,
-        None => Vec::new(),
-    };
+    let addresses = addresses(args.addresses.as_deref())?;
     if let Some(addr) = bus.strip_prefix("tcp:") {
         let at = addr
             .to_socket_addrs()
@@ -408,10 +410,7 @@ fn stop_writes(body: Kind, addresses: &[u8]) -> anyhow::Result<Vec<(u8, Vec<u8>)
 /// Serves the robot's I2C bus over TCP, one connection at a time, stopping the
 /// wheels whenever the agent goes silent or away.
 pub async fn relay(a: RelayArgs) -> anyhow::Result<()> {
-    let addresses: Vec<u8> = match &a.addresses {
-        Some(list) => list.split(',').map(hex).collect::<anyhow::Result<_>>()?,
-        None => Vec::new(),
-    };
+    let addresses = addresses(a.addresses.as_deref())?;
     let stops = stop_writes(a.body, &addresses)?;
     if a.silence_ms == 0 {
         bail!("`--silence-ms` must be at least 1");

@@ -17,7 +17,7 @@
 use std::time::Duration;
 
 use protocol::validate::WHEEL_SPEED_TOLERANCE;
-use protocol::{ParticleBest, ParticleState, RobotId, TickTiming};
+use protocol::TickTiming;
 
 use crate::agent::{AgentConfig, Outgoing};
 use crate::body::Reading;
@@ -140,21 +140,6 @@ impl RealtimeAgent {
             self.phase,
             Phase::Recovery { .. } | Phase::Evaluating { .. }
         )
-    }
-
-    /// A personal best from another agent.
-    pub fn on_best(&mut self, best: ParticleBest) -> Vec<Outgoing> {
-        self.learner.on_best(best)
-    }
-
-    /// A particle state from another agent.
-    pub fn on_state(&mut self, state: ParticleState) {
-        self.learner.on_state(state)
-    }
-
-    /// Another agent died.
-    pub fn on_agent_lost(&mut self, robot: RobotId) -> Vec<Outgoing> {
-        self.learner.on_agent_lost(robot)
     }
 
     /// The wheels could not be set this tick: counted as a failed tick.
@@ -315,6 +300,7 @@ impl RealtimeAgent {
 mod tests {
     use super::*;
     use crate::PsoParams;
+    use protocol::RobotId;
 
     fn config(robot: RobotId, robots: u16, sensors: usize) -> AgentConfig {
         AgentConfig {

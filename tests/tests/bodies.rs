@@ -4,7 +4,7 @@
 //! standing in for the robots' I2C buses; the Khepera IIIs' motion and IR
 //! readings come from a `sim-world` World stepped on the wall clock).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -64,26 +64,36 @@ fn agent(run: &str, id: usize, body: &str, i2c: &str, endpoint: &str, dir: &Path
     )
 }
 
+/// A worldless run `run` of the configuration `toml`: the coordinator listening
+/// on a fresh port, and one `robot-agent --body BODY` per bus in `buses`
+/// connecting to it. Returns the processes and the run's output folder.
+fn worldless(run: &str, body: &str, toml: &str, buses: &[String], dir: &Path) -> (Procs, PathBuf) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = config(dir, toml);
+    let out = dir.join("out");
+    let mut procs = Procs(vec![coordinator(run, &cfg, &endpoint, &out, dir)]);
+    for (r, bus) in buses.iter().enumerate() {
+        procs.0.push(agent(run, r, body, bus, &endpoint, dir));
+    }
+    (procs, out)
+}
+
 #[test]
 fn two_khepera3_agents_learn_together_over_zenoh_with_no_world_and_the_learned_controller_drives() {
     let dir = temp("k3-learn");
     let period = Duration::from_millis(16);
     // A small arena, so that an evaluation of 2 s meets walls and robots.
     let arena = Arena::new(2, 0.7, period, 7);
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let cfg = config(
-        &dir,
+    let buses: Vec<String> = (0..2).map(|r| arena.i2c(r)).collect();
+    let (mut procs, out) = worldless(
+        "k3",
+        "khepera3",
         "name = \"k3\"\nseed = 3\nrobots = 2\neval_span_s = 2.0\nfinal_evaluations = 2\n\
          final_span_s = 2.0\n[pso]\npopulation = 6\niterations = 5\nreevals = 0\n\
          [world]\ncontrol_period = 0.016\n[body]\nkind = \"khepera3\"\nrecovery_s = 0.5\n",
+        &buses,
+        &dir,
     );
-    let out = dir.join("out");
-    let mut procs = Procs(vec![coordinator("k3", &cfg, &endpoint, &out, &dir)]);
-    for r in 0..2 {
-        procs
-            .0
-            .push(agent("k3", r, "khepera3", &arena.i2c(r), &endpoint, &dir));
-    }
     procs.finish(Duration::from_secs(180));
     let s = summary(&out);
     // Every evaluation went through the driver: 3 particles × 5 iterations per
@@ -182,18 +192,15 @@ fn two_khepera3_agents_learn_together_over_zenoh_with_no_world_and_the_learned_c
 fn a_khepera4_agent_learns_at_an_8_ms_period_through_its_register_map_and_reports_its_lateness() {
     let dir = temp("k4-learn");
     let (k4, i2c, stop) = Khepera4::serve([120, 300, 900, 2500, 900, 300, 120, 60]);
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let cfg = config(
-        &dir,
+    let (mut procs, out) = worldless(
+        "k4",
+        "khepera4",
         "name = \"k4\"\nseed = 5\nrobots = 1\neval_span_s = 0.4\nfinal_evaluations = 2\n\
          final_span_s = 0.4\n[pso]\npopulation = 3\niterations = 3\nreevals = 1\ndim = 22\n\
          [world]\ncontrol_period = 0.008\n[body]\nkind = \"khepera4\"\nrecovery_s = 0.08\n",
+        std::slice::from_ref(&i2c),
+        &dir,
     );
-    let out = dir.join("out");
-    let mut procs = Procs(vec![
-        coordinator("k4", &cfg, &endpoint, &out, &dir),
-        agent("k4", 0, "khepera4", &i2c, &endpoint, &dir),
-    ]);
     procs.finish(Duration::from_secs(120));
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let s = summary(&out);
@@ -225,17 +232,14 @@ fn a_khepera4_agent_learns_at_an_8_ms_period_through_its_register_map_and_report
 fn sigterm_mid_evaluation_stops_both_wheels() {
     let dir = temp("k3-sigterm");
     let arena = Arena::new(1, 1.0, Duration::from_millis(32), 9);
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let cfg = config(
-        &dir,
+    let (mut procs, _out) = worldless(
+        "stop",
+        "khepera3",
         "name = \"stop\"\nrobots = 1\neval_span_s = 5.0\n[pso]\npopulation = 2\niterations = 5\n\
          [body]\nkind = \"khepera3\"\nrecovery_s = 0.0\n",
+        &[arena.i2c(0)],
+        &dir,
     );
-    let out = dir.join("out");
-    let mut procs = Procs(vec![
-        coordinator("stop", &cfg, &endpoint, &out, &dir),
-        agent("stop", 0, "khepera3", &arena.i2c(0), &endpoint, &dir),
-    ]);
     wait_for_event(&dir.join("agent-0.out"), "ready", Duration::from_secs(60));
     // Wait until the wheels turn (the first evaluation is under way).
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -273,25 +277,16 @@ fn sigterm_mid_evaluation_stops_both_wheels() {
 fn measure_four_khepera3_agents_at_32_ms() {
     let dir = temp("k3-measure");
     let arena = Arena::new(4, 1.0, Duration::from_millis(32), 3);
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let cfg = config(
-        &dir,
+    let buses: Vec<String> = (0..4).map(|r| arena.i2c(r)).collect();
+    let (mut procs, out) = worldless(
+        "measure",
+        "khepera3",
         "name = \"measure\"\nseed = 1\nrobots = 4\neval_span_s = 3.0\nfinal_evaluations = 2\n\
          final_span_s = 3.0\n[pso]\npopulation = 8\niterations = 4\nreevals = 0\n\
          [body]\nkind = \"khepera3\"\nrecovery_s = 1.0\n",
+        &buses,
+        &dir,
     );
-    let out = dir.join("out");
-    let mut procs = Procs(vec![coordinator("measure", &cfg, &endpoint, &out, &dir)]);
-    for r in 0..4 {
-        procs.0.push(agent(
-            "measure",
-            r,
-            "khepera3",
-            &arena.i2c(r),
-            &endpoint,
-            &dir,
-        ));
-    }
     let pids: Vec<u32> = procs.0[1..].iter().map(|p| p.pid()).collect();
     let mut peak = [0u64; 4];
     let deadline = Instant::now() + Duration::from_secs(300);
@@ -375,20 +370,16 @@ fn a_realtime_world_runs_the_distributed_swarm_at_robot_pace() {
 fn a_killed_real_body_agent_has_its_particles_adopted_by_the_survivors() {
     let dir = temp("k3-kill");
     let arena = Arena::new(3, 1.0, Duration::from_millis(16), 4);
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let cfg = config(
-        &dir,
+    let buses: Vec<String> = (0..3).map(|r| arena.i2c(r)).collect();
+    let (mut procs, out) = worldless(
+        "kill",
+        "khepera3",
         "name = \"kill\"\nseed = 2\nrobots = 3\neval_span_s = 0.5\nfinal_evaluations = 1\n\
          final_span_s = 0.5\n[pso]\npopulation = 6\niterations = 6\nreevals = 0\n\
          [world]\ncontrol_period = 0.016\n[body]\nkind = \"khepera3\"\nrecovery_s = 0.1\n",
+        &buses,
+        &dir,
     );
-    let out = dir.join("out");
-    let mut procs = Procs(vec![coordinator("kill", &cfg, &endpoint, &out, &dir)]);
-    for r in 0..3 {
-        procs
-            .0
-            .push(agent("kill", r, "khepera3", &arena.i2c(r), &endpoint, &dir));
-    }
     for r in 0..3 {
         wait_for_event(
             &dir.join(format!("agent-{r}.out")),
