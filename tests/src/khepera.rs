@@ -277,9 +277,14 @@ impl Arena {
         self.shared.lock().unwrap().robots[r].clone()
     }
 
-    /// Puts robot `r` at `pose`, as a hand in the lab would.
-    pub fn set_pose(&self, r: usize, pose: Pose) {
-        self.shared.lock().unwrap().world.set_pose(r, pose);
+    /// Puts robot `r` down at random, away from the walls and the other robots
+    /// (the world's own placement for slot `k` of a final test).
+    pub fn place_randomly(&self, r: usize, k: u32) {
+        self.shared
+            .lock()
+            .unwrap()
+            .world
+            .place_randomly(r, protocol::SlotId::final_test(1000, k));
     }
 
     /// Steps so far.

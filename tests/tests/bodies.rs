@@ -127,38 +127,39 @@ fn two_khepera3_agents_learn_together_over_zenoh_with_no_world_and_the_learned_c
         s["best_fitness"]
     );
 
-    // The learned controller, replayed on robot 0 put down in the middle, drives.
-    arena.set_pose(
-        0,
-        sim_world::Pose {
-            x: 0.0,
-            y: 0.0,
-            theta: 0.3,
-        },
-    );
-    let from = arena.steps();
-    let replay = Command::new(bin("robot-agent"))
-        .args(strings(&[
-            "replay",
-            "--body",
-            "khepera3",
-            "--i2c",
-            &arena.i2c(0),
-            "--weights",
-            &out.join("summary.json").display().to_string(),
-            "--seconds",
-            "4",
-            "--period-ms",
-            "16",
-        ]))
-        .stderr(Stdio::inherit())
-        .output()
-        .unwrap();
-    assert!(replay.status.success());
-    let line: serde_json::Value =
-        serde_json::from_slice(replay.stdout.split(|b| *b == b'\n').next().unwrap()).unwrap();
-    assert_eq!(line["event"], "replayed");
-    let moved = arena.displacement_1s(0, from);
+    // The learned controller, replayed on robot 0, drives. As in the study's
+    // final test, it is put down at random places (the world's own placement,
+    // 4 of them, 2 s each), and the 1 s displacement is averaged over them: a
+    // controller is judged on where robots start, not on one chosen spot.
+    let mut moved = Vec::new();
+    let mut line = serde_json::Value::Null;
+    for k in 0..4 {
+        arena.place_randomly(0, k);
+        let from = arena.steps();
+        let replay = Command::new(bin("robot-agent"))
+            .args(strings(&[
+                "replay",
+                "--body",
+                "khepera3",
+                "--i2c",
+                &arena.i2c(0),
+                "--weights",
+                &out.join("summary.json").display().to_string(),
+                "--seconds",
+                "2",
+                "--period-ms",
+                "16",
+            ]))
+            .stderr(Stdio::inherit())
+            .output()
+            .unwrap();
+        assert!(replay.status.success());
+        line =
+            serde_json::from_slice(replay.stdout.split(|b| *b == b'\n').next().unwrap()).unwrap();
+        assert_eq!(line["event"], "replayed");
+        moved.push(arena.displacement_1s(0, from));
+    }
+    let moved = moved.iter().sum::<f64>() / moved.len() as f64;
     assert!(
         moved > 0.05,
         "mean displacement over 1 s {moved:.3} m: {line}"
