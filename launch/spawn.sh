@@ -2,7 +2,8 @@
 # Starts a distributed run on this machine: one sim-world, N robot-agents and the
 # coordinator, each a separate process talking over zenoh on loopback.
 #
-#   launch/spawn.sh N [--run NAME] [--out DIR] [--realtime] [coordinator run options...]
+#   launch/spawn.sh N [--run NAME] [--out DIR] [--port P] [--realtime] [--view [ADDR]]
+#                     [coordinator run options...]
 #
 # With no options, N robots run the limited-time experiment of SPEC §7
 # (experiments/limited-time.toml: Np 24, Ni 30, te 20 s, Nre 1). Options after N are
@@ -13,10 +14,14 @@
 # on, and the printed `coordinator attach` command collects the results. Ctrl-C
 # stops everything. --realtime paces the world to the wall clock (sim-world
 # --realtime): a rehearsal of a run on real robots, at robot pace (a 20 s
-# evaluation takes 20 s). The script exits with the coordinator's status.
+# evaluation takes 20 s). --view serves the live view of the run (the arena, the
+# agents, the curve, the faults) on ADDR (default 127.0.0.1:8080) and prints its
+# address; examples/watch.py --run NAME --connect ENDPOINT reads the same
+# telemetry. --port fixes the world's port (default: a free one). The script
+# exits with the coordinator's status.
 set -euo pipefail
 
-usage() { sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 [[ $# -ge 1 ]] || usage
 [[ "$1" =~ ^[0-9]+$ && "$1" -ge 1 ]] || { echo "spawn.sh: N must be a number of robots ≥ 1, got '$1'" >&2; usage; }
 n=$1; shift
@@ -25,11 +30,16 @@ run="spawn-$$"
 out=""
 world_flags=()
 pass=()
+view=""
+port=""
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --run) run=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
     --realtime) world_flags+=(--realtime); shift ;;
+    --port) port=$2; shift 2 ;;
+    --view)
+      if [[ $# -ge 2 && "$2" =~ ^[^-].*:[0-9]+$ ]]; then view=$2; shift 2; else view=127.0.0.1:8080; shift; fi ;;
     -h|--help) usage ;;
     *) pass+=("$1"); shift ;;
   esac
@@ -41,7 +51,9 @@ if [[ -z "${SWARM_BIN:-}" ]]; then
   (cd "$root" && cargo build --release --quiet -p sim-world -p robot-agent -p coordinator)
 fi
 # A free port for the world, so several runs can share the machine.
-port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])' 2>/dev/null || echo 7447)
+if [[ -z "$port" ]]; then
+  port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])' 2>/dev/null || echo 7447)
+fi
 endpoint="tcp/127.0.0.1:$port"
 mkdir -p "$out/logs"
 # Fewer zenoh threads per process: many processes share few cores.
@@ -61,11 +73,19 @@ done
 if [[ ${#pass[@]} -eq 0 ]]; then
   pass=(--config "$root/experiments/limited-time.toml")
 fi
+view_flags=()
+if [[ -n "$view" ]]; then
+  view_flags=(--view "$view")
+fi
+echo "run $run, world endpoint $endpoint (watch it: examples/watch.py --run $run --connect $endpoint)"
 set +e
 "$bin/coordinator" run --transport zenoh --run "$run" --connect "$endpoint" --robots "$n" \
-  --out "$out" "${pass[@]}" 2> >(tee "$out/logs/coordinator.log" >&2) &
+  --out "$out" "${view_flags[@]}" "${pass[@]}" 2> >(tee "$out/logs/coordinator.log" >&2) &
 coordinator=$!
 pids+=($coordinator); echo "coordinator pid $coordinator (log $out/logs/coordinator.log)"
+if [[ -n "$view" ]]; then
+  echo "live view: http://$view/ (open it in a browser; it lives as long as the coordinator)"
+fi
 echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint ${world_flags[*]} >>$out/logs/world.log 2>&1 &"
 echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out"
 wait $coordinator

@@ -426,6 +426,66 @@ pub async fn fast_publisher(
         .with_context(|| format!("declaring a publisher on {key}"))
 }
 
+/// A publisher of telemetry ([`protocol::telemetry`]): JSON, congestion control
+/// *drop*, low priority, and nothing encoded or sent while no subscriber
+/// matches its key, so that a run nobody watches pays almost nothing.
+pub struct Telemetry {
+    // Dropped first: the publisher takes its matching listeners with it.
+    _listener: zenoh::matching::MatchingListener<()>,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    matching: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Telemetry {
+    /// Declares a telemetry publisher on `key`.
+    pub async fn declare(session: &zenoh::Session, key: String) -> anyhow::Result<Telemetry> {
+        let publisher = session
+            .declare_publisher(key.clone())
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .priority(zenoh::qos::Priority::DataLow)
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(|| format!("declaring a telemetry publisher on {key}"))?;
+        let matching = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = matching.clone();
+        let listener = publisher
+            .matching_listener()
+            .callback(move |status| {
+                flag.store(status.matching(), std::sync::atomic::Ordering::Relaxed)
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(|| format!("watching the subscribers of {key}"))?;
+        Ok(Telemetry {
+            publisher,
+            matching,
+            _listener: listener,
+        })
+    }
+
+    /// Whether anyone subscribes to this key now.
+    pub fn wanted(&self) -> bool {
+        self.matching.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Sends `message` as JSON if anyone subscribes; a failure is only logged
+    /// (telemetry never stops a process).
+    pub async fn send<T: serde::Serialize>(&self, message: &T) {
+        if self.wanted() {
+            self.send_always(message).await;
+        }
+    }
+
+    /// Sends `message` as JSON whether or not a subscriber is known yet (for
+    /// the rare messages a late subscriber must not miss, such as faults).
+    pub async fn send_always<T: serde::Serialize>(&self, message: &T) {
+        let bytes = protocol::telemetry::to_json(message);
+        if let Err(e) = self.publisher.put(bytes).await {
+            tracing::debug!("telemetry not sent: {e}");
+        }
+    }
+}
+
 /// Puts `bytes` on `key` (reliable, blocking when congested).
 pub async fn put(session: &zenoh::Session, key: String, bytes: Vec<u8>) -> anyhow::Result<()> {
     session

@@ -7,6 +7,7 @@
 //!   and plots, the benchmark-function runs, and the time-budget planner.
 //! - [`mod@bench`]: the benchmarks of the simulation and of the distributed lockstep.
 //! - [`cli`]: the command line (the binary's `main` only calls [`cli::run`]).
+//! - [`view`]: `coordinator view`, the live arena in a browser, from the telemetry.
 //! - [`pool`]: the one ordered worker pool that runs slots, runs and sweeps.
 //!
 //! The coordinator never moves a particle: the swarms do.
@@ -17,5 +18,6 @@ pub mod cli;
 pub mod pool;
 pub mod run;
 pub mod study;
+pub mod view;
 
 pub use run::config::RunConfig;

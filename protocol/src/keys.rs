@@ -61,6 +61,14 @@ pub enum Key {
     Config,
     /// `swarm/<run>/collected`.
     Collected,
+    /// `swarm/<run>/telemetry/arena`.
+    TelemetryArena,
+    /// `swarm/<run>/telemetry/agent/<id>`.
+    TelemetryAgent(RobotId),
+    /// `swarm/<run>/telemetry/iteration`.
+    TelemetryIteration,
+    /// `swarm/<run>/telemetry/fault`.
+    TelemetryFault,
 }
 
 impl Key {
@@ -78,6 +86,10 @@ impl Key {
             Key::Alive(role, id) => alive(run, role, id),
             Key::Config => config(run),
             Key::Collected => collected(run),
+            Key::TelemetryArena => telemetry::arena(run),
+            Key::TelemetryAgent(r) => telemetry::agent(run, r),
+            Key::TelemetryIteration => telemetry::iteration(run),
+            Key::TelemetryFault => telemetry::fault(run),
         }
     }
 }
@@ -104,6 +116,10 @@ pub fn parse(run: &str, key: &str) -> Option<Key> {
         ["alive", role, id] => Some(Key::Alive(Role::from_name(role)?, id.parse().ok()?)),
         ["config"] => Some(Key::Config),
         ["collected"] => Some(Key::Collected),
+        ["telemetry", "arena"] => Some(Key::TelemetryArena),
+        ["telemetry", "agent", id] => robot(id).map(Key::TelemetryAgent),
+        ["telemetry", "iteration"] => Some(Key::TelemetryIteration),
+        ["telemetry", "fault"] => Some(Key::TelemetryFault),
         _ => None,
     }
 }
@@ -166,6 +182,41 @@ pub fn history(run: &str, robot: RobotId) -> String {
 /// ([`crate::Collected`]); a finished agent waits for it before leaving.
 pub fn collected(run: &str) -> String {
     format!("swarm/{run}/collected")
+}
+
+/// The telemetry keys: JSON for outside clients and the live view
+/// ([`crate::telemetry`]); the swarm never reads them.
+pub mod telemetry {
+    use crate::RobotId;
+
+    /// `swarm/<run>/telemetry/arena`: world → anyone, poses, wheel speeds and
+    /// readings at a reduced rate ([`crate::telemetry::Arena`]).
+    pub fn arena(run: &str) -> String {
+        format!("swarm/{run}/telemetry/arena")
+    }
+
+    /// `swarm/<run>/telemetry/agent/<id>`: agent → anyone, what it is doing
+    /// ([`crate::telemetry::AgentStatus`]).
+    pub fn agent(run: &str, robot: RobotId) -> String {
+        format!("swarm/{run}/telemetry/agent/{robot}")
+    }
+
+    /// `swarm/<run>/telemetry/iteration`: coordinator → anyone, each row of the
+    /// learning curve ([`crate::telemetry::CurveRow`]).
+    pub fn iteration(run: &str) -> String {
+        format!("swarm/{run}/telemetry/iteration")
+    }
+
+    /// `swarm/<run>/telemetry/fault`: anyone → anyone, a fault as it is seen
+    /// ([`crate::telemetry::FaultEvent`]).
+    pub fn fault(run: &str) -> String {
+        format!("swarm/{run}/telemetry/fault")
+    }
+
+    /// `swarm/<run>/telemetry/**`: every telemetry message of the run.
+    pub fn all(run: &str) -> String {
+        format!("swarm/{run}/telemetry/**")
+    }
 }
 
 /// Key patterns with wildcards, for subscribers and queries.
@@ -252,6 +303,10 @@ mod tests {
             Key::Alive(Role::Coordinator, 0),
             Key::Config,
             Key::Collected,
+            Key::TelemetryArena,
+            Key::TelemetryAgent(4),
+            Key::TelemetryIteration,
+            Key::TelemetryFault,
         ];
         for k in all {
             assert_eq!(parse("run-1", &k.of("run-1")), Some(k), "{}", k.of("run-1"));
@@ -287,5 +342,14 @@ mod tests {
             star(alive("r", Role::Agent, 9), "9")
         );
         assert_eq!(pattern::alive("r"), "swarm/r/alive/**");
+        assert_eq!(telemetry::agent("r", 9), "swarm/r/telemetry/agent/9");
+        for key in [
+            telemetry::arena("r"),
+            telemetry::agent("r", 9),
+            telemetry::iteration("r"),
+            telemetry::fault("r"),
+        ] {
+            assert!(key.starts_with(&telemetry::all("r").replace("**", "")));
+        }
     }
 }

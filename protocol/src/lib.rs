@@ -9,6 +9,7 @@
 //! - [`codec`]: the one `encode` / `decode` pair (versioned, rejects trailing bytes).
 //! - [`validate`]: checks every decoded message against the run's limits.
 //! - [`mod@receive`]: decode, validate and check the key, the one way in for every message.
+//! - [`telemetry`]: the JSON for outside clients and the live view.
 //! - [`seed`]: how every random stream is derived from the run seed and a stable name.
 //!
 //! This crate depends on no async runtime, so the robot binary and the pure
@@ -24,6 +25,7 @@ pub mod ids;
 pub mod keys;
 pub mod receive;
 pub mod seed;
+pub mod telemetry;
 pub mod validate;
 pub mod world_to_agent;
 

@@ -286,6 +286,11 @@ impl AgentCore {
         self.learner.is_done()
     }
 
+    /// The evaluation in progress.
+    pub fn assignment(&self) -> Option<&Assignment> {
+        self.current.as_ref().map(|r| &r.assignment)
+    }
+
     /// Inputs the swarm refused (counted, never applied).
     pub fn rejected(&self) -> u64 {
         self.learner.rejected()

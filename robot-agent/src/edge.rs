@@ -199,6 +199,8 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         "{}",
         json!({"event": "ready", "robot": id, "run": run, "body": kind.name()})
     );
+    let mut feed = StatusFeed::declare(&session, &run, id).await?;
+    feed.held = node.lock().expect("not poisoned").status().particles;
     let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
     let mut ticks = crate::drive::Deadlines::new(period);
     let mut signals = crate::drive::Signals::new()?;
@@ -273,6 +275,15 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         node.lock()
             .expect("not poisoned")
             .set_edge_drops(inbox.drops().total());
+        let lost = events
+            .iter()
+            .filter_map(|e| match e {
+                AgentEvent::AgentLost(r) => Some(*r),
+                _ => None,
+            })
+            .collect::<Vec<_>>();
+        let over = events.iter().any(|e| matches!(e, AgentEvent::RunOver));
+        feed.update(&node, &lost, over).await;
         for event in events {
             match event {
                 AgentEvent::Send(o) => edge.send(o).await?,
@@ -396,6 +407,85 @@ impl Node {
     }
     fn history_chunks(&self) -> Vec<Vec<u8>> {
         both!(self, n => n.history_chunks())
+    }
+    fn status(&self) -> protocol::telemetry::AgentStatus {
+        both!(self, n => n.status())
+    }
+}
+
+/// The agent's telemetry: its status (`telemetry/agent/<id>`) when it changes,
+/// at most every 100 ms and at least every second while someone watches, and
+/// the particles it adopts (`telemetry/fault`).
+struct StatusFeed {
+    robot: RobotId,
+    status: bus::Telemetry,
+    faults: bus::Telemetry,
+    /// The last status sent, without its timing (which changes every tick).
+    last: Option<protocol::telemetry::AgentStatus>,
+    sent_at: tokio::time::Instant,
+    /// The particles held, to tell the adopted ones.
+    held: Vec<protocol::ParticleId>,
+}
+
+impl StatusFeed {
+    const EVERY: Duration = Duration::from_millis(100);
+    const HEARTBEAT: Duration = Duration::from_secs(1);
+
+    async fn declare(
+        session: &bus::zenoh::Session,
+        run: &str,
+        robot: RobotId,
+    ) -> anyhow::Result<StatusFeed> {
+        Ok(StatusFeed {
+            robot,
+            status: bus::Telemetry::declare(session, keys::telemetry::agent(run, robot)).await?,
+            faults: bus::Telemetry::declare(session, keys::telemetry::fault(run)).await?,
+            last: None,
+            sent_at: tokio::time::Instant::now(),
+            held: Vec::new(),
+        })
+    }
+
+    /// After the node has handled an input: `lost`, the agents it has just seen
+    /// die; `over`, whether its run has just ended (that status always goes).
+    async fn update(&mut self, node: &Mutex<Node>, lost: &[RobotId], over: bool) {
+        use protocol::telemetry::{FaultEvent, TELEMETRY_VERSION};
+        if !lost.is_empty() {
+            let held = node.lock().expect("not poisoned").status().particles;
+            let adopted: Vec<_> = held
+                .iter()
+                .filter(|p| !self.held.contains(p))
+                .copied()
+                .collect();
+            if !adopted.is_empty() {
+                let fault = FaultEvent {
+                    v: TELEMETRY_VERSION,
+                    source: format!("agent/{}", self.robot),
+                    kind: "adopted".into(),
+                    robot: lost.first().copied(),
+                    detail: format!(
+                        "agent {} adopted particles {adopted:?} of agent(s) {lost:?}",
+                        self.robot
+                    ),
+                };
+                self.faults.send_always(&fault).await;
+            }
+            self.held = held;
+        }
+        let due = self.sent_at.elapsed() >= Self::EVERY;
+        if !(self.status.wanted() && (due || over)) {
+            return;
+        }
+        let status = node.lock().expect("not poisoned").status();
+        let bare = protocol::telemetry::AgentStatus {
+            timing: None,
+            ..status.clone()
+        };
+        if over || self.last.as_ref() != Some(&bare) || self.sent_at.elapsed() >= Self::HEARTBEAT {
+            self.status.send(&status).await;
+            self.last = Some(bare);
+            self.sent_at = tokio::time::Instant::now();
+        }
     }
 }
 

@@ -50,6 +50,13 @@ pub struct Assignment {
     job: Option<Job>,
 }
 
+impl Assignment {
+    /// The particle under evaluation (`None` in the final test).
+    pub fn particle(&self) -> Option<ParticleId> {
+        self.job.as_ref().map(|j| j.particle)
+    }
+}
+
 /// The learning of one agent.
 #[derive(Debug, Clone)]
 pub struct Learner {
@@ -109,6 +116,43 @@ impl Learner {
     /// Whether the agent has finished the run and sent its final report.
     pub fn is_done(&self) -> bool {
         self.reported
+    }
+
+    /// What this learner is doing, for telemetry: `doing` and the evaluation
+    /// in progress come from its body adapter.
+    pub fn status(
+        &self,
+        doing: Option<&Assignment>,
+        recovering: bool,
+    ) -> protocol::telemetry::AgentStatus {
+        use protocol::telemetry::{AgentState, AgentStatus, TELEMETRY_VERSION};
+        let state = match doing {
+            _ if self.reported => AgentState::Done,
+            Some(_) if recovering => AgentState::Recovering,
+            Some(a) if a.job.is_some() => AgentState::Evaluating,
+            Some(_) => AgentState::Testing,
+            None => AgentState::Waiting,
+        };
+        let mut particles: Vec<ParticleId> = self.swarm.particles().map(|p| p.id).collect();
+        particles.sort_unstable();
+        let best_fitness = self
+            .swarm
+            .particles()
+            .filter(|p| p.best_evaluations > 0 && p.best_fitness.is_finite())
+            .map(|p| p.best_fitness)
+            .reduce(f64::max);
+        AgentStatus {
+            v: TELEMETRY_VERSION,
+            robot: self.cfg.robot,
+            state,
+            iteration: doing.map_or(self.swarm.iteration_under_way(), |a| a.slot.iteration),
+            slot: doing.map(|a| a.slot.slot),
+            particle: doing.and_then(Assignment::particle),
+            particles,
+            evaluations: self.swarm.evaluations(),
+            best_fitness,
+            timing: None,
+        }
     }
 
     /// Inputs the swarm refused (counted, never applied).

@@ -24,6 +24,8 @@ pub trait Adapter {
     fn learner(&self) -> &Learner;
     /// The learning inside, for the messages of the other agents.
     fn learner_mut(&mut self) -> &mut Learner;
+    /// What it is doing, for telemetry ([`Learner::status`]).
+    fn status(&self) -> protocol::telemetry::AgentStatus;
 }
 
 impl Adapter for AgentCore {
@@ -33,6 +35,9 @@ impl Adapter for AgentCore {
     fn learner_mut(&mut self) -> &mut Learner {
         AgentCore::learner_mut(self)
     }
+    fn status(&self) -> protocol::telemetry::AgentStatus {
+        self.learner().status(self.assignment(), false)
+    }
 }
 
 impl Adapter for RealtimeAgent {
@@ -41,6 +46,12 @@ impl Adapter for RealtimeAgent {
     }
     fn learner_mut(&mut self) -> &mut Learner {
         RealtimeAgent::learner_mut(self)
+    }
+    fn status(&self) -> protocol::telemetry::AgentStatus {
+        let (doing, recovering) = self.assignment();
+        let mut status = self.learner().status(doing, recovering);
+        status.timing = Some(self.timing());
+        status
     }
 }
 
@@ -222,6 +233,11 @@ impl<A: Adapter> AgentNode<A> {
     /// The body adapter inside.
     pub fn core(&self) -> &A {
         &self.core
+    }
+
+    /// What this agent is doing, for its telemetry.
+    pub fn status(&self) -> protocol::telemetry::AgentStatus {
+        self.core.status()
     }
 
     /// What this agent knows of the run's bookkeeping, for its history queryable.

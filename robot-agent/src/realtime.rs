@@ -123,6 +123,16 @@ impl RealtimeAgent {
         self.learner.is_done()
     }
 
+    /// The evaluation in progress or about to start, and whether the robot is
+    /// still in the recovery phase before it.
+    pub fn assignment(&self) -> (Option<&Assignment>, bool) {
+        match &self.phase {
+            Phase::Recovery { assignment, .. } => (Some(assignment), true),
+            Phase::Evaluating { assignment, .. } => (Some(assignment), false),
+            Phase::Idle | Phase::Finished => (None, false),
+        }
+    }
+
     /// How the ticks have kept time so far.
     pub fn timing(&self) -> TickTiming {
         let mut t = self.timing.clone();

@@ -43,6 +43,11 @@ pub struct Args {
     /// robot pace, as a rehearsal of a run on real robots.
     #[arg(long)]
     pub realtime: bool,
+    /// Most arena telemetry messages per wall-clock second
+    /// (`swarm/<run>/telemetry/arena`: poses, wheel speeds, readings; sent only
+    /// while someone subscribes); 0 sends none.
+    #[arg(long, default_value_t = 10.0, value_name = "HZ")]
+    pub telemetry_hz: f64,
 }
 
 /// Holds each new tick's observations back until its deadline on the wall
@@ -82,6 +87,12 @@ impl Pace {
 
 /// Runs the world until every live agent is done and has left.
 pub async fn run(args: Args) -> anyhow::Result<()> {
+    if !(args.telemetry_hz.is_finite() && args.telemetry_hz >= 0.0) {
+        anyhow::bail!(
+            "--telemetry-hz must be a number ≥ 0 (0 sends no arena telemetry), got {}",
+            args.telemetry_hz
+        );
+    }
     let session = bus::open(
         &args.zenoh.with_config(args.config.as_deref()),
         &[bus::WORLD_ENDPOINT],
@@ -124,6 +135,11 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     for r in 0..robots {
         publishers.push(bus::fast_publisher(&session, keys::observation(&run, r as u16)).await?);
     }
+    let arena = bus::Telemetry::declare(&session, keys::telemetry::arena(&run)).await?;
+    let faults = bus::Telemetry::declare(&session, keys::telemetry::fault(&run)).await?;
+    let telemetry_every =
+        (args.telemetry_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / args.telemetry_hz));
+    let mut telemetry_at = tokio::time::Instant::now();
     tracing::info!(run = %run, robots, "world ready; waiting for the agents");
     let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
     let mut timer = tokio::time::interval(Duration::from_millis(50));
@@ -176,9 +192,25 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 }
                 WorldEvent::AgentLost { robot, tick } => {
                     tracing::warn!(robot, tick, "agent lost: its robot stays as an obstacle");
+                    faults
+                        .send_always(&fault(
+                            "agent_lost",
+                            robot,
+                            format!(
+                                "agent {robot} lost at tick {tick}: its robot stays as an obstacle"
+                            ),
+                        ))
+                        .await;
                 }
                 WorldEvent::AgentBack { robot, tick } => {
                     tracing::info!(robot, tick, "agent back");
+                    faults
+                        .send_always(&fault(
+                            "agent_back",
+                            robot,
+                            format!("agent {robot} back at tick {tick}"),
+                        ))
+                        .await;
                 }
                 WorldEvent::Finished(stats) => {
                     let dropped = inbox.drops().total();
@@ -199,6 +231,23 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 WorldEvent::Exit(result) => return result.map_err(anyhow::Error::from),
             }
         }
+        if let Some(every) = telemetry_every {
+            if arena.wanted() && telemetry_at.elapsed() >= every {
+                telemetry_at = tokio::time::Instant::now();
+                arena.send(&node.lockstep().world().telemetry()).await;
+            }
+        }
+    }
+}
+
+/// A fault as the world's telemetry tells it.
+fn fault(kind: &str, robot: usize, detail: String) -> protocol::telemetry::FaultEvent {
+    protocol::telemetry::FaultEvent {
+        v: protocol::telemetry::TELEMETRY_VERSION,
+        source: "world".into(),
+        kind: kind.into(),
+        robot: Some(robot as protocol::RobotId),
+        detail,
     }
 }
 

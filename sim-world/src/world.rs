@@ -120,6 +120,40 @@ impl World {
         &self.wheels
     }
 
+    /// The arena as telemetry ([`protocol::telemetry::Arena`]): every robot's
+    /// pose, measured wheel speeds, readings and whether its agent is alive.
+    pub fn telemetry(&self) -> protocol::telemetry::Arena {
+        use protocol::telemetry::{Arena, RobotView, SensorMount, TELEMETRY_VERSION};
+        let robot = &self.config.robot;
+        Arena {
+            v: TELEMETRY_VERSION,
+            tick: self.tick,
+            sim_time_s: self.tick as f64 * self.config.control_period,
+            arena_side_m: self.config.arena_side,
+            robot_radius_m: robot.radius,
+            sensor_range_m: robot.sensor_range,
+            sensors: crate::config::sensor_specs(robot.sensor_layout)
+                .iter()
+                .map(|s| SensorMount {
+                    x: s.x,
+                    y: s.y,
+                    direction_deg: s.direction_deg,
+                })
+                .collect(),
+            robots: (0..self.poses.len())
+                .map(|r| RobotView {
+                    id: r as protocol::RobotId,
+                    x: self.poses[r].x,
+                    y: self.poses[r].y,
+                    heading: self.poses[r].theta,
+                    wheels: [self.wheels[r].left, self.wheels[r].right],
+                    ir: self.readings[r].to_vec(),
+                    alive: self.alive[r],
+                })
+                .collect(),
+        }
+    }
+
     /// Marks a robot dead (its body stays where it is, fixed, as an obstacle) or alive.
     pub fn set_alive(&mut self, r: usize, alive: bool) {
         if r >= self.alive.len() || self.alive[r] == alive {

@@ -405,3 +405,39 @@ fn near_a_wall_the_shortcut_hands_over_to_rapier() {
     }]);
     assert_eq!(w.step_counts(), (1, 0));
 }
+
+#[test]
+fn the_arena_telemetry_is_the_world_as_it_stands() {
+    let mut w = World::new(quiet(3), 4).unwrap();
+    w.begin_slot(SlotId {
+        iteration: 1,
+        slot: 0,
+    });
+    let wheels = [Wheels {
+        left: 0.1,
+        right: 0.05,
+    }; 3];
+    run(&mut w, &wheels, 5);
+    w.set_alive(1, false);
+    let t = w.telemetry();
+    assert_eq!(t.tick, w.tick());
+    assert!((t.sim_time_s - 5.0 * w.config().control_period).abs() < 1e-12);
+    assert_eq!(t.arena_side_m, 2.0);
+    assert_eq!(t.sensors.len(), protocol::NUM_SENSORS);
+    assert_eq!(t.robots.len(), 3);
+    for (r, view) in t.robots.iter().enumerate() {
+        assert_eq!(view.id as usize, r);
+        assert_eq!([view.x, view.y, view.heading], {
+            let p = w.poses()[r];
+            [p.x, p.y, p.theta]
+        });
+        assert_eq!(
+            view.wheels,
+            [w.wheel_speeds()[r].left, w.wheel_speeds()[r].right]
+        );
+        assert_eq!(view.ir, w.readings()[r].to_vec());
+        assert_eq!(view.alive, r != 1);
+    }
+    // The wheels spin up, so the telemetry shows them turning.
+    assert!(t.robots[0].wheels[0] > 0.0);
+}

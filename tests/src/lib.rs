@@ -5,6 +5,7 @@
 //! stdout (never on log text), checks every process's exit status, and kills
 //! every child at the end.
 
+pub mod browser;
 pub mod khepera;
 
 use std::path::{Path, PathBuf};

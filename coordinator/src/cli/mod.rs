@@ -61,6 +61,46 @@ pub enum Command {
     /// (a lab network with multicast off, robots on another subnet): start it,
     /// then give every process `--mode client --connect ENDPOINT`.
     Router(RouterArgs),
+    /// The live view of a distributed run in a browser: the arena drawn to
+    /// scale with every robot's heading and IR rays, each agent's state, the
+    /// learning curve and the faults, from the run's telemetry.
+    View(ViewArgs),
+}
+
+/// Flags of `coordinator view`.
+#[derive(Debug, Args)]
+pub struct ViewArgs {
+    /// The run to watch (the key prefix `swarm/<run>/`; launch/spawn.sh prints it).
+    #[arg(long = "run", value_name = "NAME")]
+    pub bus_run: String,
+    /// Where to serve the page (port 0 picks a free one; the address is printed).
+    #[arg(long, default_value = "127.0.0.1:8080", value_name = "ADDR")]
+    pub listen: std::net::SocketAddr,
+    /// Zenoh endpoints to connect to (repeatable) [default: the world at tcp/127.0.0.1:7447].
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Zenoh endpoints to listen on (repeatable) [default: tcp/127.0.0.1:0].
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh_listen: Vec<String>,
+    /// A zenoh configuration file (JSON5); the flags above are applied on top.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// `peer` (a member of the run's mesh) or `client` (through the router given
+    /// with `--connect`).
+    #[arg(long, value_enum, default_value = "peer")]
+    pub mode: bus::Mode,
+}
+
+impl ViewArgs {
+    fn zenoh(&self) -> bus::ZenohArgs {
+        bus::ZenohArgs {
+            connect: self.connect.clone(),
+            listen: self.zenoh_listen.clone(),
+            config: self.zenoh_config.clone(),
+            lease_ms: 1000,
+            mode: self.mode,
+        }
+    }
 }
 
 /// Flags of `coordinator router`.
@@ -197,6 +237,10 @@ pub struct RunArgs {
     /// Seconds to wait for the world and the agents (zenoh).
     #[arg(long, default_value_t = 60)]
     pub patience: u64,
+    /// Serve the live view of this run on ADDR (e.g. 127.0.0.1:8080) while it
+    /// runs, as `coordinator view` does.
+    #[arg(long, value_name = "ADDR")]
+    pub view: Option<std::net::SocketAddr>,
     /// Zenoh session flags.
     #[command(flatten)]
     pub zenoh: bus::ZenohArgs,
@@ -382,6 +426,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Merge(a) => cmd_merge(a),
         Command::Report(a) => cmd_report(a),
         Command::Router(a) => cmd_router(a),
+        Command::View(a) => cmd_view(a),
     }
 }
 
@@ -560,14 +605,34 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
             if !protocol::is_run_name(&run) {
                 bail!("`--run {run}`: use 1 to 64 letters, digits, `-` or `_` (it is a chunk of every key)");
             }
-            async_runtime()?.block_on(crate::run::zenoh::run_zenoh(
-                &config,
-                &run,
-                &a.zenoh,
-                std::time::Duration::from_secs(a.patience),
-                &progress,
-                &|_, outcome| save_zenoh(&out, outcome),
-            ))?;
+            let save = |_: &RunConfig, outcome: &crate::run::zenoh::ZenohOutcome| {
+                save_zenoh(&out, outcome)
+            };
+            async_runtime()?.block_on(async {
+                let hub = a
+                    .view
+                    .map(|_| std::sync::Arc::new(crate::view::Hub::new(&run)));
+                let learning = crate::run::zenoh::run_zenoh(
+                    &config,
+                    &run,
+                    &a.zenoh,
+                    std::time::Duration::from_secs(a.patience),
+                    &progress,
+                    &save,
+                    hub.clone(),
+                );
+                match (a.view, hub) {
+                    (Some(addr), Some(hub)) => {
+                        let (bound, serve) = crate::view::server::bind(hub, addr).await?;
+                        announce_view(&run, bound);
+                        tokio::select! {
+                            r = learning => r.map(|_| ()),
+                            Err(e) = serve => Err(e),
+                        }
+                    }
+                    _ => learning.await.map(|_| ()),
+                }
+            })?;
             Ok(())
         }
     }
@@ -646,6 +711,39 @@ fn cmd_router(a: RouterArgs) -> anyhow::Result<()> {
         session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(())
     })
+}
+
+fn cmd_view(a: ViewArgs) -> anyhow::Result<()> {
+    if !protocol::is_run_name(&a.bus_run) {
+        bail!(
+            "`--run {}`: use 1 to 64 letters, digits, `-` or `_` (it is a chunk of every key)",
+            a.bus_run
+        );
+    }
+    async_runtime()?.block_on(async {
+        let run = a.bus_run.clone();
+        let zenoh = a.zenoh();
+        let view =
+            crate::view::server::watch(&run, &zenoh, a.listen, |bound| announce_view(&run, bound));
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .context("listening for SIGTERM")?;
+        tokio::select! {
+            r = view => r,
+            _ = tokio::signal::ctrl_c() => Ok(()),
+            _ = term.recv() => Ok(()),
+        }
+    })
+}
+
+/// Tells where the view is: a JSON line on stdout (scripts and tests wait for
+/// it) and a sentence on stderr.
+fn announce_view(run: &str, bound: std::net::SocketAddr) {
+    let url = format!("http://{bound}/");
+    println!(
+        "{}",
+        serde_json::json!({"event": "view", "run": run, "url": url})
+    );
+    eprintln!("the live view of run `{run}`: open {url}");
 }
 
 /// The runtime of the zenoh transport (zenoh needs a multi-thread one).
@@ -1160,4 +1258,37 @@ fn cmd_report(a: ReportArgs) -> anyhow::Result<()> {
         println!("wrote {}", md.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_command_line_is_well_formed() {
+        // clap checks every subcommand's flags (unique names, valid defaults).
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn view_takes_its_page_address_and_zenoh_endpoints_apart() {
+        let cli = Cli::try_parse_from([
+            "coordinator",
+            "view",
+            "--run",
+            "r1",
+            "--listen",
+            "127.0.0.1:0",
+            "--connect",
+            "tcp/127.0.0.1:7000",
+        ])
+        .unwrap();
+        let Command::View(v) = cli.command else {
+            panic!("not view")
+        };
+        assert_eq!(v.listen.port(), 0);
+        assert_eq!(v.zenoh().connect, ["tcp/127.0.0.1:7000"]);
+        assert!(v.zenoh().listen.is_empty());
+    }
 }

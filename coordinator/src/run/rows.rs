@@ -63,6 +63,36 @@ pub fn rows_from_reports(reports: &[IterationReport], population: u32) -> Vec<It
     rows
 }
 
+/// A row as telemetry ([`protocol::telemetry::CurveRow`]): with the best of
+/// every row so far and who reported which particles for its iteration (the
+/// last report of a particle wins, as in the row itself).
+pub fn curve_row(
+    row: &IterationRow,
+    best_so_far: f64,
+    reports: &[IterationReport],
+) -> protocol::telemetry::CurveRow {
+    let mut holder: BTreeMap<u32, RobotId> = BTreeMap::new();
+    for r in reports.iter().filter(|r| r.iteration == row.iteration) {
+        for p in &r.particles {
+            holder.insert(p.particle, r.robot);
+        }
+    }
+    let mut holders: BTreeMap<RobotId, Vec<u32>> = BTreeMap::new();
+    for (particle, robot) in holder {
+        holders.entry(robot).or_default().push(particle);
+    }
+    protocol::telemetry::CurveRow {
+        v: protocol::telemetry::TELEMETRY_VERSION,
+        iteration: row.iteration,
+        evaluations: row.evaluations,
+        best: row.best_fitness,
+        mean: row.mean_fitness,
+        worst: row.worst_fitness,
+        best_so_far: best_so_far.max(row.best_fitness),
+        holders,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -87,6 +117,28 @@ mod tests {
                 })
                 .collect(),
         }
+    }
+
+    #[test]
+    fn a_curve_row_names_who_reported_each_particle_last() {
+        let reports = vec![
+            report(0, 1, 5, &[(0, 0.5), (1, 0.25)]),
+            report(1, 1, 5, &[(2, 0.75), (3, 0.0)]),
+            // Agent 1 died; agent 0 redid its iteration-2 jobs after adopting.
+            report(0, 2, 9, &[(0, 0.5), (1, 0.5)]),
+            report(0, 2, 12, &[(2, 0.75), (3, 0.25)]),
+        ];
+        let rows = rows_from_reports(&reports, 4);
+        let first = curve_row(&rows[0], f64::NEG_INFINITY, &reports);
+        assert_eq!(
+            first.holders,
+            BTreeMap::from([(0, vec![0, 1]), (1, vec![2, 3])])
+        );
+        assert_eq!(first.best_so_far, 0.75);
+        let second = curve_row(&rows[1], 0.9, &reports);
+        assert_eq!(second.holders, BTreeMap::from([(0, vec![0, 1, 2, 3])]));
+        assert_eq!((second.best, second.best_so_far), (0.75, 0.9));
+        assert_eq!(second.iteration, 2);
     }
 
     #[test]

@@ -15,13 +15,17 @@ use crate::run::config::RunConfig;
 pub use crate::run::follower::ZenohOutcome;
 use crate::run::follower::{Follower, Note};
 use crate::run::local::Progress;
+use crate::run::rows::curve_row;
+use protocol::telemetry::{FaultEvent, TELEMETRY_VERSION};
 
 /// Writes a finished run's results. It is called before the agents are told
 /// their results are collected (after which they leave), so a coordinator that
 /// dies before it has written anything leaves the agents waiting for `attach`.
 pub type Save<'a> = &'a dyn Fn(&RunConfig, &ZenohOutcome) -> anyhow::Result<()>;
 
-/// Runs `config` (validated) over zenoh as run `run`; `save` writes the results.
+/// Runs `config` (validated) over zenoh as run `run`; `save` writes the results;
+/// `view`, if given, is fed the run's telemetry from this session (the live
+/// view of `run --view`).
 pub async fn run_zenoh(
     config: &RunConfig,
     run: &str,
@@ -29,6 +33,7 @@ pub async fn run_zenoh(
     patience: Duration,
     progress: &dyn Progress,
     save: Save<'_>,
+    view: Option<std::sync::Arc<crate::view::Hub>>,
 ) -> anyhow::Result<ZenohOutcome> {
     // With real bodies there is no world: the coordinator is the meeting point,
     // listening where the agents look for a world by default.
@@ -36,6 +41,10 @@ pub async fn run_zenoh(
         bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?
     } else {
         bus::open(zargs, &[bus::WORLD_ENDPOINT], &[]).await?
+    };
+    let _view_feed = match view {
+        Some(hub) => crate::view::server::feed(&session, hub).await?,
+        None => Vec::new(),
     };
     let mut edge = Edge::open(&session, run, config.limits()).await?;
     let experiment = encode(&config.experiment(run));
@@ -147,6 +156,11 @@ struct Edge<'a> {
     inbox: bus::Inbox,
     clock: tokio::time::Instant,
     _subscribers: Vec<bus::zenoh::pubsub::Subscriber<()>>,
+    /// Telemetry: the learning curve and the faults, for outside clients.
+    curve: bus::Telemetry,
+    faults: bus::Telemetry,
+    best_so_far: f64,
+    pending_faults: Vec<FaultEvent>,
     reports: UnboundedReceiver<bus::Received>,
     finals: UnboundedReceiver<bus::Received>,
     alive: UnboundedReceiver<bus::Alive>,
@@ -167,6 +181,10 @@ impl<'a> Edge<'a> {
             inbox: bus::Inbox::new(run, limits),
             clock: tokio::time::Instant::now(),
             _subscribers: vec![r, f, a],
+            curve: bus::Telemetry::declare(session, keys::telemetry::iteration(run)).await?,
+            faults: bus::Telemetry::declare(session, keys::telemetry::fault(run)).await?,
+            best_so_far: f64::NEG_INFINITY,
+            pending_faults: Vec::new(),
             reports,
             finals,
             alive,
@@ -177,35 +195,62 @@ impl<'a> Edge<'a> {
         self.clock.elapsed()
     }
 
-    fn alive_changed(&self, f: &mut Follower, key: &str, up: bool) {
+    fn alive_changed(&mut self, f: &mut Follower, key: &str, up: bool) {
         let Some((role, id)) = self.inbox.alive(key) else {
             return;
         };
         for note in f.on_alive(role, id, up, self.now()) {
-            match note {
-                Note::WorldLost => tracing::warn!("world lost: the agents pause until it is back"),
-                Note::WorldBack(s) => tracing::info!("world back after {s:.1} s"),
-                Note::AgentLost(r) => tracing::warn!(robot = r, "agent lost"),
-                Note::DeadReappeared(r) => tracing::warn!(
-                    robot = r,
-                    "a dead agent reappeared: its particles are adopted; ignored"
+            let (kind, robot, detail) = match note {
+                Note::WorldLost => (
+                    "world_lost",
+                    None,
+                    "world lost: the agents pause until it is back".to_string(),
                 ),
+                Note::WorldBack(s) => ("world_back", None, format!("world back after {s:.1} s")),
+                Note::AgentLost(r) => ("agent_lost", Some(r), format!("agent {r} lost")),
+                Note::DeadReappeared(r) => (
+                    "dead_reappeared",
+                    Some(r),
+                    format!("agent {r} reappeared after it was declared dead: its particles are adopted; ignored"),
+                ),
+            };
+            match kind {
+                "world_back" => tracing::info!("{detail}"),
+                _ => tracing::warn!(robot, "{detail}"),
             }
+            self.pending_faults.push(FaultEvent {
+                v: TELEMETRY_VERSION,
+                source: "coordinator".into(),
+                kind: kind.into(),
+                robot: robot.map(|r| r as protocol::RobotId),
+                detail,
+            });
         }
     }
 
-    /// Shows the iterations completed since the last call.
-    fn catch_up(f: &mut Follower, progress: &dyn Progress) {
+    /// Sends the faults seen since the last call.
+    async fn flush_faults(&mut self) {
+        for fault in std::mem::take(&mut self.pending_faults) {
+            self.faults.send_always(&fault).await;
+        }
+    }
+
+    /// Shows the iterations completed since the last call, and sends them as
+    /// telemetry.
+    async fn catch_up(&mut self, f: &mut Follower, progress: &dyn Progress) {
         for row in f.new_rows() {
             progress.advance(f.slots_per_iteration());
             progress.iteration(&row);
+            let curve = curve_row(&row, self.best_so_far, f.reports());
+            self.best_so_far = curve.best_so_far;
+            self.curve.send(&curve).await;
         }
     }
 
     /// Follows reports and liveliness until every live agent has reported its end.
     async fn follow(&mut self, f: &mut Follower, progress: &dyn Progress) -> anyhow::Result<()> {
         progress.start(f.total_slots(), "slots");
-        Self::catch_up(f, progress);
+        self.catch_up(f, progress).await;
         while !f.is_over() {
             if f.all_gone() {
                 bail!("every agent is gone before the end of the run");
@@ -214,7 +259,7 @@ impl<'a> Edge<'a> {
                 Some(sample) = self.reports.recv() => {
                     if let Some(r) = self.inbox.take::<IterationReport>(&sample) {
                         f.on_report(r);
-                        Self::catch_up(f, progress);
+                        self.catch_up(f, progress).await;
                     }
                 }
                 Some(sample) = self.finals.recv() => {
@@ -224,6 +269,7 @@ impl<'a> Edge<'a> {
                 }
                 Some((key, up)) = self.alive.recv() => self.alive_changed(f, &key, up),
             }
+            self.flush_faults().await;
         }
         progress.finish();
         Ok(())

@@ -1,0 +1,158 @@
+//! `coordinator view` in a real browser during a real distributed run: the page
+//! (headless chromium, driven through chromedriver) shows one robot per robot
+//! with positions that change, the learning curve with points, and, after an
+//! agent is killed, that robot dead and the fault listed. A screenshot is kept
+//! under the target folder (`target/tmp/view-*.png`), not in the repository.
+//!
+//! Without chromium and chromedriver the test says so and passes, unless
+//! `SWARM_REQUIRE_BROWSER=1` (set by `.ci/run`, which installs them).
+
+use std::time::Duration;
+
+use e2e::browser::Browser;
+use e2e::*;
+
+const ROBOTS: usize = 4;
+
+fn browser(profile: &std::path::Path) -> Option<Browser> {
+    match Browser::start(profile) {
+        Ok(b) => Some(b),
+        Err(why) if std::env::var_os("SWARM_REQUIRE_BROWSER").is_some() => {
+            panic!("SWARM_REQUIRE_BROWSER is set but the browser cannot start: {why}")
+        }
+        Err(why) => {
+            eprintln!("skipped: {why}");
+            None
+        }
+    }
+}
+
+/// Every robot element's (id, x, y, alive) as the page has drawn them.
+const ROBOTS_JS: &str = "[...document.querySelectorAll('#bodies .robot')].map(g => \
+     [Number(g.dataset.id), Number(g.dataset.x), Number(g.dataset.y), g.dataset.alive === 'true'])";
+
+#[test]
+fn the_live_view_shows_the_robots_driving_the_curve_rising_and_a_killed_agent_dead() {
+    let dir = temp("view");
+    let Some(browser) = browser(&dir.join("chromium")) else {
+        return;
+    };
+    let run = "view1";
+    let (mut procs, endpoint) = swarm(run, ROBOTS, &dir);
+    let listen = format!("127.0.0.1:{}", free_port());
+    let mut view = spawn(
+        "coordinator",
+        "view",
+        &strings(&[
+            "view",
+            "--run",
+            run,
+            "--connect",
+            &endpoint,
+            "--listen",
+            &listen,
+        ]),
+        &dir,
+    );
+    view.expect = Expect::Anything; // it serves until it is stopped
+    procs.0.push(view);
+    let out = dir.join("out");
+    // Long enough to watch (about 40 slots of 20 s simulated).
+    let mut args = run_args(ROBOTS, 8, 10, 20.0, &out);
+    args.extend(zenoh_args(run, &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    let url = wait_for_event(&procs.get("view").out, "view", Duration::from_secs(30))["url"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    browser.goto(&url).unwrap();
+
+    // One robot element per robot, and the curve with a point.
+    browser
+        .wait_for(
+            &format!(
+                "return document.querySelectorAll('#bodies .robot').length === {ROBOTS} && \
+                 document.querySelectorAll('#points .point').length >= 1"
+            ),
+            Duration::from_secs(90),
+        )
+        .unwrap();
+    let first = browser.eval(&format!("return {ROBOTS_JS}")).unwrap();
+    // Positions change between two reads: the robots drive.
+    let moved = browser
+        .wait_for(
+            &format!(
+                "const before = {first}; const now = ({ROBOTS_JS}); \
+                 return now.filter((r, i) => Math.hypot(r[1] - before[i][1], r[2] - before[i][2]) > 0.005).length"
+            ),
+            Duration::from_secs(30),
+        )
+        .unwrap();
+    assert!(moved.as_u64().unwrap() >= 1, "no robot moved: {first}");
+    let ids: Vec<u64> = first
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r[0].as_u64().unwrap())
+        .collect();
+    assert_eq!(ids, (0..ROBOTS as u64).collect::<Vec<_>>());
+    // The table has a row per robot with its state.
+    let states = browser
+        .eval("return [...document.querySelectorAll('#robots tbody tr')].map(tr => tr.children[2].textContent)")
+        .unwrap();
+    assert_eq!(states.as_array().unwrap().len(), ROBOTS, "{states}");
+
+    // Kill an agent: the page marks its robot dead and lists the fault.
+    procs.get("agent-3").kill();
+    browser
+        .wait_for(
+            "const g = document.getElementById('robot-3'); \
+             const row = document.getElementById('row-3'); \
+             const faults = [...document.querySelectorAll('#faults li')].map(li => li.textContent); \
+             return g.dataset.alive === 'false' && row.className === 'dead' && \
+                    faults.some(f => f.includes('agent 3 lost'))",
+            Duration::from_secs(30),
+        )
+        .unwrap();
+    // Its particles move: another agent's status lists them.
+    browser
+        .wait_for(
+            "const held = [...document.querySelectorAll('#robots tbody tr')] \
+                 .filter(tr => tr.id !== 'row-3').map(tr => tr.children[6].textContent.split(' ').map(Number)); \
+             return held.some(ps => ps.includes(6) && ps.includes(7))",
+            Duration::from_secs(60),
+        )
+        .unwrap();
+    let curve = browser
+        .eval("return document.querySelectorAll('#points .point').length")
+        .unwrap();
+    let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("view-4-robots.png");
+    browser.screenshot(&shot).unwrap();
+    let png = std::fs::read(&shot).unwrap();
+    assert!(png.starts_with(b"\x89PNG"), "not a PNG");
+    eprintln!(
+        "screenshot: {} ({} bytes); curve points {curve}",
+        shot.display(),
+        png.len()
+    );
+
+    // The run completes undisturbed by its viewer.
+    for name in ["world", "agent-0", "agent-1", "agent-2", "coordinator"] {
+        let p = procs.get(name);
+        let status = p.wait(Duration::from_secs(240));
+        let log = std::fs::read_to_string(&p.log).unwrap_or_default();
+        assert!(status.success(), "{name} exited with {status}:\n{log}");
+    }
+    let z = summary(&out);
+    assert_eq!(held(&z), (0..8).collect::<Vec<_>>());
+    // The page shows the whole curve.
+    let rows = z["iterations"].as_u64().unwrap_or(10);
+    browser
+        .wait_for(
+            &format!("return document.querySelectorAll('#points .point').length === {rows}"),
+            Duration::from_secs(10),
+        )
+        .unwrap();
+}
