@@ -84,7 +84,7 @@ set +e
 coordinator=$!
 pids+=($coordinator); echo "coordinator pid $coordinator (log $out/logs/coordinator.log)"
 if [[ -n "$view" ]]; then
-  echo "live view: http://$view/ (open it in a browser; it lives as long as the coordinator)"
+  echo "live view: http://$view/ (open it in a browser; it stays up after the run until Ctrl-C)"
 fi
 echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint ${world_flags[*]} >>$out/logs/world.log 2>&1 &"
 echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out"

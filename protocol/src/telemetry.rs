@@ -191,8 +191,11 @@ mod tests {
         }
     }
 
-    /// `fields`: (name, check) pairs; the map must have exactly these.
-    fn check(m: &Map<String, Value>, fields: &[(&str, fn(&Value) -> bool)]) {
+    /// A documented field: its name and a check of its JSON type.
+    type Field = (&'static str, fn(&Value) -> bool);
+
+    /// `fields`: the map must have exactly these.
+    fn check(m: &Map<String, Value>, fields: &[Field]) {
         let mut names: Vec<&str> = m.keys().map(|k| k.as_str()).collect();
         names.sort();
         let mut documented: Vec<&str> = fields.iter().map(|f| f.0).collect();
@@ -305,7 +308,7 @@ mod tests {
             best_fitness: Some(0.25),
             timing: None,
         };
-        let fields: [(&str, fn(&Value) -> bool); 10] = [
+        let fields: [Field; 10] = [
             ("v", uint),
             ("robot", uint),
             ("state", text),

@@ -83,6 +83,11 @@ pub struct Args {
     /// A zenoh configuration file (JSON5): the same as `--zenoh-config`.
     #[arg(long, value_name = "FILE", conflicts_with = "zenoh_config")]
     pub config: Option<std::path::PathBuf>,
+    /// Most status telemetry messages per wall-clock second
+    /// (`swarm/<run>/telemetry/agent/<id>`, sent when the state changes and
+    /// only while someone subscribes); 0 sends none.
+    #[arg(long, default_value_t = 10.0, value_name = "HZ")]
+    pub telemetry_hz: f64,
     /// The body.
     #[command(flatten)]
     pub body: crate::drive::BodyArgs,
@@ -110,6 +115,12 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
 }
 
 async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
+    if !(args.telemetry_hz.is_finite() && args.telemetry_hz >= 0.0) {
+        anyhow::bail!(
+            "--telemetry-hz must be a number ≥ 0 (0 sends no status telemetry), got {}",
+            args.telemetry_hz
+        );
+    }
     let kind = args.body.body;
     // A real body is opened (and checked) before anything else.
     let body = match kind {
@@ -199,7 +210,7 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         "{}",
         json!({"event": "ready", "robot": id, "run": run, "body": kind.name()})
     );
-    let mut feed = StatusFeed::declare(&session, &run, id).await?;
+    let mut feed = StatusFeed::declare(&session, &run, id, args.telemetry_hz).await?;
     feed.held = node.lock().expect("not poisoned").status().particles;
     let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
     let mut ticks = crate::drive::Deadlines::new(period);
@@ -414,7 +425,8 @@ impl Node {
 }
 
 /// The agent's telemetry: its status (`telemetry/agent/<id>`) when it changes,
-/// at most every 100 ms and at least every second while someone watches, and
+/// at most `--telemetry-hz` times a second and at least once a second while
+/// someone watches, and
 /// the particles it adopts (`telemetry/fault`).
 struct StatusFeed {
     robot: RobotId,
@@ -425,18 +437,21 @@ struct StatusFeed {
     sent_at: tokio::time::Instant,
     /// The particles held, to tell the adopted ones.
     held: Vec<protocol::ParticleId>,
+    /// The shortest time between two statuses; `None`: no telemetry at all.
+    every: Option<Duration>,
 }
 
 impl StatusFeed {
-    const EVERY: Duration = Duration::from_millis(100);
     const HEARTBEAT: Duration = Duration::from_secs(1);
 
     async fn declare(
         session: &bus::zenoh::Session,
         run: &str,
         robot: RobotId,
+        hz: f64,
     ) -> anyhow::Result<StatusFeed> {
         Ok(StatusFeed {
+            every: (hz > 0.0).then(|| Duration::from_secs_f64(1.0 / hz)),
             robot,
             status: bus::Telemetry::declare(session, keys::telemetry::agent(run, robot)).await?,
             faults: bus::Telemetry::declare(session, keys::telemetry::fault(run)).await?,
@@ -450,6 +465,9 @@ impl StatusFeed {
     /// die; `over`, whether its run has just ended (that status always goes).
     async fn update(&mut self, node: &Mutex<Node>, lost: &[RobotId], over: bool) {
         use protocol::telemetry::{FaultEvent, TELEMETRY_VERSION};
+        let Some(every) = self.every else {
+            return;
+        };
         if !lost.is_empty() {
             let held = node.lock().expect("not poisoned").status().particles;
             let adopted: Vec<_> = held
@@ -472,7 +490,7 @@ impl StatusFeed {
             }
             self.held = held;
         }
-        let due = self.sent_at.elapsed() >= Self::EVERY;
+        let due = self.sent_at.elapsed() >= every;
         if !(self.status.wanted() && (due || over)) {
             return;
         }

@@ -43,6 +43,19 @@ pub struct RealRun {
     pub iterations: u32,
     /// Evaluation span, s.
     pub eval_span_s: f64,
+    /// The telemetry of the run.
+    pub telemetry: Telemetry,
+}
+
+/// The telemetry of the real run, to measure what it costs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Telemetry {
+    /// None at all (`--telemetry-hz 0` on the world and the agents).
+    Off,
+    /// As a run has it by default, with nobody subscribed.
+    Idle,
+    /// With a `coordinator view` subscribed to all of it.
+    Watched,
 }
 
 /// The binaries the bench starts, from `dir`.
@@ -212,22 +225,53 @@ pub fn real(b: &Binaries, n: usize, r: &RealRun, logs: &Path) -> anyhow::Result<
     let ep = free_endpoint()?;
     let run = format!("bench-{}-{n}", std::process::id());
     let world_log = logs.join(format!("real-{n}-world.log"));
+    let off = match r.telemetry {
+        Telemetry::Off => strings(&["--telemetry-hz", "0"]),
+        _ => Vec::new(),
+    };
+    let with = |mut args: Vec<String>| {
+        args.extend(off.iter().cloned());
+        args
+    };
     let mut world = start(
         &b.path("sim-world"),
-        &strings(&["--run", &run, "--listen", &ep]),
+        &with(strings(&["--run", &run, "--listen", &ep])),
         &world_log,
         true,
     )?;
     let mut others = Children(Vec::new());
+    let me = std::env::current_exe()?;
+    if r.telemetry == Telemetry::Watched {
+        others.0.push(start(
+            &me,
+            &strings(&[
+                "view",
+                "--run",
+                &run,
+                "--connect",
+                &ep,
+                "--listen",
+                "127.0.0.1:0",
+            ]),
+            &logs.join(format!("real-{n}-view.log")),
+            false,
+        )?);
+    }
     for k in 0..n {
         others.0.push(start(
             &b.path("robot-agent"),
-            &strings(&["--run", &run, "--id", &k.to_string(), "--connect", &ep]),
+            &with(strings(&[
+                "--run",
+                &run,
+                "--id",
+                &k.to_string(),
+                "--connect",
+                &ep,
+            ])),
             &logs.join(format!("real-{n}-agent-{k}.log")),
             false,
         )?);
     }
-    let me = std::env::current_exe()?;
     let coordinator_log = logs.join(format!("real-{n}-coordinator.log"));
     let out = logs.join(format!("real-{n}-run"));
     others.0.push(start(

@@ -237,8 +237,9 @@ pub struct RunArgs {
     /// Seconds to wait for the world and the agents (zenoh).
     #[arg(long, default_value_t = 60)]
     pub patience: u64,
-    /// Serve the live view of this run on ADDR (e.g. 127.0.0.1:8080) while it
-    /// runs, as `coordinator view` does.
+    /// Serve the live view of this run on ADDR (e.g. 127.0.0.1:8080; port 0
+    /// picks a free one), as `coordinator view` does, for a local or a zenoh
+    /// run; the page stays up after the run until Ctrl-C.
     #[arg(long, value_name = "ADDR")]
     pub view: Option<std::net::SocketAddr>,
     /// Zenoh session flags.
@@ -404,6 +405,10 @@ pub struct BenchLockstepArgs {
     /// Evaluation span of the real run, s.
     #[arg(long, default_value_t = 10.0)]
     pub eval_span: f64,
+    /// The real run's telemetry: `off` (none sent), `idle` (the default of a
+    /// run, nobody subscribed) or `watched` (a `coordinator view` subscribed).
+    #[arg(long, value_enum, default_value = "idle")]
+    pub telemetry: crate::bench::lockstep::Telemetry,
     /// Folder for every process's log [default: a temporary folder].
     #[arg(long, value_name = "DIR")]
     pub logs: Option<PathBuf>,
@@ -586,7 +591,24 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
                 threads,
                 record_final_trajectories: true,
             };
-            let mut result = run_learning(&config, &options, &progress);
+            let view = a
+                .view
+                .map(|addr| LocalView::start(&config.name, addr))
+                .transpose()?;
+            let feed = view.as_ref().map(|v| {
+                crate::view::local::LocalFeed::new(
+                    &progress,
+                    v.hub.clone(),
+                    config.robots as u32,
+                    config.pso.population,
+                    10.0,
+                )
+            });
+            let shown: &dyn crate::run::local::Progress = match &feed {
+                Some(f) => f,
+                None => &progress,
+            };
+            let mut result = run_learning(&config, &options, shown);
             let behaviour = crate::run::behaviour::behaviour_of(&result, 1.0);
             if !a.trajectories {
                 result.trajectories.clear();
@@ -598,7 +620,11 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
                 &out.join("behaviour.json"),
                 &serde_json::to_vec(&behaviour)?,
             )?;
-            finish_run(&out, &result, &summary)
+            finish_run(&out, &result, &summary)?;
+            match view {
+                Some(v) => v.linger(),
+                None => Ok(()),
+            }
         }
         Transport::Zenoh => {
             let run = a.bus_run.clone().unwrap_or_else(|| config.name.clone());
@@ -625,9 +651,14 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
                     (Some(addr), Some(hub)) => {
                         let (bound, serve) = crate::view::server::bind(hub, addr).await?;
                         announce_view(&run, bound);
+                        let serve = tokio::spawn(serve);
+                        learning.await?;
+                        eprintln!(
+                            "the run is over; the view stays up at http://{bound}/ until Ctrl-C"
+                        );
                         tokio::select! {
-                            r = learning => r.map(|_| ()),
-                            Err(e) = serve => Err(e),
+                            r = serve => r.context("the view's server")?,
+                            r = stopped() => r,
                         }
                     }
                     _ => learning.await.map(|_| ()),
@@ -725,14 +756,54 @@ fn cmd_view(a: ViewArgs) -> anyhow::Result<()> {
         let zenoh = a.zenoh();
         let view =
             crate::view::server::watch(&run, &zenoh, a.listen, |bound| announce_view(&run, bound));
-        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-            .context("listening for SIGTERM")?;
         tokio::select! {
             r = view => r,
-            _ = tokio::signal::ctrl_c() => Ok(()),
-            _ = term.recv() => Ok(()),
+            r = stopped() => r,
         }
     })
+}
+
+/// Until Ctrl-C or SIGTERM.
+async fn stopped() -> anyhow::Result<()> {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("listening for SIGTERM")?;
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+    }
+    Ok(())
+}
+
+/// The live view of a local run: its server on a runtime of its own, beside
+/// the synchronous driver.
+struct LocalView {
+    runtime: tokio::runtime::Runtime,
+    hub: std::sync::Arc<crate::view::Hub>,
+    url: String,
+}
+
+impl LocalView {
+    fn start(run: &str, addr: std::net::SocketAddr) -> anyhow::Result<LocalView> {
+        let runtime = async_runtime()?;
+        let hub = std::sync::Arc::new(crate::view::Hub::new(run));
+        let (bound, serve) = runtime.block_on(crate::view::server::bind(hub.clone(), addr))?;
+        runtime.spawn(serve);
+        announce_view(run, bound);
+        Ok(LocalView {
+            runtime,
+            hub,
+            url: format!("http://{bound}/"),
+        })
+    }
+
+    /// Keeps the page up after the run (a local run is over in seconds).
+    fn linger(self) -> anyhow::Result<()> {
+        eprintln!(
+            "the run is over; the view stays up at {} until Ctrl-C",
+            self.url
+        );
+        self.runtime.block_on(stopped())
+    }
 }
 
 /// Tells where the view is: a JSON line on stdout (scripts and tests wait for
@@ -904,6 +975,7 @@ fn cmd_bench_lockstep(a: BenchLockstepArgs) -> anyhow::Result<()> {
         particles_per_robot: a.particles_per_robot,
         iterations: a.iterations,
         eval_span_s: a.eval_span,
+        telemetry: a.telemetry,
     };
     if !a.json {
         eprintln!("logs in {}", logs.display());

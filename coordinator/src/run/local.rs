@@ -187,6 +187,9 @@ pub trait Progress: Sync {
     fn iteration(&self, _row: &IterationRow) {}
     /// The work is over.
     fn finish(&self) {}
+    /// The world of slot `slot` after each of its ticks (the live view of a
+    /// local run samples it; slots may run on several threads at once).
+    fn world(&self, _slot: SlotId, _world: &World) {}
 }
 
 /// Reports nothing.
@@ -264,6 +267,7 @@ fn run_slot(
     ticks: u64,
     mut record: Option<&mut Vec<Vec<Pose>>>,
     mut commands: Option<&mut Vec<Wheels>>,
+    progress: &dyn Progress,
 ) -> Vec<Option<f64>> {
     let max = config.world.robot.max_wheel_speed;
     let mut evals: Vec<Option<Evaluation>> = work
@@ -290,6 +294,7 @@ fn run_slot(
             };
         }
         world.step(&wheels);
+        progress.world(work.id, world);
         if let Some(c) = commands.as_deref_mut() {
             c.extend_from_slice(&wheels);
         }
@@ -338,6 +343,7 @@ fn run_slots(
                 ticks,
                 record.then_some(&mut poses),
                 commands.then_some(&mut wheels),
+                progress,
             );
             progress.advance(1);
             (fitness, poses, wheels)

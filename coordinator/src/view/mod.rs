@@ -6,6 +6,7 @@
 //! server around it and the zenoh feed into it. The page itself (`index.html`,
 //! `view.js`) is embedded in the binary: no CDN, no build step.
 
+pub mod local;
 pub mod server;
 
 use std::collections::BTreeMap;
