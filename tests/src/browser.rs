@@ -76,7 +76,7 @@ impl Browser {
             "--disable-component-update",
             "--disable-sync",
             "--disable-dev-shm-usage",
-            "--window-size=1400,1000",
+            "--window-size=1400,1500",
         ]
         .iter()
         .map(|s| s.to_string())
