@@ -162,8 +162,16 @@ pub fn slots_per_phase(population: u32, agents: u32) -> u32 {
 /// `lookup` does not know one of them yet.
 fn best_of<'a>(
     ids: [u32; 3],
-    mut lookup: impl FnMut(u32) -> Option<(&'a [f64], f64)>,
+    lookup: impl FnMut(u32) -> Option<(&'a [f64], f64)>,
 ) -> Option<(Vec<f64>, f64)> {
+    best_ref(ids, lookup).map(|(p, f)| (p.to_vec(), f))
+}
+
+/// [`best_of`], borrowed.
+fn best_ref<'a>(
+    ids: [u32; 3],
+    mut lookup: impl FnMut(u32) -> Option<(&'a [f64], f64)>,
+) -> Option<(&'a [f64], f64)> {
     let mut best: Option<(&[f64], f64)> = None;
     for j in ids {
         let (pos, fit) = lookup(j)?;
@@ -171,7 +179,19 @@ fn best_of<'a>(
             best = Some((pos, fit));
         }
     }
-    best.map(|(p, f)| (p.to_vec(), f))
+    best
+}
+
+/// What the evaluation of `phase` (0..=Nre) of iteration `it` is of: in
+/// iteration 1 the position first, then its re-evaluations; later the personal
+/// best's re-evaluations first and the new position last.
+fn job_kind(it: u32, phase: u32, reevals: u32) -> JobKind {
+    match (it, phase) {
+        (1, 0) => JobKind::Position,
+        (1, _) => JobKind::PersonalBest,
+        (_, ph) if ph < reevals => JobKind::PersonalBest,
+        _ => JobKind::Position,
+    }
 }
 
 /// The ring neighbourhood of particle i: {i−1, i, i+1} mod Np, in that order.
@@ -309,12 +329,31 @@ pub enum Rejected {
     },
 }
 
+/// A job of the iteration under way as the swarm keeps it (its weights went
+/// out with the job), with its result once in.
+#[derive(Debug, Clone, PartialEq)]
+struct Pending {
+    particle: ParticleId,
+    kind: JobKind,
+    fitness: Option<f64>,
+}
+
+impl Pending {
+    fn of(job: &Job) -> Pending {
+        Pending {
+            particle: job.particle,
+            kind: job.kind,
+            fitness: None,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 enum Phase {
-    /// Waiting for the results of these jobs (by slot).
+    /// Waiting for the results of these jobs (by slot); `done` of them are in.
     Evaluating {
-        pending: BTreeMap<u32, Job>,
-        results: BTreeMap<u32, f64>,
+        pending: BTreeMap<u32, Pending>,
+        done: usize,
     },
     /// Iteration `iteration` is done; waiting for the neighbours' bests.
     WaitingForNeighbours,
@@ -343,6 +382,9 @@ pub struct Swarm {
     /// particle) once): the swarm messages of the run, counted the same way by
     /// every driver.
     bests_used: u64,
+    /// Whether an agent may die and its particles be adopted: only then are
+    /// particle states published and our own bests kept for the adopter.
+    adoption: bool,
 }
 
 impl Swarm {
@@ -365,7 +407,17 @@ impl Swarm {
             orphans: Vec::new(),
             evaluations: 0,
             bests_used: 0,
+            adoption: true,
         }
+    }
+
+    /// This swarm for a driver where no agent can die (the local driver, the
+    /// benchmark functions): it publishes no particle states and keeps none of
+    /// its own past bests, which only an adopter uses. Neither feeds back into
+    /// the swarm's own moves, so the run is the same, bit for bit.
+    pub fn without_adoption(mut self) -> Swarm {
+        self.adoption = false;
+        self
     }
 
     fn initial(params: &PsoParams, seed: u64, id: ParticleId) -> Particle {
@@ -475,6 +527,13 @@ impl Swarm {
         &mut self,
         states: Vec<(ParticleId, Option<ParticleState>)>,
     ) -> Result<Vec<Output>, Rejected> {
+        if !self.adoption {
+            // Made for a driver where no agent dies: it kept nothing to adopt with.
+            return Err(Rejected::Unadoptable {
+                particle: states.first().map_or(0, |(id, _)| *id),
+                iteration: 0,
+            });
+        }
         let n = self.params.population;
         // This swarm is evaluating iteration k, or done with k and waiting.
         let k = self.iteration.max(1);
@@ -572,9 +631,9 @@ impl Swarm {
             return Vec::new();
         }
         let base = self.slots_per_phase * (self.params.reevals + 1);
-        let (mut pending, results) = match std::mem::replace(&mut self.phase, Phase::Finished) {
-            Phase::Evaluating { pending, results } => (pending, results),
-            _ => (BTreeMap::new(), BTreeMap::new()),
+        let (mut pending, done) = match std::mem::replace(&mut self.phase, Phase::Finished) {
+            Phase::Evaluating { pending, done } => (pending, done),
+            _ => (BTreeMap::new(), 0),
         };
         let first_extra = pending
             .keys()
@@ -585,13 +644,13 @@ impl Swarm {
             for (i, job) in self.jobs_for(&p, k).into_iter().enumerate() {
                 let slot = first_extra + (m as u32) * (self.params.reevals + 1) + i as u32;
                 let job = Job { slot, ..job };
-                out.push(Output::StartEvaluation(job.clone()));
-                pending.insert(slot, job);
+                pending.insert(slot, Pending::of(&job));
+                out.push(Output::StartEvaluation(job));
             }
             self.particles.insert(p.id, p);
         }
         self.iteration = k;
-        self.phase = Phase::Evaluating { pending, results };
+        self.phase = Phase::Evaluating { pending, done };
         out
     }
 
@@ -600,12 +659,7 @@ impl Swarm {
         let nre = self.params.reevals;
         (0..=nre)
             .map(|phase| {
-                let kind = match (it, phase) {
-                    (1, 0) => JobKind::Position,
-                    (1, _) => JobKind::PersonalBest,
-                    (_, ph) if ph < nre => JobKind::PersonalBest,
-                    _ => JobKind::Position,
-                };
+                let kind = job_kind(it, phase, nre);
                 let weights = match kind {
                     JobKind::Position => p.position.clone(),
                     JobKind::PersonalBest => p.best_position.clone(),
@@ -646,17 +700,18 @@ impl Swarm {
         if iteration != self.iteration {
             return Err(unknown);
         }
-        let Phase::Evaluating { pending, results } = &mut self.phase else {
+        let Phase::Evaluating { pending, done } = &mut self.phase else {
             return Err(unknown);
         };
         if !fitness.is_finite() {
             return Err(Rejected::NotFinite);
         }
-        if !pending.contains_key(&slot) || results.contains_key(&slot) {
-            return Err(unknown);
+        match pending.get_mut(&slot) {
+            Some(job) if job.fitness.is_none() => job.fitness = Some(fitness),
+            _ => return Err(unknown),
         }
-        results.insert(slot, fitness);
-        if results.len() < pending.len() {
+        *done += 1;
+        if *done < pending.len() {
             return Ok(Vec::new());
         }
         Ok(self.finish_iteration())
@@ -696,13 +751,15 @@ impl Swarm {
     /// Applies the results of the iteration in slot order, publishes, and moves on
     /// if the neighbours' bests are already in.
     fn finish_iteration(&mut self) -> Vec<Output> {
-        let Phase::Evaluating { pending, results } =
+        let Phase::Evaluating { pending, .. } =
             std::mem::replace(&mut self.phase, Phase::WaitingForNeighbours)
         else {
             unreachable!("finish_iteration is only called while evaluating");
         };
-        for (slot, job) in &pending {
-            let f = results[slot];
+        for job in pending.values() {
+            let f = job
+                .fitness
+                .expect("an iteration finishes once every result is in");
             let p = self
                 .particles
                 .get_mut(&job.particle)
@@ -732,10 +789,12 @@ impl Swarm {
                 fitness: p.best_fitness,
                 evaluations: p.best_evaluations,
             };
-            self.own_bests.insert((self.iteration, p.id), best.clone());
+            if self.adoption {
+                self.own_bests.insert((self.iteration, p.id), best.clone());
+            }
             out.push(Output::PublishBest(best));
         }
-        for p in self.particles.values() {
+        for p in self.particles.values().filter(|_| self.adoption) {
             out.push(Output::PublishState(ParticleState {
                 iteration: self.iteration,
                 particle: p.id,
@@ -770,8 +829,8 @@ impl Swarm {
 
     /// The best (position, fitness) among `ids`, local or from peers, for the
     /// iteration just finished; `None` if a peer's best is missing.
-    fn best_among(&self, ids: [u32; 3]) -> Option<(Vec<f64>, f64)> {
-        best_of(ids, |j| match self.particles.get(&j) {
+    fn best_among(&self, ids: [u32; 3]) -> Option<(&[f64], f64)> {
+        best_ref(ids, |j| match self.particles.get(&j) {
             Some(p) => Some((p.best_position.as_slice(), p.best_fitness)),
             None => self
                 .peer_bests
@@ -787,17 +846,19 @@ impl Swarm {
             return Vec::new();
         }
         let n = self.params.population;
-        let mut nbests = Vec::with_capacity(self.particles.len());
+        let dim = self.params.dim;
+        // Every particle's nbest, one after the other (one allocation).
+        let mut nbests = Vec::with_capacity(self.particles.len() * dim);
         for &i in self.particles.keys() {
             match self.best_among(neighbourhood(n, i)) {
-                Some((pos, _)) => nbests.push(pos),
-                None => return Vec::new(),
+                Some((pos, _)) if pos.len() == dim => nbests.extend_from_slice(pos),
+                _ => return Vec::new(),
             }
         }
         let next = self.iteration + 1;
         let mut particles = std::mem::take(&mut self.particles);
-        for (p, nbest) in particles.values_mut().zip(nbests) {
-            self.move_particle(p, &nbest, next);
+        for (p, nbest) in particles.values_mut().zip(nbests.chunks_exact(dim)) {
+            self.move_particle(p, nbest, next);
         }
         self.particles = particles;
         // Keep the bests after the iteration just done: an adopter may need them to
@@ -813,23 +874,31 @@ impl Swarm {
     fn begin_evaluations(&mut self) -> Vec<Output> {
         // After an adoption an agent may hold more particles than a phase has slots.
         let k = self.slots_per_phase.max(self.particles.len() as u32);
+        let nre = self.params.reevals;
+        let it = self.iteration;
         let mut pending = BTreeMap::new();
-        for (j, p) in self.particles.values().enumerate() {
-            for (phase, job) in self.jobs_for(p, self.iteration).into_iter().enumerate() {
-                let slot = phase as u32 * k + j as u32;
-                pending.insert(slot, Job { slot, ..job });
+        let mut out = Vec::with_capacity(self.particles.len() * (nre as usize + 1));
+        // Phase by phase, particle by particle: slot order (phase · k + j, j < k).
+        for phase in 0..=nre {
+            let kind = job_kind(it, phase, nre);
+            for (j, p) in self.particles.values().enumerate() {
+                let weights = match kind {
+                    JobKind::Position => p.position.clone(),
+                    JobKind::PersonalBest => p.best_position.clone(),
+                };
+                let job = Job {
+                    iteration: it,
+                    slot: phase * k + j as u32,
+                    particle: p.id,
+                    kind,
+                    weights,
+                };
+                pending.insert(job.slot, Pending::of(&job));
+                out.push(Output::StartEvaluation(job));
             }
         }
-        let out: Vec<Output> = pending
-            .values()
-            .cloned()
-            .map(Output::StartEvaluation)
-            .collect();
         let empty = pending.is_empty();
-        self.phase = Phase::Evaluating {
-            pending,
-            results: BTreeMap::new(),
-        };
+        self.phase = Phase::Evaluating { pending, done: 0 };
         if empty {
             // An agent holding no particle (more robots than particles) has nothing
             // to evaluate: its iterations end at once.
@@ -1005,6 +1074,47 @@ mod tests {
         // Mean of 0.5, 0.7 and 0.9 = 0.7 beats the new position's 0.1.
         assert_eq!(p.best_evaluations, 3);
         assert!((p.best_fitness - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_swarm_without_adoption_moves_the_same_publishes_no_states_and_refuses_to_adopt() {
+        let params = small(4, 5, 1);
+        let mut with = Swarm::new(params.clone(), 9, 0..4, 4);
+        let mut without = Swarm::new(params, 9, 0..4, 4).without_adoption();
+        let (mut a, mut b) = (with.start(), without.start());
+        let mut states = 0;
+        while !with.is_finished() {
+            assert_eq!(jobs(&a), jobs(&b));
+            states += a
+                .iter()
+                .filter(|o| matches!(o, Output::PublishState(_)))
+                .count();
+            assert!(!b.iter().any(|o| matches!(o, Output::PublishState(_))));
+            let js = jobs(&a);
+            let (mut next_a, mut next_b) = (Vec::new(), Vec::new());
+            for j in &js {
+                let done = Input::EvaluationDone {
+                    iteration: j.iteration,
+                    slot: j.slot,
+                    fitness: j.weights.iter().sum::<f64>().sin(),
+                };
+                next_a.extend(with.handle(done.clone()).unwrap());
+                next_b.extend(without.handle(done).unwrap());
+            }
+            (a, b) = (next_a, next_b);
+        }
+        assert!(without.is_finished());
+        assert!(states > 0, "the ordinary swarm publishes states");
+        let bests = |s: &Swarm| -> Vec<(Vec<f64>, u64)> {
+            s.particles()
+                .map(|p| (p.best_position.clone(), p.best_fitness.to_bits()))
+                .collect()
+        };
+        assert_eq!(bests(&with), bests(&without));
+        assert!(matches!(
+            without.handle(Input::Adopt(vec![(2, None)])),
+            Err(Rejected::Unadoptable { .. })
+        ));
     }
 
     #[test]

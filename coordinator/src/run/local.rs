@@ -33,7 +33,10 @@ impl LocalSwarms {
     pub fn new(params: &PsoParams, seed: u64, agents: u32) -> LocalSwarms {
         let k = slots_per_phase(params.population, agents);
         let swarms: Vec<Swarm> = (0..agents)
-            .map(|a| Swarm::new(params.clone(), seed, block(params.population, agents, a), k))
+            .map(|a| {
+                Swarm::new(params.clone(), seed, block(params.population, agents, a), k)
+                    .without_adoption()
+            })
             .collect();
         let needs = swarms
             .iter()
