@@ -22,7 +22,8 @@ fn small(robots: usize, population: u32) -> RunConfig {
 
 #[test]
 fn the_lockstep_protocol_gives_the_local_result_bit_for_bit() {
-    for (robots, population) in [(1, 5), (3, 7), (4, 3)] {
+    // (8, 16): eight robots in the 1 m arena, with contacts in most slots.
+    for (robots, population) in [(1, 5), (3, 7), (4, 3), (8, 16)] {
         let c = small(robots, population);
         let local = run_learning(&c, &LocalOptions::default(), &Silent);
         let dist = run_lockstep(&c, &[]).unwrap();

@@ -53,6 +53,36 @@ fn the_thread_count_does_not_change_the_run() {
 }
 
 #[test]
+fn eight_robots_in_contact_give_the_same_run_on_1_2_and_4_threads() {
+    // Eight robots in the study's 1 m arena touch each other and the walls in
+    // most slots, so this covers the contact path of the physics, not only the
+    // free-motion shortcut.
+    let mut c = small(4, 8);
+    c.pso.population = 16;
+    c.pso.iterations = 2;
+    c.validate().unwrap();
+    let one = summary_without_wall_time(&c, 1);
+    assert_eq!(one, summary_without_wall_time(&c, 2));
+    assert_eq!(one, summary_without_wall_time(&c, 4));
+    // That arena does make contacts: a slot of random controllers goes through
+    // Rapier's contact pipeline.
+    let mut world = sim_world::World::new(c.world.clone(), c.seed).unwrap();
+    world.begin_slot(protocol::SlotId {
+        iteration: 1,
+        slot: 0,
+    });
+    let full = sim_world::Wheels {
+        left: 0.25,
+        right: 0.25,
+    };
+    for _ in 0..c.eval_ticks() {
+        world.step(&[full; 8]);
+    }
+    let (contact, _free) = world.step_counts();
+    assert!(contact > 0, "no step went through the contact pipeline");
+}
+
+#[test]
 fn a_run_performs_exactly_np_ni_nre_plus_one_evaluations() {
     for robots in [1, 2, 3, 8] {
         let c = small(1, robots);
