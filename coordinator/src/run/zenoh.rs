@@ -293,6 +293,7 @@ impl<'a> Edge<'a> {
                 _ = again.tick() => { let _ = bus::put(self.session, key.clone(), done.clone()).await; }
                 Some((k, up)) = self.alive.recv() => self.alive_changed(f, &k, up),
             }
+            self.flush_faults().await;
         }
     }
 }
