@@ -31,8 +31,11 @@ pub fn limits() -> Limits {
     }
 }
 
+/// A check of arbitrary bytes: it panics only on a real fault.
+pub type Check = fn(&[u8]);
+
 /// Every target: its name (the folder of its corpus) and its check.
-pub const TARGETS: &[(&str, fn(&[u8]))] = &[
+pub const TARGETS: &[(&str, Check)] = &[
     ("decode_observation", |b| roundtrip::<Observation>(b)),
     ("decode_command", |b| roundtrip::<Command>(b)),
     ("decode_best", |b| roundtrip::<ParticleBest>(b)),
@@ -47,7 +50,7 @@ pub const TARGETS: &[(&str, fn(&[u8]))] = &[
 ];
 
 /// The check of target `name`.
-pub fn check(name: &str) -> fn(&[u8]) {
+pub fn check(name: &str) -> Check {
     TARGETS
         .iter()
         .find(|(n, _)| *n == name)
