@@ -3,7 +3,7 @@
 # coordinator, each a separate process talking over zenoh on loopback.
 #
 #   launch/spawn.sh N [--run NAME] [--out DIR] [--port P] [--realtime] [--view [ADDR]]
-#                     [coordinator run options...]
+#                     [--secure [DIR]] [coordinator run options...]
 #
 # With no options, N robots run the limited-time experiment of SPEC §7
 # (experiments/limited-time.toml: Np 24, Ni 30, te 20 s, Nre 1). Options after N are
@@ -17,11 +17,14 @@
 # evaluation takes 20 s). --view serves the live view of the run (the arena, the
 # agents, the curve, the faults) on ADDR (default 127.0.0.1:8080) and prints its
 # address; examples/watch.py --run NAME --connect ENDPOINT reads the same
-# telemetry. --port fixes the world's port (default: a free one). The script
-# exits with the coordinator's status.
+# telemetry. --port fixes the world's port (default: a free one). --secure makes
+# the run's certificates in DIR (default OUT/certs; `coordinator certs`) and runs
+# every process with --secure DIR: TLS links only, mutual authentication, and the
+# run's deny-by-default access control. The script exits with the coordinator's
+# status.
 set -euo pipefail
 
-usage() { sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,25p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 [[ $# -ge 1 ]] || usage
 [[ "$1" =~ ^[0-9]+$ && "$1" -ge 1 ]] || { echo "spawn.sh: N must be a number of robots ≥ 1, got '$1'" >&2; usage; }
 n=$1; shift
@@ -32,6 +35,7 @@ world_flags=()
 pass=()
 view=""
 port=""
+secure=""
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --run) run=$2; shift 2 ;;
@@ -40,6 +44,8 @@ while [[ $# -gt 0 ]]; do
     --port) port=$2; shift 2 ;;
     --view)
       if [[ $# -ge 2 && "$2" =~ ^[^-].*:[0-9]+$ ]]; then view=$2; shift 2; else view=127.0.0.1:8080; shift; fi ;;
+    --secure)
+      if [[ $# -ge 2 && "$2" != -* ]]; then secure=$2; shift 2; else secure=auto; shift; fi ;;
     -h|--help) usage ;;
     *) pass+=("$1"); shift ;;
   esac
@@ -54,8 +60,16 @@ fi
 if [[ -z "$port" ]]; then
   port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])' 2>/dev/null || echo 7447)
 fi
-endpoint="tcp/127.0.0.1:$port"
 mkdir -p "$out/logs"
+scheme=tcp
+secure_flags=()
+if [[ -n "$secure" ]]; then
+  [[ "$secure" == auto ]] && secure="$out/certs"
+  "$bin/coordinator" certs --run "$run" --robots "$n" --out "$secure" >&2
+  scheme=tls
+  secure_flags=(--secure "$secure")
+fi
+endpoint="$scheme/127.0.0.1:$port"
 # Fewer zenoh threads per process: many processes share few cores.
 export ZENOH_RUNTIME=${ZENOH_RUNTIME:-'(rx: (handover: app), acc: (handover: app), tx: (handover: app))'}
 pids=()
@@ -63,11 +77,11 @@ cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; }
 trap 'cleanup; exit 130' INT TERM
 trap cleanup EXIT
 
-"$bin/sim-world" --run "$run" --listen "$endpoint" "${world_flags[@]}" >"$out/logs/world.log" 2>&1 &
+"$bin/sim-world" --run "$run" --listen "$endpoint" "${world_flags[@]}" "${secure_flags[@]}" >"$out/logs/world.log" 2>&1 &
 pids+=($!); echo "world     pid $! (log $out/logs/world.log)"
 agents=()
 for ((i = 0; i < n; i++)); do
-  "$bin/robot-agent" --run "$run" --id "$i" --connect "$endpoint" >"$out/logs/agent-$i.log" 2>&1 &
+  "$bin/robot-agent" --run "$run" --id "$i" --connect "$endpoint" "${secure_flags[@]}" >"$out/logs/agent-$i.log" 2>&1 &
   pids+=($!); agents+=($!); echo "agent $i   pid $! (log $out/logs/agent-$i.log)"
 done
 if [[ ${#pass[@]} -eq 0 ]]; then
@@ -77,22 +91,26 @@ view_flags=()
 if [[ -n "$view" ]]; then
   view_flags=(--view "$view")
 fi
-echo "run $run, world endpoint $endpoint (watch it: examples/watch.py --run $run --connect $endpoint)"
+if [[ -n "$secure" ]]; then
+  echo "run $run, world endpoint $endpoint, secured with $secure (watch it: $bin/coordinator view --run $run --connect $endpoint --secure $secure)"
+else
+  echo "run $run, world endpoint $endpoint (watch it: examples/watch.py --run $run --connect $endpoint)"
+fi
 set +e
 "$bin/coordinator" run --transport zenoh --run "$run" --connect "$endpoint" --robots "$n" \
-  --out "$out" "${view_flags[@]}" "${pass[@]}" 2> >(tee "$out/logs/coordinator.log" >&2) &
+  --out "$out" "${view_flags[@]}" "${secure_flags[@]}" "${pass[@]}" 2> >(tee "$out/logs/coordinator.log" >&2) &
 coordinator=$!
 pids+=($coordinator); echo "coordinator pid $coordinator (log $out/logs/coordinator.log)"
 if [[ -n "$view" ]]; then
   echo "live view: http://$view/ (open it in a browser; it stays up after the run until Ctrl-C)"
 fi
-echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint ${world_flags[*]} >>$out/logs/world.log 2>&1 &"
-echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out"
+echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint ${world_flags[*]} ${secure_flags[*]} >>$out/logs/world.log 2>&1 &"
+echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out ${secure_flags[*]}"
 wait $coordinator
 status=$?
 if [[ $status -ge 128 ]]; then
   echo "spawn.sh: the coordinator died (status $status); learning goes on. Collect the results with" >&2
-  echo "  $bin/coordinator attach --run $run --connect $endpoint --out $out" >&2
+  echo "  $bin/coordinator attach --run $run --connect $endpoint --out $out ${secure_flags[*]}" >&2
   echo "spawn.sh: waiting for the agents to finish (they wait for a coordinator, then leave)..." >&2
   wait "${agents[@]}" 2>/dev/null
 fi

@@ -21,6 +21,8 @@ use protocol::{Limits, Message};
 /// The zenoh crate, so edges name one version of it.
 pub use zenoh;
 
+pub mod secure;
+
 /// Session flags every binary takes, as zenoh's own examples do.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ZenohArgs {
@@ -42,6 +44,15 @@ pub struct ZenohArgs {
     /// zenoh's `zenohd`), for networks where peers cannot reach each other.
     #[arg(long, value_enum, default_value = "peer")]
     pub mode: Mode,
+    /// A run's certificate folder from `coordinator certs`: TLS links only, both
+    /// ends showing a certificate of the run's CA, and the run's access control
+    /// (each process may put only what its role says; anyone else gets nothing).
+    /// Endpoints are then tls/HOST:PORT.
+    #[arg(long, value_name = "DIR")]
+    pub secure: Option<PathBuf>,
+    /// Who this process is in a secured run (set by the binary, not a flag).
+    #[arg(skip)]
+    pub identity: Option<(String, secure::Identity)>,
 }
 
 /// How a process joins the bus.
@@ -55,6 +66,29 @@ pub enum Mode {
 }
 
 impl ZenohArgs {
+    /// These flags for process `identity` of run `run` (what `--secure` needs to
+    /// pick its certificate and check the folder is the run's).
+    pub fn member(&self, run: &str, identity: secure::Identity) -> ZenohArgs {
+        let mut z = self.clone();
+        z.identity = Some((run.to_string(), identity));
+        z
+    }
+
+    /// The secured member these flags make, if `--secure` is given.
+    pub fn secured(&self) -> anyhow::Result<Option<secure::Member>> {
+        let Some(dir) = &self.secure else {
+            return Ok(None);
+        };
+        let Some((run, identity)) = &self.identity else {
+            anyhow::bail!("--secure is not supported by this command");
+        };
+        Ok(Some(secure::Member {
+            dir: dir.clone(),
+            run: run.clone(),
+            identity: *identity,
+        }))
+    }
+
     /// These flags with `file` as the zenoh configuration, if given (for binaries
     /// whose `--config` names the zenoh file).
     pub fn with_config(&self, file: Option<&std::path::Path>) -> ZenohArgs {
@@ -149,6 +183,13 @@ pub fn config(
             .map_err(|e| anyhow::anyhow!("zenoh configuration `{key}` = {value}: {e}"))
     };
     let client = args.mode == Mode::Client;
+    let member = args.secured()?;
+    if member.is_some() && client {
+        anyhow::bail!(
+            "--secure works in peer mode only: every peer checks what its direct neighbours send, \
+             and a router would speak for everyone"
+        );
+    }
     if client && args.connect.is_empty() {
         anyhow::bail!(
             "`--mode client` needs `--connect ENDPOINT`: the router every message goes through"
@@ -173,26 +214,38 @@ pub fn config(
         "connect/retry",
         "{ period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2 }".into(),
     )?;
-    let list = |given: &[String], default: &[&str]| -> String {
+    let secured = member.is_some();
+    let list = |given: &[String], default: &[&str]| -> anyhow::Result<String> {
         let v: Vec<String> = if given.is_empty() {
             default.iter().map(|s| s.to_string()).collect()
         } else {
             given.to_vec()
         };
-        serde_json::to_string(&v).expect("strings encode")
+        let v = if secured {
+            v.iter()
+                .map(|e| secure::endpoint(e, given.is_empty()))
+                .collect::<anyhow::Result<_>>()?
+        } else {
+            v
+        };
+        Ok(serde_json::to_string(&v).expect("strings encode"))
     };
     // A client listens nowhere unless told to: it reaches everyone through its router.
     let default_listen: &[&str] = if client { &[] } else { default_listen };
     set(
         &mut c,
         "listen/endpoints",
-        list(&args.listen, default_listen),
+        list(&args.listen, default_listen)?,
     )?;
     set(
         &mut c,
         "connect/endpoints",
-        list(&args.connect, default_connect),
+        list(&args.connect, default_connect)?,
     )?;
+    if let Some(m) = &member {
+        let manifest = secure::check(m)?;
+        secure::apply(&mut c, m, &manifest)?;
+    }
     Ok(c)
 }
 
@@ -701,6 +754,8 @@ mod tests {
             config: None,
             lease_ms: 700,
             mode: Mode::Peer,
+            secure: None,
+            identity: None,
         };
         let c = config(&args, &["tcp/127.0.0.1:9"], &[WORLD_ENDPOINT]).unwrap();
         let get = |k: &str| c.get_json(k).unwrap();

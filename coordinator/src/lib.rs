@@ -14,6 +14,7 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod certs;
 pub mod cli;
 pub mod pool;
 pub mod run;

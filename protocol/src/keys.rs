@@ -223,6 +223,16 @@ pub mod telemetry {
 pub mod pattern {
     use super::Role;
 
+    /// `swarm/<run>/**`: every key of the run.
+    pub fn run(run: &str) -> String {
+        format!("swarm/{run}/**")
+    }
+
+    /// `swarm/<run>/robot/*/obs`: every robot's observations.
+    pub fn observations(run: &str) -> String {
+        format!("swarm/{run}/robot/*/obs")
+    }
+
     /// `swarm/<run>/robot/*/cmd`: every robot's commands (the world).
     pub fn commands(run: &str) -> String {
         format!("swarm/{run}/robot/*/cmd")

@@ -34,7 +34,7 @@ pub use agent_to_coordinator::{
     FinalReport, History, IterationReport, Outage, ParticleSummary, TickTiming,
 };
 pub use agent_to_world::{Command, Intent};
-pub use codec::{decode, encode, DecodeError, PROTOCOL_VERSION};
+pub use codec::{decode, encode, DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
 pub use coordinator_to_all::{Collected, Experiment};
 pub use ids::{ParticleId, RobotId, SlotId};
 pub use receive::{receive, receive_experiment, Dropped, Message};

@@ -128,7 +128,10 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         _ => Some(crate::drive::open(&args.body)?),
     };
     let session = bus::open(
-        &args.zenoh.with_config(args.config.as_deref()),
+        &args
+            .zenoh
+            .with_config(args.config.as_deref())
+            .member(&args.run, bus::secure::Identity::Agent(id)),
         &["tcp/127.0.0.1:0"],
         &[bus::WORLD_ENDPOINT],
     )

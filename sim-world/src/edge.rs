@@ -94,7 +94,10 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let session = bus::open(
-        &args.zenoh.with_config(args.config.as_deref()),
+        &args
+            .zenoh
+            .with_config(args.config.as_deref())
+            .member(&args.run, bus::secure::Identity::World),
         &[bus::WORLD_ENDPOINT],
         &[],
     )

@@ -283,6 +283,8 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
             config: None,
             lease_ms: 1000,
             mode: bus::Mode::Peer,
+            secure: None,
+            identity: None,
         };
         let session = bus::open(&args, &[], &[]).await.unwrap();
         let best = |iteration, particle, dims, fitness| ParticleBest {

@@ -65,6 +65,33 @@ pub enum Command {
     /// scale with every robot's heading and IR rays, each agent's state, the
     /// learning curve and the faults, from the run's telemetry.
     View(ViewArgs),
+    /// Certificates for a secured run (`--secure DIR` on every process): a CA
+    /// for the run and a short-lived certificate per process (world,
+    /// coordinator, agent-0 … agent-{N−1}, viewer). The CA's key is not kept.
+    Certs(CertsArgs),
+}
+
+/// Flags of `coordinator certs`.
+#[derive(Debug, Args)]
+pub struct CertsArgs {
+    /// The run the certificates are for (the access control names its keys).
+    #[arg(long = "run", value_name = "NAME")]
+    pub bus_run: String,
+    /// Robots of the run: one agent certificate each.
+    #[arg(long)]
+    pub robots: u16,
+    /// The folder to make (owner-only; an old certificate folder is replaced).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// How long the certificates are valid: 90s, 30m, 12h, 7d (a link is
+    /// closed when its certificate expires).
+    #[arg(long, default_value = "12h", value_parser = crate::certs::parse_duration, value_name = "TIME")]
+    pub valid_for: std::time::Duration,
+    /// An address peers dial, put in every certificate (`ADDR`) or in one
+    /// (`NAME=ADDR`, e.g. agent-3=10.0.0.13); repeatable. 127.0.0.1, ::1 and
+    /// localhost are always in.
+    #[arg(long, value_parser = crate::certs::parse_san, value_name = "[NAME=]ADDR")]
+    pub san: Vec<(Option<String>, String)>,
 }
 
 /// Flags of `coordinator view`.
@@ -89,6 +116,10 @@ pub struct ViewArgs {
     /// with `--connect`).
     #[arg(long, value_enum, default_value = "peer")]
     pub mode: bus::Mode,
+    /// The run's certificate folder (`coordinator certs`): the view joins a
+    /// secured swarm as `viewer`, which may only listen.
+    #[arg(long, value_name = "DIR")]
+    pub secure: Option<PathBuf>,
 }
 
 impl ViewArgs {
@@ -99,6 +130,8 @@ impl ViewArgs {
             config: self.zenoh_config.clone(),
             lease_ms: 1000,
             mode: self.mode,
+            secure: self.secure.clone(),
+            identity: None,
         }
     }
 }
@@ -432,6 +465,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Report(a) => cmd_report(a),
         Command::Router(a) => cmd_router(a),
         Command::View(a) => cmd_view(a),
+        Command::Certs(a) => cmd_certs(a),
     }
 }
 
@@ -712,6 +746,38 @@ fn save_zenoh(out: &Path, outcome: &crate::run::zenoh::ZenohOutcome) -> anyhow::
         );
     }
     finish_run(out, &outcome.result, &summary)
+}
+
+fn cmd_certs(a: CertsArgs) -> anyhow::Result<()> {
+    let mut plan = crate::certs::Plan {
+        run: a.bus_run.clone(),
+        robots: a.robots,
+        valid_for: a.valid_for,
+        sans: Vec::new(),
+        sans_of: Default::default(),
+    };
+    for (name, addr) in a.san {
+        match name {
+            Some(n) => plan.sans_of.entry(n).or_default().push(addr),
+            None => plan.sans.push(addr),
+        }
+    }
+    let m = crate::certs::write(&plan, &a.out)?;
+    let dir = a.out.display();
+    println!(
+        "certificates for run `{}` ({} robots) in {dir}, valid until {}",
+        m.run, m.robots, m.not_after
+    );
+    println!("  every process needs {dir}/ca.pem and its own NAME.pem and NAME.key:");
+    println!(
+        "  world, coordinator, agent-0 … agent-{}, viewer (coordinator view)",
+        m.robots - 1
+    );
+    println!(
+        "  give each `--secure {dir}` and tls/ endpoints, e.g. sim-world --run {} --secure {dir} --listen tls/0.0.0.0:7447",
+        m.run
+    );
+    Ok(())
 }
 
 fn cmd_router(a: RouterArgs) -> anyhow::Result<()> {

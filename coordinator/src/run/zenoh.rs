@@ -35,6 +35,20 @@ pub async fn run_zenoh(
     save: Save<'_>,
     view: Option<std::sync::Arc<crate::view::Hub>>,
 ) -> anyhow::Result<ZenohOutcome> {
+    let zargs = &zargs.member(run, bus::secure::Identity::Coordinator);
+    if let Some(m) = zargs.secured()? {
+        let manifest = bus::secure::check(&m)?;
+        if (manifest.robots as usize) < config.robots {
+            anyhow::bail!(
+                "the certificates in {} are for {} robots, the run has {}: make them with \
+                 `coordinator certs --run {run} --robots {}`",
+                m.dir.display(),
+                manifest.robots,
+                config.robots,
+                config.robots
+            );
+        }
+    }
     // With real bodies there is no world: the coordinator is the meeting point,
     // listening where the agents look for a world by default.
     let session = if config.body.kind.needs_world() {
@@ -91,6 +105,7 @@ pub async fn attach_zenoh(
     progress: &dyn Progress,
     save: Save<'_>,
 ) -> anyhow::Result<(RunConfig, ZenohOutcome)> {
+    let zargs = &zargs.member(run, bus::secure::Identity::Coordinator);
     let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
     let experiment = bus::fetch_experiment(&session, run, patience)
         .await

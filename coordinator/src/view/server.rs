@@ -136,7 +136,8 @@ pub async fn watch(
     listen: SocketAddr,
     ready: impl FnOnce(SocketAddr),
 ) -> anyhow::Result<()> {
-    let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
+    let zargs = zargs.member(run, bus::secure::Identity::Viewer);
+    let session = bus::open(&zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
     let hub = Arc::new(Hub::new(run));
     let _subscribers = feed(&session, hub.clone()).await?;
     let (bound, serve) = bind(hub, listen).await?;

@@ -1,0 +1,491 @@
+//! A secured swarm (`--secure`): TLS links only, mutual authentication with the
+//! run's CA, and the deny-by-default access control generated from the run. The
+//! real binaries on loopback; intruders are zenoh sessions of this test.
+//!
+//! The same attack runs against a plain swarm too, where it must succeed (the
+//! run's result changes, the intruder hears the run, its tokens are seen): so the
+//! secured run's unchanged result means the defences held, not that the attack
+//! was harmless.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use bus::zenoh;
+use e2e::*;
+use protocol::*;
+
+const ROBOTS: usize = 4;
+const POPULATION: u32 = 8;
+const ITERATIONS: u32 = 3;
+const SPAN: f64 = 3.0;
+
+/// Certificates of run `run` in `dir/certs`, and the CA that made them.
+fn certs(run: &str, dir: &Path) -> (PathBuf, coordinator::certs::Ca) {
+    let out = dir.join("certs");
+    let plan = coordinator::certs::Plan {
+        run: run.into(),
+        robots: ROBOTS as u16,
+        valid_for: Duration::from_secs(3600),
+        sans: vec![],
+        sans_of: Default::default(),
+    };
+    let (_, ca) = coordinator::certs::write_keeping_ca(&plan, &out).unwrap();
+    (out, ca)
+}
+
+/// The world, the agents and the coordinator of a small run, secured with
+/// `secure` if given; returns them and the world's endpoint.
+fn start(run: &str, dir: &Path, secure: Option<&Path>) -> (Procs, String) {
+    let scheme = if secure.is_some() { "tls" } else { "tcp" };
+    let endpoint = format!("{scheme}/127.0.0.1:{}", free_port());
+    let flags: Vec<String> = match secure {
+        Some(d) => strings(&["--secure", d.to_str().unwrap()]),
+        None => vec![],
+    };
+    let with = |mut v: Vec<String>| {
+        v.extend(flags.iter().cloned());
+        v
+    };
+    let mut procs = vec![spawn(
+        "sim-world",
+        "world",
+        &with(strings(&[
+            "--run",
+            run,
+            "--listen",
+            &endpoint,
+            "--patience",
+            "60",
+        ])),
+        dir,
+    )];
+    for i in 0..ROBOTS {
+        procs.push(spawn(
+            "robot-agent",
+            &format!("agent-{i}"),
+            &with(strings(&[
+                "--run",
+                run,
+                "--id",
+                &i.to_string(),
+                "--connect",
+                &endpoint,
+                "--patience",
+                "60",
+            ])),
+            dir,
+        ));
+    }
+    let mut args = run_args(ROBOTS, POPULATION, ITERATIONS, SPAN, &dir.join("out"));
+    args.extend(zenoh_args(run, &endpoint));
+    procs.push(spawn("coordinator", "coordinator", &with(args), dir));
+    (Procs(procs), endpoint)
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+/// A peer's session configuration: the swarm's own (gossip, so it meets every
+/// peer), plus TLS with `ca` trusted and `identity` (certificate, key) shown if
+/// given, giving up with an error if the first link fails.
+fn intruder_config(endpoint: &str, tls: Option<(&Path, Option<(&Path, &Path)>)>) -> zenoh::Config {
+    let scheme = if tls.is_some() { "tls" } else { "tcp" };
+    // A TLS listener needs a certificate: a peer without one only dials.
+    let listen = match tls {
+        Some((_, None)) => vec![],
+        _ => vec![format!("{scheme}/127.0.0.1:0")],
+    };
+    let args = bus::ZenohArgs {
+        connect: vec![endpoint.to_string()],
+        listen,
+        config: None,
+        lease_ms: 1000,
+        mode: bus::Mode::Peer,
+        secure: None,
+        identity: None,
+    };
+    let mut c = bus::config(&args, &[], &[]).unwrap();
+    let mut set = |k: &str, v: String| c.insert_json5(k, &v).unwrap();
+    set("connect/timeout_ms", "3000".into());
+    set("connect/exit_on_failure", "true".into());
+    if let Some((ca, identity)) = tls {
+        let s = |p: &Path| serde_json::to_string(p.to_str().unwrap()).unwrap();
+        set("transport/link/tls/root_ca_certificate", s(ca));
+        if let Some((cert, key)) = identity {
+            for side in ["listen", "connect"] {
+                set(&format!("transport/link/tls/{side}_certificate"), s(cert));
+                set(&format!("transport/link/tls/{side}_private_key"), s(key));
+            }
+            set("transport/link/tls/enable_mtls", "true".into());
+        }
+    }
+    c
+}
+
+/// What the attackers saw.
+#[derive(Debug, Default)]
+struct Seen {
+    /// Messages the forging peers sent.
+    sent: u64,
+    /// Samples of the run the outsider (valid TLS, name not in the ACL) received.
+    outsider_heard: u64,
+    /// Samples of the run the impostor (agent 1's certificate) received.
+    impostor_heard: u64,
+    /// Whether the outsider's liveliness tokens were seen by the impostor.
+    outsider_tokens_seen: bool,
+    /// Forged messages a witness (a member with agent 2's certificate, listening
+    /// to everything) received: fake bests, Done for robot 3, blind readings.
+    forgeries_arrived: u64,
+}
+
+/// Whether a sample is one of the attack's forgeries.
+fn forged(run: &str, key: &str, bytes: &[u8]) -> bool {
+    match keys::parse(run, key) {
+        Some(keys::Key::Best(_)) => {
+            decode::<ParticleBest>(bytes).is_ok_and(|b| b.fitness == 0.9999)
+        }
+        Some(keys::Key::Command(_)) => decode::<Command>(bytes)
+            .is_ok_and(|c| c.intent == Intent::Done && c.left == 0.25 && c.right == -0.25),
+        Some(keys::Key::Observation(_)) => {
+            decode::<Observation>(bytes).is_ok_and(|o| o.readings == [4000.0; 9])
+        }
+        _ => false,
+    }
+}
+
+/// Attacks run `run` at `endpoint` until `stop`:
+/// - the outsider (`outsider`: (certificate, key) of a name not in the ACL, or
+///   a plain session for a plain swarm) publishes, for every particle and
+///   iteration, a best with fitness 0.9999 at the origin (the first best of an
+///   (iteration, particle) is the one an agent keeps, so in a plain swarm these
+///   win), blind observations for every robot, and liveliness tokens of an agent
+///   and a world that do not exist;
+/// - the impostor (`impostor`: agent 1's folder, or plain) says Done for robot 3
+///   on robot 3's own command key and gives robot 3 a blind robot's readings on
+///   its own observation key, whenever robot 3 gets an observation.
+///
+/// Without `forge_robots`, only the bests and the tokens (a plain swarm that
+/// gets forged observations of a made-up world epoch stalls: it takes them
+/// for a restarted world).
+fn attack(
+    run: &str,
+    endpoint: &str,
+    ca: Option<&Path>,
+    outsider: Option<(PathBuf, PathBuf)>,
+    impostor: Option<PathBuf>,
+    forge_robots: bool,
+    stop: &AtomicBool,
+) -> Seen {
+    runtime().block_on(async {
+        let tls = ca.map(|ca| (ca, outsider.as_ref().map(|(c, k)| (c.as_path(), k.as_path()))));
+        let outsider = zenoh::open(intruder_config(endpoint, tls)).await.unwrap();
+        let mut args = bus::ZenohArgs {
+            connect: vec![endpoint.to_string()],
+            listen: vec![],
+            config: None,
+            lease_ms: 1000,
+            mode: bus::Mode::Peer,
+            secure: impostor,
+            identity: None,
+        };
+        if args.secure.is_none() {
+            args.listen = vec!["tcp/127.0.0.1:0".into()];
+        }
+        let impostor = bus::open(
+            &args.member(run, bus::secure::Identity::Agent(1)),
+            &["tcp/127.0.0.1:0"],
+            &[],
+        )
+        .await
+        .unwrap();
+        let witness = bus::open(
+            &args.member(run, bus::secure::Identity::Agent(2)),
+            &["tcp/127.0.0.1:0"],
+            &[],
+        )
+        .await
+        .unwrap();
+        let (_w, mut witness_rx) = bus::subscribe(&witness, &keys::pattern::run(run)).await.unwrap();
+        let (_o, mut outsider_rx) = bus::subscribe(&outsider, &keys::pattern::run(run)).await.unwrap();
+        let (_i, mut impostor_rx) = bus::subscribe(&impostor, &keys::pattern::run(run)).await.unwrap();
+        let _t1 = outsider
+            .liveliness()
+            .declare_token(keys::alive(run, keys::Role::Agent, 9))
+            .await
+            .unwrap();
+        let _t2 = outsider
+            .liveliness()
+            .declare_token(keys::alive(run, keys::Role::World, 1))
+            .await
+            .unwrap();
+        let fakes: Vec<(String, Vec<u8>)> = (1..=ITERATIONS)
+            .flat_map(|iteration| {
+                (0..POPULATION).map(move |particle| {
+                    let best = ParticleBest {
+                        iteration,
+                        particle,
+                        position: vec![0.0; 24],
+                        fitness: 0.9999,
+                        evaluations: 1,
+                    };
+                    (keys::best(run, particle), encode(&best))
+                })
+            })
+            .chain((0..ROBOTS as u16).filter(|_| forge_robots).map(|robot| {
+                let blind = Observation {
+                    tick: 0,
+                    robot,
+                    epoch: 1,
+                    slot: None,
+                    readings: [4000.0; 9],
+                    wheel_speeds: [0.0; 2],
+                };
+                (keys::observation(run, robot), encode(&blind))
+            }))
+            .collect();
+        let mut seen = Seen::default();
+        let mut every = tokio::time::interval(Duration::from_millis(25));
+        while !stop.load(Ordering::Relaxed) {
+            tokio::select! {
+                _ = every.tick() => {
+                    for (k, p) in &fakes {
+                        let _ = outsider.put(k.clone(), p.clone()).await;
+                        seen.sent += 1;
+                    }
+                    if !seen.outsider_tokens_seen {
+                        let tokens = bus::tokens(&impostor, &keys::pattern::alive(run), Duration::from_millis(200))
+                            .await
+                            .unwrap_or_default();
+                        seen.outsider_tokens_seen = tokens.iter().any(|t| {
+                            t.ends_with("/alive/agent/9") || t.ends_with("/alive/world/1")
+                        });
+                    }
+                }
+                // (A session hears its own puts: those do not count.)
+                Some((key, _)) = outsider_rx.recv() => {
+                    if !fakes.iter().any(|(k, _)| *k == key) {
+                        seen.outsider_heard += 1;
+                    }
+                }
+                Some((key, bytes)) = witness_rx.recv() => {
+                    if forged(run, &key, &bytes) {
+                        seen.forgeries_arrived += 1;
+                    }
+                }
+                Some((key, bytes)) = impostor_rx.recv() => {
+                    seen.impostor_heard += 1;
+                    if !forge_robots || key != keys::observation(run, 3) {
+                        continue;
+                    }
+                    let Ok(obs) = decode::<Observation>(&bytes) else { continue };
+                    let done = Command { tick: obs.tick, robot: 3, left: 0.25, right: -0.25, intent: Intent::Done };
+                    let _ = impostor.put(keys::command(run, 3), encode(&done)).await;
+                    let blind = Observation { readings: [4000.0; 9], ..obs };
+                    let _ = impostor.put(keys::observation(run, 3), encode(&blind)).await;
+                    seen.sent += 2;
+                }
+            }
+        }
+        seen
+    })
+}
+
+/// Tries to open a session to `endpoint` with `config`; the error if it fails.
+fn refused(config: zenoh::Config) -> Option<String> {
+    runtime().block_on(async {
+        match zenoh::open(config).await {
+            Ok(s) => {
+                // Opened: did it reach anyone?
+                tokio::time::sleep(Duration::from_millis(500)).await;
+                let peers: Vec<_> = s.info().peers_zid().await.collect();
+                if peers.is_empty() {
+                    Some("opened, but no peer accepted it".into())
+                } else {
+                    None
+                }
+            }
+            Err(e) => Some(e.to_string()),
+        }
+    })
+}
+
+/// Runs the attack during a run (secured with the certificate folder and CA if
+/// given) and returns the run's summary, what the attackers saw, and the
+/// world's `finished` event. The world's endpoint goes to `dir/endpoint`.
+fn attacked_run(
+    run: &str,
+    dir: &Path,
+    secure: Option<(&Path, &coordinator::certs::Ca)>,
+) -> (serde_json::Value, Seen, serde_json::Value) {
+    let (mut procs, endpoint) = start(run, dir, secure.map(|(d, _)| d));
+    std::fs::write(dir.join("endpoint"), &endpoint).unwrap();
+    wait_for_event(&dir.join("world.out"), "started", Duration::from_secs(60));
+    let outsider = secure.map(|(d, ca)| {
+        let now = time::OffsetDateTime::now_utc();
+        let (cert, key) = ca
+            .issue(
+                "mallory",
+                &["127.0.0.1".into()],
+                now - Duration::from_secs(60),
+                now + Duration::from_secs(3600),
+            )
+            .unwrap();
+        let (c, k) = (d.join("mallory.pem"), d.join("mallory.key"));
+        coordinator::certs::write_file(&c, &cert, 0o644).unwrap();
+        coordinator::certs::write_file(&k, &key, 0o600).unwrap();
+        (c, k)
+    });
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let (r, e) = (run.to_string(), endpoint.clone());
+    let ca = secure.map(|(d, _)| d.join("ca.pem"));
+    let impostor = secure.map(|(d, _)| d.to_path_buf());
+    let forge_robots = secure.is_some();
+    let attacker = std::thread::spawn(move || {
+        attack(
+            &r,
+            &e,
+            ca.as_deref(),
+            outsider,
+            impostor,
+            forge_robots,
+            &flag,
+        )
+    });
+    // The coordinator ends once the run is over; then the others leave.
+    let status = procs.get("coordinator").wait(Duration::from_secs(150));
+    stop.store(true, Ordering::Relaxed);
+    let seen = attacker.join().unwrap();
+    assert!(
+        status.success(),
+        "the coordinator failed: {}",
+        std::fs::read_to_string(dir.join("coordinator.log")).unwrap_or_default()
+    );
+    procs.finish(Duration::from_secs(60));
+    let end = wait_for_event(&dir.join("world.out"), "finished", Duration::from_secs(1));
+    (summary(&dir.join("out")), seen, end)
+}
+
+#[test]
+fn a_secured_run_equals_the_local_one_while_intruders_try_every_way_in() {
+    let dir = temp("secure");
+    let (certs_dir, ca) = certs("sec", &dir);
+    let local = local(ROBOTS, POPULATION, ITERATIONS, SPAN, &dir.join("local"));
+
+    // Positive control: the same attack on a plain swarm gets in and changes the run.
+    let plain_dir = dir.join("plain");
+    std::fs::create_dir_all(&plain_dir).unwrap();
+    let (plain, seen, _) = attacked_run("plain", &plain_dir, None);
+    eprintln!("plain swarm: {seen:?}");
+    assert!(seen.outsider_heard > 0, "{seen:?}");
+    assert!(seen.outsider_tokens_seen, "{seen:?}");
+    assert!(seen.forgeries_arrived > 0, "{seen:?}");
+    assert_ne!(
+        plain["best_weights"], local["best_weights"],
+        "the forged bests did not change a plain run: the attack proves nothing"
+    );
+
+    let secured_dir = dir.join("secured");
+    std::fs::create_dir_all(&secured_dir).unwrap();
+    let run_dir = secured_dir.clone();
+    // The doors that must stay shut, tried while the secured run goes on.
+    let other_ca_dir = dir.join("other-ca");
+    let plan = coordinator::certs::Plan {
+        run: "sec".into(),
+        robots: ROBOTS as u16,
+        valid_for: Duration::from_secs(3600),
+        sans: vec![],
+        sans_of: Default::default(),
+    };
+    coordinator::certs::write(&plan, &other_ca_dir).unwrap();
+    let now = time::OffsetDateTime::now_utc();
+    let hour = Duration::from_secs(3600);
+    let (cert, key) = ca
+        .issue("agent-0", &["127.0.0.1".into()], now - 2 * hour, now - hour)
+        .unwrap();
+    let expired = (certs_dir.join("expired.pem"), certs_dir.join("expired.key"));
+    coordinator::certs::write_file(&expired.0, &cert, 0o644).unwrap();
+    coordinator::certs::write_file(&expired.1, &key, 0o600).unwrap();
+
+    let (secured, seen, end) = std::thread::scope(|s| {
+        let doors = s.spawn(|| {
+            // Wait for the world to listen, then knock.
+            wait_for_event(
+                &run_dir.join("world.out"),
+                "started",
+                Duration::from_secs(60),
+            );
+            let endpoint = std::fs::read_to_string(run_dir.join("endpoint")).unwrap();
+            let ca = certs_dir.join("ca.pem");
+            let plain = endpoint.replace("tls/", "tcp/");
+            let other = (
+                other_ca_dir.join("agent-0.pem"),
+                other_ca_dir.join("agent-0.key"),
+            );
+            [
+                ("a plain TCP peer", refused(intruder_config(&plain, None))),
+                (
+                    "a TLS peer with no certificate",
+                    refused(intruder_config(&endpoint, Some((&ca, None)))),
+                ),
+                (
+                    "a peer whose certificate is from another CA",
+                    refused(intruder_config(
+                        &endpoint,
+                        Some((&ca, Some((&other.0, &other.1)))),
+                    )),
+                ),
+                (
+                    "a peer with an expired certificate",
+                    refused(intruder_config(
+                        &endpoint,
+                        Some((&ca, Some((&expired.0, &expired.1)))),
+                    )),
+                ),
+            ]
+        });
+        let result = attacked_run("sec", &secured_dir, Some((&certs_dir, &ca)));
+        let doors = doors.join().unwrap();
+        for (who, why) in doors {
+            let why = why.unwrap_or_else(|| panic!("{who} got into the secured swarm"));
+            eprintln!("{who}: refused ({why})");
+        }
+        result
+    });
+    eprintln!("secured swarm: {seen:?}");
+    // Nothing of the outsider reached anyone, nor anything of the run the outsider.
+    assert!(seen.sent > 100, "{seen:?}");
+    assert_eq!(seen.outsider_heard, 0, "{seen:?}");
+    assert!(!seen.outsider_tokens_seen, "{seen:?}");
+    assert_eq!(seen.forgeries_arrived, 0, "{seen:?}");
+    // The impostor is a member (it hears the run) but cannot speak for robot 3.
+    assert!(seen.impostor_heard > 0, "{seen:?}");
+    for field in [
+        "best_weights",
+        "best_fitness",
+        "final_fitness_mean",
+        "evaluations",
+        "messages",
+    ] {
+        assert_eq!(
+            secured[field], local[field],
+            "{field}: the attack changed the secured run"
+        );
+    }
+    assert_eq!(
+        std::fs::read_to_string(secured_dir.join("out/iterations.csv")).unwrap(),
+        std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap()
+    );
+    // Denied messages never reach the processes: nothing to drop, no fault.
+    assert_eq!(secured["dropped_messages"], 0, "{secured}");
+    assert_eq!(end["dropped"], 0, "{end}");
+    assert_eq!(secured["faults"].as_array().unwrap().len(), 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
