@@ -134,17 +134,45 @@ impl Drop for Procs {
 
 /// Starts binary `binary` as `name` with its stderr in `dir/NAME.log` and its
 /// stdout in `dir/NAME.out`, with few zenoh threads (many processes share the
-/// cores).
+/// cores). For debugging: `E2E_ZENOH_RUNTIME` replaces the `ZENOH_RUNTIME` given
+/// (`zenoh` for zenoh's own thread pools), `E2E_RUST_LOG` the log filter.
 pub fn spawn(binary: &str, name: &str, args: &[String], dir: &Path) -> Proc {
+    spawn_in(None, binary, name, args, dir)
+}
+
+/// [`spawn`] inside network namespace `netns` if given (`ip netns exec`, which
+/// execs the binary: the child's pid is the binary's).
+pub fn spawn_in(
+    netns: Option<&str>,
+    binary: &str,
+    name: &str,
+    args: &[String],
+    dir: &Path,
+) -> Proc {
     let log = dir.join(format!("{name}.log"));
     let out = dir.join(format!("{name}.out"));
-    let child = Command::new(bin(binary))
-        .env(
+    let mut command = match netns {
+        Some(ns) => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns]).arg(bin(binary));
+            c
+        }
+        None => Command::new(bin(binary)),
+    };
+    match std::env::var("E2E_ZENOH_RUNTIME") {
+        Ok(v) if v == "zenoh" => command.env_remove("ZENOH_RUNTIME"),
+        Ok(v) => command.env("ZENOH_RUNTIME", v),
+        Err(_) => command.env(
             "ZENOH_RUNTIME",
             "(rx: (handover: app), acc: (handover: app), tx: (handover: app))",
-        )
+        ),
+    };
+    let child = command
         .args(args)
-        .env("RUST_LOG", "info,zenoh=warn")
+        .env(
+            "RUST_LOG",
+            std::env::var("E2E_RUST_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()),
+        )
         .stdin(Stdio::null())
         .stdout(std::fs::File::create(&out).unwrap())
         .stderr(std::fs::File::create(&log).unwrap())

@@ -35,32 +35,31 @@ fn certs(run: &str, dir: &Path) -> (PathBuf, coordinator::certs::Ca) {
     (out, ca)
 }
 
-/// The world, the agents and the coordinator of a small run, secured with
-/// `secure` if given; returns them and the world's endpoint.
-fn start(run: &str, dir: &Path, secure: Option<&Path>) -> (Procs, String) {
-    let scheme = if secure.is_some() { "tls" } else { "tcp" };
-    let endpoint = format!("{scheme}/127.0.0.1:{}", free_port());
-    let flags: Vec<String> = match secure {
+/// The flags that secure a process with `secure`, if given.
+fn secure_flags(secure: Option<&Path>) -> Vec<String> {
+    match secure {
         Some(d) => strings(&["--secure", d.to_str().unwrap()]),
         None => vec![],
-    };
+    }
+}
+
+/// The world of a small run, secured with `secure` if given; returns it and its
+/// endpoint.
+fn start_world(run: &str, dir: &Path, secure: Option<&Path>) -> (Proc, String) {
+    let scheme = if secure.is_some() { "tls" } else { "tcp" };
+    let endpoint = format!("{scheme}/127.0.0.1:{}", free_port());
+    let mut args = strings(&["--run", run, "--listen", &endpoint, "--patience", "60"]);
+    args.extend(secure_flags(secure));
+    (spawn("sim-world", "world", &args, dir), endpoint)
+}
+
+/// The agents and the coordinator of the run whose world is at `endpoint`.
+fn start_swarm(run: &str, dir: &Path, endpoint: &str, secure: Option<&Path>) -> Vec<Proc> {
     let with = |mut v: Vec<String>| {
-        v.extend(flags.iter().cloned());
+        v.extend(secure_flags(secure));
         v
     };
-    let mut procs = vec![spawn(
-        "sim-world",
-        "world",
-        &with(strings(&[
-            "--run",
-            run,
-            "--listen",
-            &endpoint,
-            "--patience",
-            "60",
-        ])),
-        dir,
-    )];
+    let mut procs = Vec::new();
     for i in 0..ROBOTS {
         procs.push(spawn(
             "robot-agent",
@@ -71,7 +70,7 @@ fn start(run: &str, dir: &Path, secure: Option<&Path>) -> (Procs, String) {
                 "--id",
                 &i.to_string(),
                 "--connect",
-                &endpoint,
+                endpoint,
                 "--patience",
                 "60",
             ])),
@@ -79,9 +78,9 @@ fn start(run: &str, dir: &Path, secure: Option<&Path>) -> (Procs, String) {
         ));
     }
     let mut args = run_args(ROBOTS, POPULATION, ITERATIONS, SPAN, &dir.join("out"));
-    args.extend(zenoh_args(run, &endpoint));
+    args.extend(zenoh_args(run, endpoint));
     procs.push(spawn("coordinator", "coordinator", &with(args), dir));
-    (Procs(procs), endpoint)
+    procs
 }
 
 fn runtime() -> tokio::runtime::Runtime {
@@ -160,7 +159,21 @@ fn forged(run: &str, key: &str, bytes: &[u8]) -> bool {
     }
 }
 
-/// Attacks run `run` at `endpoint` until `stop`:
+/// Who attacks which run (see [`attack`]).
+struct Attack {
+    run: String,
+    endpoint: String,
+    /// The run's CA certificate, for a secured run.
+    ca: Option<PathBuf>,
+    /// The outsider's (certificate, key), for a secured run.
+    outsider: Option<(PathBuf, PathBuf)>,
+    /// The certificate folder whose `agent-1` the impostor uses.
+    impostor: Option<PathBuf>,
+    /// Also forge observations and commands.
+    forge_robots: bool,
+}
+
+/// Attacks run `run` at `endpoint` until `stop`, once it has told `ready`:
 /// - the outsider (`outsider`: (certificate, key) of a name not in the ACL, or
 ///   a plain session for a plain swarm) publishes, for every particle and
 ///   iteration, a best with fitness 0.9999 at the origin (the first best of an
@@ -174,18 +187,31 @@ fn forged(run: &str, key: &str, bytes: &[u8]) -> bool {
 /// Without `forge_robots`, only the bests and the tokens (a plain swarm that
 /// gets forged observations of a made-up world epoch stalls: it takes them
 /// for a restarted world).
-fn attack(
-    run: &str,
-    endpoint: &str,
-    ca: Option<&Path>,
-    outsider: Option<(PathBuf, PathBuf)>,
-    impostor: Option<PathBuf>,
-    forge_robots: bool,
-    stop: &AtomicBool,
-) -> Seen {
+fn attack(a: Attack, ready: std::sync::mpsc::Sender<()>, stop: &AtomicBool) -> Seen {
+    let Attack {
+        run,
+        endpoint,
+        ca,
+        outsider,
+        impostor,
+        forge_robots,
+    } = a;
+    let (run, endpoint, ca) = (run.as_str(), endpoint.as_str(), ca.as_deref());
     runtime().block_on(async {
         let tls = ca.map(|ca| (ca, outsider.as_ref().map(|(c, k)| (c.as_path(), k.as_path()))));
-        let outsider = zenoh::open(intruder_config(endpoint, tls)).await.unwrap();
+        // The world may not listen yet: try for a while.
+        let mut tries = 0;
+        let outsider = loop {
+            match zenoh::open(intruder_config(endpoint, tls)).await {
+                Ok(s) => break s,
+                Err(e) if tries < 20 => {
+                    tries += 1;
+                    eprintln!("the outsider could not connect yet: {e}");
+                    tokio::time::sleep(Duration::from_millis(250)).await;
+                }
+                Err(e) => panic!("the outsider could not connect: {e}"),
+            }
+        };
         let mut args = bus::ZenohArgs {
             connect: vec![endpoint.to_string()],
             listen: vec![],
@@ -251,6 +277,7 @@ fn attack(
             }))
             .collect();
         let mut seen = Seen::default();
+        ready.send(()).unwrap();
         let mut every = tokio::time::interval(Duration::from_millis(25));
         while !stop.load(Ordering::Relaxed) {
             tokio::select! {
@@ -324,9 +351,10 @@ fn attacked_run(
     dir: &Path,
     secure: Option<(&Path, &coordinator::certs::Ca)>,
 ) -> (serde_json::Value, Seen, serde_json::Value) {
-    let (mut procs, endpoint) = start(run, dir, secure.map(|(d, _)| d));
+    let certs_dir = secure.map(|(d, _)| d);
+    let (world, endpoint) = start_world(run, dir, certs_dir);
+    let mut procs = Procs(vec![world]);
     std::fs::write(dir.join("endpoint"), &endpoint).unwrap();
-    wait_for_event(&dir.join("world.out"), "started", Duration::from_secs(60));
     let outsider = secure.map(|(d, ca)| {
         let now = time::OffsetDateTime::now_utc();
         let (cert, key) = ca
@@ -348,17 +376,23 @@ fn attacked_run(
     let ca = secure.map(|(d, _)| d.join("ca.pem"));
     let impostor = secure.map(|(d, _)| d.to_path_buf());
     let forge_robots = secure.is_some();
+    let (ready_tx, ready) = std::sync::mpsc::channel();
     let attacker = std::thread::spawn(move || {
-        attack(
-            &r,
-            &e,
-            ca.as_deref(),
+        let a = Attack {
+            run: r,
+            endpoint: e,
+            ca,
             outsider,
             impostor,
             forge_robots,
-            &flag,
-        )
+        };
+        attack(a, ready_tx, &flag)
     });
+    // The swarm starts once the attackers are in place, so they see all of it.
+    ready
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the attackers did not get ready");
+    procs.0.extend(start_swarm(run, dir, &endpoint, certs_dir));
     // The coordinator ends once the run is over; then the others leave.
     let status = procs.get("coordinator").wait(Duration::from_secs(150));
     stop.store(true, Ordering::Relaxed);

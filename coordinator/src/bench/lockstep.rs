@@ -32,6 +32,10 @@ pub struct Row {
     pub ratio: f64,
     /// Ticks of the real run.
     pub real_ticks: u64,
+    /// Ticks per second of the same real run secured (`--secure`: TLS, mutual
+    /// authentication, access control), measured right after the plain one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub secured_ticks_per_s: Option<f64>,
 }
 
 /// What the real run learns (small, so the bench is about the lockstep).
@@ -45,6 +49,8 @@ pub struct RealRun {
     pub eval_span_s: f64,
     /// The telemetry of the run.
     pub telemetry: Telemetry,
+    /// Also measure the run secured (certificates made in the logs folder).
+    pub secure: bool,
 }
 
 /// The telemetry of the real run, to measure what it costs.
@@ -221,13 +227,39 @@ pub fn floor(b: &Binaries, n: usize, ticks: u64, logs: &Path) -> anyhow::Result<
 }
 
 /// The real system for `n` robots: (ticks per second, ticks) of the world.
-pub fn real(b: &Binaries, n: usize, r: &RealRun, logs: &Path) -> anyhow::Result<(f64, u64)> {
-    let ep = free_endpoint()?;
-    let run = format!("bench-{}-{n}", std::process::id());
-    let world_log = logs.join(format!("real-{n}-world.log"));
-    let off = match r.telemetry {
+pub fn real(
+    b: &Binaries,
+    n: usize,
+    r: &RealRun,
+    secure: bool,
+    logs: &Path,
+) -> anyhow::Result<(f64, u64)> {
+    let mut ep = free_endpoint()?;
+    let tag = if secure { "secured" } else { "real" };
+    let run = format!("bench-{}-{n}-{tag}", std::process::id());
+    let world_log = logs.join(format!("{tag}-{n}-world.log"));
+    let mut off = match r.telemetry {
         Telemetry::Off => strings(&["--telemetry-hz", "0"]),
         _ => Vec::new(),
+    };
+    let mut secured = Vec::new();
+    if secure {
+        let dir = logs.join(format!("certs-{n}"));
+        let plan = crate::certs::Plan {
+            run: run.clone(),
+            robots: n as u16,
+            valid_for: Duration::from_secs(3600),
+            sans: Vec::new(),
+            sans_of: Default::default(),
+        };
+        crate::certs::write(&plan, &dir)?;
+        secured = strings(&["--secure", &dir.display().to_string()]);
+        off.extend(secured.iter().cloned());
+        ep = ep.replace("tcp/", "tls/");
+    }
+    let secured = |mut args: Vec<String>| {
+        args.extend(secured.iter().cloned());
+        args
     };
     let with = |mut args: Vec<String>| {
         args.extend(off.iter().cloned());
@@ -244,7 +276,7 @@ pub fn real(b: &Binaries, n: usize, r: &RealRun, logs: &Path) -> anyhow::Result<
     if r.telemetry == Telemetry::Watched {
         others.0.push(start(
             &me,
-            &strings(&[
+            &secured(strings(&[
                 "view",
                 "--run",
                 &run,
@@ -252,8 +284,8 @@ pub fn real(b: &Binaries, n: usize, r: &RealRun, logs: &Path) -> anyhow::Result<
                 &ep,
                 "--listen",
                 "127.0.0.1:0",
-            ]),
-            &logs.join(format!("real-{n}-view.log")),
+            ])),
+            &logs.join(format!("{tag}-{n}-view.log")),
             false,
         )?);
     }
@@ -268,15 +300,15 @@ pub fn real(b: &Binaries, n: usize, r: &RealRun, logs: &Path) -> anyhow::Result<
                 "--connect",
                 &ep,
             ])),
-            &logs.join(format!("real-{n}-agent-{k}.log")),
+            &logs.join(format!("{tag}-{n}-agent-{k}.log")),
             false,
         )?);
     }
-    let coordinator_log = logs.join(format!("real-{n}-coordinator.log"));
-    let out = logs.join(format!("real-{n}-run"));
+    let coordinator_log = logs.join(format!("{tag}-{n}-coordinator.log"));
+    let out = logs.join(format!("{tag}-{n}-run"));
     others.0.push(start(
         &me,
-        &strings(&[
+        &secured(strings(&[
             "run",
             "-q",
             "--transport",
@@ -299,7 +331,7 @@ pub fn real(b: &Binaries, n: usize, r: &RealRun, logs: &Path) -> anyhow::Result<
             "2",
             "--out",
             &out.display().to_string(),
-        ]),
+        ])),
         &coordinator_log,
         false,
     )?);
@@ -329,13 +361,26 @@ pub fn bench(
         let floor_tps =
             floor(b, n, floor_ticks, logs).with_context(|| format!("floor, {n} robots"))?;
         let (real_tps, real_ticks) =
-            real(b, n, r, logs).with_context(|| format!("real system, {n} robots"))?;
+            real(b, n, r, false, logs).with_context(|| format!("real system, {n} robots"))?;
+        let secured_ticks_per_s = if r.secure {
+            let (tps, ticks) = real(b, n, r, true, logs)
+                .with_context(|| format!("secured real system, {n} robots"))?;
+            if ticks != real_ticks {
+                anyhow::bail!(
+                    "the secured run of {n} robots took {ticks} ticks, the plain one {real_ticks}: they should be the same run"
+                );
+            }
+            Some(tps)
+        } else {
+            None
+        };
         let row = Row {
             robots: n,
             floor_ticks_per_s: floor_tps,
             real_ticks_per_s: real_tps,
             ratio: real_tps / floor_tps,
             real_ticks,
+            secured_ticks_per_s,
         };
         each(&row);
         rows.push(row);

@@ -442,6 +442,11 @@ pub struct BenchLockstepArgs {
     /// run, nobody subscribed) or `watched` (a `coordinator view` subscribed).
     #[arg(long, value_enum, default_value = "idle")]
     pub telemetry: crate::bench::lockstep::Telemetry,
+    /// Also run each real run secured (`--secure`: TLS, mutual authentication,
+    /// access control; certificates made in the logs folder), right after the
+    /// plain one, and print its ticks/s beside.
+    #[arg(long)]
+    pub secure: bool,
     /// Folder for every process's log [default: a temporary folder].
     #[arg(long, value_name = "DIR")]
     pub logs: Option<PathBuf>,
@@ -1042,12 +1047,22 @@ fn cmd_bench_lockstep(a: BenchLockstepArgs) -> anyhow::Result<()> {
         iterations: a.iterations,
         eval_span_s: a.eval_span,
         telemetry: a.telemetry,
+        secure: a.secure,
     };
     if !a.json {
         eprintln!("logs in {}", logs.display());
         println!(
-            "{:>6} {:>16} {:>16} {:>8} {:>12}",
-            "robots", "floor ticks/s", "real ticks/s", "ratio", "real ticks"
+            "{:>6} {:>16} {:>16} {:>8} {:>12}{}",
+            "robots",
+            "floor ticks/s",
+            "real ticks/s",
+            "ratio",
+            "real ticks",
+            if a.secure {
+                format!(" {:>16} {:>14}", "secured ticks/s", "secured/real")
+            } else {
+                String::new()
+            }
         );
     }
     let json = a.json;
@@ -1055,12 +1070,17 @@ fn cmd_bench_lockstep(a: BenchLockstepArgs) -> anyhow::Result<()> {
         crate::bench::lockstep::bench(&binaries, &a.robots, a.floor_ticks, &real, &logs, |row| {
             if !json {
                 println!(
-                    "{:>6} {:>16.0} {:>16.0} {:>8.2} {:>12}",
+                    "{:>6} {:>16.0} {:>16.0} {:>8.2} {:>12}{}",
                     row.robots,
                     row.floor_ticks_per_s,
                     row.real_ticks_per_s,
                     row.ratio,
-                    row.real_ticks
+                    row.real_ticks,
+                    row.secured_ticks_per_s.map_or(String::new(), |s| format!(
+                        " {:>16.0} {:>14.2}",
+                        s,
+                        s / row.real_ticks_per_s
+                    ))
                 );
             }
         })?;
