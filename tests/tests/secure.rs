@@ -8,8 +8,7 @@
 //! was harmless.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+
 use std::time::Duration;
 
 use bus::zenoh;
@@ -129,7 +128,7 @@ fn intruder_config(endpoint: &str, tls: Option<(&Path, Option<(&Path, &Path)>)>)
 }
 
 /// What the attackers saw.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
 struct Seen {
     /// Messages the forging peers sent.
     sent: u64,
@@ -160,6 +159,7 @@ fn forged(run: &str, key: &str, bytes: &[u8]) -> bool {
 }
 
 /// Who attacks which run (see [`attack`]).
+#[derive(serde::Serialize, serde::Deserialize)]
 struct Attack {
     run: String,
     endpoint: String,
@@ -187,7 +187,12 @@ struct Attack {
 /// Without `forge_robots`, only the bests and the tokens (a plain swarm that
 /// gets forged observations of a made-up world epoch stalls: it takes them
 /// for a restarted world).
-fn attack(a: Attack, ready: std::sync::mpsc::Sender<()>, stop: &AtomicBool) -> Seen {
+fn attack(
+    a: Attack,
+    ready: impl FnOnce(),
+    mut progress: impl FnMut(&Seen),
+    stop: impl Fn() -> bool,
+) -> Seen {
     let Attack {
         run,
         endpoint,
@@ -277,11 +282,12 @@ fn attack(a: Attack, ready: std::sync::mpsc::Sender<()>, stop: &AtomicBool) -> S
             }))
             .collect();
         let mut seen = Seen::default();
-        ready.send(()).unwrap();
+        ready();
         let mut every = tokio::time::interval(Duration::from_millis(25));
-        while !stop.load(Ordering::Relaxed) {
+        while !stop() {
             tokio::select! {
                 _ = every.tick() => {
+                    progress(&seen);
                     for (k, p) in &fakes {
                         let _ = outsider.put(k.clone(), p.clone()).await;
                         seen.sent += 1;
@@ -343,6 +349,77 @@ fn refused(config: zenoh::Config) -> Option<String> {
     })
 }
 
+/// Not a test: the attackers of [`attacked_run`], in a process of their own
+/// (zenoh's TLS link can crash the client of a failing link, see [`knock`]),
+/// configured by `ATTACK` (JSON) and stopped when the file `ATTACK_STOP` exists.
+/// Prints `ATTACK ready`, then `ATTACK seen {…}` as it goes and at the end.
+#[test]
+#[ignore = "run by `attacked_run` in a child process"]
+fn attack_once() {
+    let Ok(a) = std::env::var("ATTACK") else {
+        return;
+    };
+    let a: Attack = serde_json::from_str(&a).unwrap();
+    let stop = PathBuf::from(std::env::var("ATTACK_STOP").unwrap());
+    let report = |seen: &Seen| println!("ATTACK seen {}", serde_json::to_string(seen).unwrap());
+    let mut ticks = 0u64;
+    let progress = |seen: &Seen| {
+        ticks += 1;
+        if ticks.is_multiple_of(20) {
+            report(seen);
+        }
+    };
+    let seen = attack(a, || println!("ATTACK ready"), progress, || stop.exists());
+    report(&seen);
+}
+
+/// Not a test: one knock on a secured swarm's door, in a process of its own (see
+/// [`knock`]), configured by `KNOCK_*` variables.
+#[test]
+#[ignore = "run by `knock` in a child process"]
+fn knock_once() {
+    let Ok(endpoint) = std::env::var("KNOCK_ENDPOINT") else {
+        return;
+    };
+    let var = |k: &str| std::env::var(k).ok().map(PathBuf::from);
+    let (ca, cert, key) = (var("KNOCK_CA"), var("KNOCK_CERT"), var("KNOCK_KEY"));
+    let identity = cert.as_deref().zip(key.as_deref());
+    let tls = ca.as_deref().map(|ca| (ca, identity));
+    match refused(intruder_config(&endpoint, tls)) {
+        Some(why) => println!("KNOCK refused: {why}"),
+        None => println!("KNOCK admitted"),
+    }
+}
+
+/// Knocks at `endpoint` from a child process (TLS with `ca` trusted and the
+/// identity shown, if given): why it was refused, or None if it got in. In its
+/// own process because zenoh's TLS link (1.10.2) can crash the client whose
+/// handshake the server rejected (SIGILL in `rustls::Error::clone`, from its
+/// concurrent read and write of one TLS stream); a crash is a refusal too.
+fn knock(endpoint: &str, tls: Option<(&Path, Option<(&Path, &Path)>)>) -> Option<String> {
+    let mut c = std::process::Command::new(std::env::current_exe().unwrap());
+    c.args(["knock_once", "--exact", "--ignored", "--nocapture"])
+        .env("KNOCK_ENDPOINT", endpoint)
+        .stdin(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    if let Some((ca, identity)) = tls {
+        c.env("KNOCK_CA", ca);
+        if let Some((cert, key)) = identity {
+            c.env("KNOCK_CERT", cert).env("KNOCK_KEY", key);
+        }
+    }
+    let out = c.output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    if let Some(line) = text.lines().find(|l| l.starts_with("KNOCK ")) {
+        return line.strip_prefix("KNOCK refused: ").map(str::to_string);
+    }
+    assert!(
+        !out.status.success(),
+        "the knocking process said nothing: {text}"
+    );
+    Some(format!("the intruder's own process died ({})", out.status))
+}
+
 /// Runs the attack during a run (secured with the certificate folder and CA if
 /// given) and returns the run's summary, what the attackers saw, and the
 /// world's `finished` event. The world's endpoint goes to `dir/endpoint`.
@@ -370,33 +447,61 @@ fn attacked_run(
         coordinator::certs::write_file(&k, &key, 0o600).unwrap();
         (c, k)
     });
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let (r, e) = (run.to_string(), endpoint.clone());
-    let ca = secure.map(|(d, _)| d.join("ca.pem"));
-    let impostor = secure.map(|(d, _)| d.to_path_buf());
-    let forge_robots = secure.is_some();
-    let (ready_tx, ready) = std::sync::mpsc::channel();
-    let attacker = std::thread::spawn(move || {
-        let a = Attack {
-            run: r,
-            endpoint: e,
-            ca,
-            outsider,
-            impostor,
-            forge_robots,
-        };
-        attack(a, ready_tx, &flag)
+    let a = Attack {
+        run: run.to_string(),
+        endpoint: endpoint.clone(),
+        ca: secure.map(|(d, _)| d.join("ca.pem")),
+        outsider,
+        impostor: secure.map(|(d, _)| d.to_path_buf()),
+        forge_robots: secure.is_some(),
+    };
+    let stop = dir.join("stop-attack");
+    let mut attacker = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["attack_once", "--exact", "--ignored", "--nocapture"])
+        .env("ATTACK", serde_json::to_string(&a).unwrap())
+        .env("ATTACK_STOP", &stop)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::fs::File::create(dir.join("attacker.log")).unwrap())
+        .spawn()
+        .unwrap();
+    let (lines_tx, lines) = std::sync::mpsc::channel::<String>();
+    let stdout = attacker.stdout.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = lines_tx.send(line);
+        }
     });
     // The swarm starts once the attackers are in place, so they see all of it.
-    ready
-        .recv_timeout(Duration::from_secs(30))
-        .expect("the attackers did not get ready");
+    loop {
+        let line = lines
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the attackers did not get ready");
+        if line == "ATTACK ready" {
+            break;
+        }
+    }
     procs.0.extend(start_swarm(run, dir, &endpoint, certs_dir));
     // The coordinator ends once the run is over; then the others leave.
     let status = procs.get("coordinator").wait(Duration::from_secs(150));
-    stop.store(true, Ordering::Relaxed);
-    let seen = attacker.join().unwrap();
+    std::fs::write(&stop, "").unwrap();
+    let ended = wait(&mut attacker, Duration::from_secs(30)).expect("the attackers did not stop");
+    reader.join().unwrap();
+    let last = lines
+        .try_iter()
+        .filter_map(|l| l.strip_prefix("ATTACK seen ").map(str::to_string))
+        .last()
+        .expect("the attackers reported nothing");
+    let seen: Seen = serde_json::from_str(&last).unwrap();
+    if !ended.success() {
+        // zenoh's TLS link (1.10.2) can crash a client whose link fails while it
+        // writes (see `knock`): what it saw until then still counts.
+        eprintln!("the attackers' process died ({ended}); their last report: {seen:?}");
+    }
     assert!(
         status.success(),
         "the coordinator failed: {}",
@@ -464,24 +569,18 @@ fn a_secured_run_equals_the_local_one_while_intruders_try_every_way_in() {
                 other_ca_dir.join("agent-0.key"),
             );
             [
-                ("a plain TCP peer", refused(intruder_config(&plain, None))),
+                ("a plain TCP peer", knock(&plain, None)),
                 (
                     "a TLS peer with no certificate",
-                    refused(intruder_config(&endpoint, Some((&ca, None)))),
+                    knock(&endpoint, Some((&ca, None))),
                 ),
                 (
                     "a peer whose certificate is from another CA",
-                    refused(intruder_config(
-                        &endpoint,
-                        Some((&ca, Some((&other.0, &other.1)))),
-                    )),
+                    knock(&endpoint, Some((&ca, Some((&other.0, &other.1))))),
                 ),
                 (
                     "a peer with an expired certificate",
-                    refused(intruder_config(
-                        &endpoint,
-                        Some((&ca, Some((&expired.0, &expired.1)))),
-                    )),
+                    knock(&endpoint, Some((&ca, Some((&expired.0, &expired.1))))),
                 ),
             ]
         });

@@ -614,6 +614,9 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<()> {
         );
     }
     let progress = display(a.quiet);
+    if a.transport == Transport::Local && a.zenoh.secure.is_some() {
+        bail!("`--secure` secures the zenoh bus: it needs `--transport zenoh`");
+    }
     if a.transport == Transport::Local && !config.body.kind.needs_world() {
         bail!(
             "`body.kind = \"{}\"`: real bodies learn over zenoh (`--transport zenoh`, with one \
