@@ -184,9 +184,9 @@ struct Attack {
 ///   on robot 3's own command key and gives robot 3 a blind robot's readings on
 ///   its own observation key, whenever robot 3 gets an observation.
 ///
-/// Without `forge_robots`, only the bests and the tokens (a plain swarm that
-/// gets forged observations of a made-up world epoch stalls: it takes them
-/// for a restarted world).
+/// Without `forge_robots`, only the bests and the tokens: a plain swarm given
+/// the forged observations and commands too stalled in a trial (no iteration
+/// in 4 minutes), so it would not end; which forgery stalls it is not known.
 fn attack(
     a: Attack,
     ready: impl FnOnce(),
