@@ -145,7 +145,7 @@ pub fn write(plan: &Plan, out: &Path) -> anyhow::Result<Manifest> {
     write_keeping_ca(plan, out).map(|(m, _)| m)
 }
 
-/// [`write`], and the CA (for tests that issue more certificates of the run).
+/// [`write()`], and the CA (for tests that issue more certificates of the run).
 pub fn write_keeping_ca(plan: &Plan, out: &Path) -> anyhow::Result<(Manifest, Ca)> {
     if !protocol::is_run_name(&plan.run) {
         anyhow::bail!(
