@@ -641,9 +641,9 @@ impl Swarm {
             .map_or(base, |s| (s + 1).max(base));
         let mut out = Vec::new();
         for (m, p) in ready.into_iter().enumerate() {
-            for (i, job) in self.jobs_for(&p, k).into_iter().enumerate() {
-                let slot = first_extra + (m as u32) * (self.params.reevals + 1) + i as u32;
-                let job = Job { slot, ..job };
+            for phase in 0..=self.params.reevals {
+                let slot = first_extra + (m as u32) * (self.params.reevals + 1) + phase;
+                let job = self.job(&p, k, phase, slot);
                 pending.insert(slot, Pending::of(&job));
                 out.push(Output::StartEvaluation(job));
             }
@@ -654,25 +654,21 @@ impl Swarm {
         out
     }
 
-    /// The jobs of iteration `it` for one particle, in evaluation order (slots unset).
-    fn jobs_for(&self, p: &Particle, it: u32) -> Vec<Job> {
-        let nre = self.params.reevals;
-        (0..=nre)
-            .map(|phase| {
-                let kind = job_kind(it, phase, nre);
-                let weights = match kind {
-                    JobKind::Position => p.position.clone(),
-                    JobKind::PersonalBest => p.best_position.clone(),
-                };
-                Job {
-                    iteration: it,
-                    slot: 0,
-                    particle: p.id,
-                    kind,
-                    weights,
-                }
-            })
-            .collect()
+    /// The job of evaluation `phase` (0..=Nre) of iteration `it` for particle
+    /// `p`, in slot `slot`.
+    fn job(&self, p: &Particle, it: u32, phase: u32, slot: u32) -> Job {
+        let kind = job_kind(it, phase, self.params.reevals);
+        let weights = match kind {
+            JobKind::Position => p.position.clone(),
+            JobKind::PersonalBest => p.best_position.clone(),
+        };
+        Job {
+            iteration: it,
+            slot,
+            particle: p.id,
+            kind,
+            weights,
+        }
     }
 
     /// The velocity and position update of SPEC §5 for iteration `it`.
@@ -880,19 +876,8 @@ impl Swarm {
         let mut out = Vec::with_capacity(self.particles.len() * (nre as usize + 1));
         // Phase by phase, particle by particle: slot order (phase · k + j, j < k).
         for phase in 0..=nre {
-            let kind = job_kind(it, phase, nre);
             for (j, p) in self.particles.values().enumerate() {
-                let weights = match kind {
-                    JobKind::Position => p.position.clone(),
-                    JobKind::PersonalBest => p.best_position.clone(),
-                };
-                let job = Job {
-                    iteration: it,
-                    slot: phase * k + j as u32,
-                    particle: p.id,
-                    kind,
-                    weights,
-                };
+                let job = self.job(p, it, phase, phase * k + j as u32);
                 pending.insert(job.slot, Pending::of(&job));
                 out.push(Output::StartEvaluation(job));
             }

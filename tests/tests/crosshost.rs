@@ -30,6 +30,8 @@ struct Net {
     names: [String; 3],
     /// The hub's end of the link to the right host.
     right_link: String,
+    /// The left host's end of its link to the hub.
+    left_link: String,
 }
 
 impl Net {
@@ -49,6 +51,7 @@ impl Net {
         let names = [format!("sw{id}h"), format!("sw{id}l"), format!("sw{id}r")];
         let net = Net {
             right_link: format!("sw{id}h2"),
+            left_link: format!("sw{id}s1"),
             names: names.clone(),
         };
         for n in &names {
@@ -188,7 +191,7 @@ fn a_secured_swarm_across_three_hosts_heals_when_a_link_is_cut_and_ends_with_eve
         v.extend(secure.iter().cloned());
         v
     };
-    match netem(net.left(), &format!("sw{}s1", std::process::id() % 100_000)) {
+    match netem(net.left(), &net.left_link) {
         Ok(()) => eprintln!("netem: 20 ms ± 5 ms delay and 1 % loss on the left host's link"),
         Err(why) => eprintln!("netem SKIPPED (no delay or loss added): {why}"),
     }

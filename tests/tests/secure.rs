@@ -535,15 +535,7 @@ fn a_secured_run_equals_the_local_one_while_intruders_try_every_way_in() {
     std::fs::create_dir_all(&secured_dir).unwrap();
     let run_dir = secured_dir.clone();
     // The doors that must stay shut, tried while the secured run goes on.
-    let other_ca_dir = dir.join("other-ca");
-    let plan = coordinator::certs::Plan {
-        run: "sec".into(),
-        robots: ROBOTS as u16,
-        valid_for: Duration::from_secs(3600),
-        sans: vec![],
-        sans_of: Default::default(),
-    };
-    coordinator::certs::write(&plan, &other_ca_dir).unwrap();
+    let (other_ca_dir, _) = certs("sec", &dir.join("other-ca"));
     let now = time::OffsetDateTime::now_utc();
     let hour = Duration::from_secs(3600);
     let (cert, key) = ca

@@ -238,11 +238,7 @@ pub fn real(
     let tag = if secure { "secured" } else { "real" };
     let run = format!("bench-{}-{n}-{tag}", std::process::id());
     let world_log = logs.join(format!("{tag}-{n}-world.log"));
-    let mut off = match r.telemetry {
-        Telemetry::Off => strings(&["--telemetry-hz", "0"]),
-        _ => Vec::new(),
-    };
-    let mut secured = Vec::new();
+    let mut secure_flags = Vec::new();
     if secure {
         let dir = logs.join(format!("certs-{n}"));
         let plan = crate::certs::Plan {
@@ -253,16 +249,22 @@ pub fn real(
             sans_of: Default::default(),
         };
         crate::certs::write(&plan, &dir)?;
-        secured = strings(&["--secure", &dir.display().to_string()]);
-        off.extend(secured.iter().cloned());
+        secure_flags = strings(&["--secure", &dir.display().to_string()]);
         ep = ep.replace("tcp/", "tls/");
     }
+    let telemetry_flags = match r.telemetry {
+        Telemetry::Off => strings(&["--telemetry-hz", "0"]),
+        _ => Vec::new(),
+    };
+    // Every process takes the secure flags; the world and the agents the
+    // telemetry ones too.
     let secured = |mut args: Vec<String>| {
-        args.extend(secured.iter().cloned());
+        args.extend(secure_flags.iter().cloned());
         args
     };
-    let with = |mut args: Vec<String>| {
-        args.extend(off.iter().cloned());
+    let with = |args: Vec<String>| {
+        let mut args = secured(args);
+        args.extend(telemetry_flags.iter().cloned());
         args
     };
     let mut world = start(
