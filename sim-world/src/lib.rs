@@ -21,4 +21,4 @@ pub mod sensors;
 pub mod world;
 
 pub use config::{ConfigError, KheperaConfig, SensorLayout, WorldConfig};
-pub use world::{Pose, Wheels, World};
+pub use world::{FreeMotionAudit, Pose, Wheels, World};

@@ -36,6 +36,22 @@ pub struct Pose {
     pub theta: f64,
 }
 
+/// What [`World::audit_free_motion`] found: every free-motion step also stepped
+/// by Rapier from the same state, and the largest differences between the two.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct FreeMotionAudit {
+    /// Free-motion steps audited.
+    pub steps: u64,
+    /// Largest distance between a robot's closed-form position and Rapier's, m.
+    pub max_position_error: f64,
+    /// Largest difference between the two headings, rad.
+    pub max_heading_error: f64,
+    /// Largest change Rapier made to a robot's commanded velocity in such a step
+    /// (|Δv| m/s + |Δω| rad/s × radius): an impulse, which the shortcut must
+    /// never skip.
+    pub max_velocity_change: f64,
+}
+
 /// Gap kept between a placed robot and the walls or other robots, m.
 const PLACEMENT_MARGIN: f64 = 0.001;
 
@@ -59,6 +75,8 @@ pub struct World {
     physics_stale: bool,
     contact_steps: u64,
     free_steps: u64,
+    /// Set by [`World::audit_free_motion`].
+    audit: Option<FreeMotionAudit>,
     tick: u64,
 }
 
@@ -82,6 +100,7 @@ impl World {
             physics_stale: false,
             contact_steps: 0,
             free_steps: 0,
+            audit: None,
             tick: 0,
             config,
             seed,
@@ -277,14 +296,20 @@ impl World {
         }
         for _ in 0..self.config.substeps {
             if self.config.free_motion_shortcut && self.no_contact_possible(dt) {
-                // Nothing can touch during this step: the body moves exactly as the
-                // integrator would move it, so skip the contact pipeline.
+                // Nothing can touch during this step: the body moves as Rapier's
+                // integrator would move it (to f32 rounding, and for the heading
+                // to Rapier's linearised rotation, at most (ω·dt)³/48 behind; the
+                // audit test bounds both), so skip the contact pipeline.
+                let before = self.audit.is_some().then(|| self.poses.clone());
                 for r in 0..n {
                     let (v, omega) = self.velocity[r];
                     let p = &mut self.poses[r];
                     p.x += v * p.theta.cos() * dt;
                     p.y += v * p.theta.sin() * dt;
                     p.theta = wrap_angle(p.theta + omega * dt);
+                }
+                if let Some(before) = before {
+                    self.audit_step(before);
                 }
                 self.physics_stale = true;
                 self.free_steps += 1;
@@ -294,6 +319,50 @@ impl World {
             }
         }
         self.tick += 1;
+    }
+
+    /// Audits the free-motion shortcut from now on (tests and diagnostics; it
+    /// costs a Rapier step per free step): each free step is also stepped by
+    /// Rapier from the same poses and velocities, the differences are recorded
+    /// in [`World::free_motion_audit`], and the closed form is kept, so the
+    /// robots move as without the audit.
+    pub fn audit_free_motion(&mut self) {
+        self.audit.get_or_insert_with(FreeMotionAudit::default);
+    }
+
+    /// What the audit found so far; `None` unless [`World::audit_free_motion`]
+    /// was called.
+    pub fn free_motion_audit(&self) -> Option<FreeMotionAudit> {
+        self.audit
+    }
+
+    /// Rapier's step from `before` (the poses the closed form started from),
+    /// against the closed form now in `self.poses`.
+    fn audit_step(&mut self, before: Vec<Pose>) {
+        let headings: Vec<f64> = before.iter().map(|p| p.theta).collect();
+        let free = std::mem::replace(&mut self.poses, before);
+        self.physics_stale = true;
+        self.rapier_step();
+        let radius = self.config.robot.radius;
+        let mut audit = self.audit.unwrap_or_default();
+        audit.steps += 1;
+        for (r, (a, b)) in free.iter().zip(&self.poses).enumerate() {
+            let dp = ((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt();
+            let dtheta = wrap_angle(a.theta - b.theta).abs();
+            audit.max_position_error = audit.max_position_error.max(dp);
+            audit.max_heading_error = audit.max_heading_error.max(dtheta);
+            if let Some(body) = self.physics.bodies.get(self.bodies[r]) {
+                let (v, omega) = self.velocity[r];
+                // Set along the heading the step started from.
+                let theta = headings[r] as f32;
+                let commanded = Vec2::new(theta.cos(), theta.sin()) * v as f32;
+                let dv = (body.linvel() - commanded).length() as f64
+                    + (body.angvel() as f64 - omega).abs() * radius;
+                audit.max_velocity_change = audit.max_velocity_change.max(dv);
+            }
+        }
+        self.audit = Some(audit);
+        self.poses = free;
     }
 
     /// How many physics steps went through Rapier's contact pipeline, and how many

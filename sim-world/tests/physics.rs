@@ -441,3 +441,115 @@ fn the_arena_telemetry_is_the_world_as_it_stands() {
     // The wheels spin up, so the telemetry shows them turning.
     assert!(t.robots[0].wheels[0] > 0.0);
 }
+
+/// Drives `robots` robots in an arena of side `arena` m for `slots` slots of a 20 s
+/// evaluation, with the free-motion audit on if `audit`: each robot holds a random command
+/// (mostly forwards, at up to the top speed) for 1-2 s, so robots run into
+/// walls and into each other all the time and cross open floor between.
+fn drive(robots: usize, arena: f64, slots: u32, audit: bool) -> (World, u64) {
+    use rand::{Rng, SeedableRng};
+    let config = WorldConfig {
+        robots,
+        arena_side: arena,
+        ..WorldConfig::default()
+    };
+    let max = config.robot.max_wheel_speed;
+    let ticks = config.ticks_for(20.0);
+    let mut world = World::new(config, 11).unwrap();
+    if audit {
+        world.audit_free_motion();
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut wheels = vec![Wheels::default(); robots];
+    let mut hold = vec![0u32; robots];
+    let mut moved = 0;
+    for slot in 0..slots {
+        world.begin_slot(SlotId { iteration: 0, slot });
+        for _ in 0..ticks {
+            for r in 0..robots {
+                if hold[r] == 0 {
+                    let forward = rng.random_range(-0.3..1.0) * max;
+                    let turn = rng.random_range(-0.5..0.5) * max;
+                    wheels[r] = Wheels {
+                        left: forward - turn,
+                        right: forward + turn,
+                    };
+                    hold[r] = rng.random_range(31..62);
+                }
+                hold[r] -= 1;
+            }
+            let before = world.poses().to_vec();
+            world.step_bare(&wheels);
+            moved += before
+                .iter()
+                .zip(world.poses())
+                .filter(|(a, b)| (a.x - b.x).hypot(a.y - b.y) > 1e-4)
+                .count() as u64;
+        }
+    }
+    (world, moved)
+}
+
+/// The shortcut against plain Rapier, over long runs with many contacts: every
+/// free step is also stepped by Rapier from the same state (the audit).
+///
+/// Positions: both move the centre by v·dt along the heading the step starts
+/// from, Rapier in f32. At |x| < 1 m half an ulp is 6e-8 m and a step moves at
+/// most 1 cm, computed in f32 to about 1e-9 m: they agree to about 1e-7 m, and
+/// the bound of 1e-6 m leaves a factor of ten.
+///
+/// Headings: the shortcut turns by exactly ω·dt. Rapier's integrator linearises
+/// the rotation over its 4 solver substeps: each turns by atan(ω·dt/4), so its
+/// heading lags by ω·dt − 4·atan(ω·dt/4) ≤ (ω·dt)³/48 per step: 2.2e-4 rad when a
+/// robot spins at full speed (ω = 2·vmax/L). That is Rapier's truncation error,
+/// not the shortcut's (the kinematics turn by ω·dt); the bound is it, at the top
+/// speed, plus 1e-6 rad for f32.
+///
+/// Velocities: an impulse, which the shortcut must never skip, changes a
+/// velocity by mm/s to tenths of m/s; the commanded velocity in f32 is exact to
+/// about 1e-7 m/s, hence the bound of 1e-5 m/s. On contact steps both paths are
+/// the same Rapier step.
+///
+/// Over a whole run the two paths do not stay within such a bound: robots that
+/// collide are a chaotic billiard, where any difference grows at every
+/// collision. The bound that holds is the one per step.
+#[test]
+fn the_shortcut_agrees_with_plain_rapier_on_every_free_step_of_long_runs_with_contacts() {
+    let robot = sim_world::KheperaConfig::default();
+    let dt = WorldConfig::default().control_period;
+    let x = 2.0 * robot.max_wheel_speed / robot.axle_length * dt;
+    let heading_bound = x - 4.0 * (x / 4.0).atan() + 1e-6;
+    // The study's arena crowded (nearly every step a contact step), half as
+    // crowded, and one robot alone with its walls.
+    for (robots, arena, slots, min_free) in
+        [(8, 1.0, 20, 200), (4, 1.0, 20, 1000), (1, 1.0, 20, 4000)]
+    {
+        let (world, moved) = drive(robots, arena, slots, true);
+        let (contact, free) = world.step_counts();
+        let audit = world.free_motion_audit().unwrap();
+        eprintln!("{robots} robot(s): {contact} contact steps, {free} free; {audit:?}");
+        assert_eq!(audit.steps, free);
+        // Long runs with both kinds of step in numbers, and robots that move.
+        assert!(contact >= 2000 && free >= min_free, "{contact} {free}");
+        assert!(moved > (contact + free) * robots as u64 / 2, "{moved}");
+        assert!(audit.max_position_error < 1e-6, "{audit:?}");
+        assert!(
+            audit.max_heading_error < heading_bound,
+            "{audit:?} against {heading_bound}"
+        );
+        assert!(audit.max_velocity_change < 1e-5, "{audit:?}");
+        // The audit compares something: the two paths are not the same numbers.
+        assert!(audit.max_position_error > 0.0, "{audit:?}");
+    }
+}
+
+/// The audit keeps the closed form: an audited run moves as an unaudited one,
+/// bit for bit, through free and contact steps.
+#[test]
+fn the_audit_leaves_the_motion_unchanged() {
+    let (audited, _) = drive(4, 1.0, 3, true);
+    let (plain, _) = drive(4, 1.0, 3, false);
+    assert_eq!(audited.poses(), plain.poses());
+    assert_eq!(audited.step_counts(), plain.step_counts());
+    assert!(plain.free_motion_audit().is_none());
+}

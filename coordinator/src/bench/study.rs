@@ -33,6 +33,10 @@ pub struct StudyBench {
     pub bare_us_per_robot_tick: f64,
     /// Learning / bare.
     pub ratio: f64,
+    /// Share of the learning's physics steps that went through Rapier's
+    /// contact pipeline (some robot could touch something); the others were
+    /// free motion in closed form.
+    pub contact_share: f64,
 }
 
 /// The learning run measured for `robots` robots with seed `seed`.
@@ -57,6 +61,7 @@ pub fn config(robots: usize, seed: u64, iterations: u32) -> RunConfig {
 /// Measures `robots` robots for at least `seconds` of learning.
 pub fn bench(robots: usize, seconds: f64, iterations: u32) -> StudyBench {
     let (mut learn_s, mut bare_s, mut robot_ticks, mut runs) = (0.0, 0.0, 0u64, 0u32);
+    let (mut contact, mut free) = (0u64, 0u64);
     while runs == 0 || learn_s < seconds {
         let c = config(robots, 1 + runs as u64, iterations);
         let options = LocalOptions {
@@ -80,6 +85,18 @@ pub fn bench(robots: usize, seconds: f64, iterations: u32) -> StudyBench {
             }
         }
         bare_s += start.elapsed().as_secs_f64();
+        // And once more as learning stepped it, for its share of contact steps
+        // (the commands are the same, so the motion is too).
+        let mut world = World::new(c.world.clone(), c.seed).expect("validated");
+        for slot in &slots {
+            world.begin_slot(slot.id);
+            for tick in slot.wheels.chunks(robots) {
+                world.step_bare(tick);
+            }
+        }
+        let (c, f) = world.step_counts();
+        contact += c;
+        free += f;
         runs += 1;
     }
     let us = |s: f64| s * 1e6 / robot_ticks.max(1) as f64;
@@ -90,6 +107,7 @@ pub fn bench(robots: usize, seconds: f64, iterations: u32) -> StudyBench {
         us_per_robot_tick: us(learn_s),
         bare_us_per_robot_tick: us(bare_s),
         ratio: learn_s / bare_s.max(f64::MIN_POSITIVE),
+        contact_share: contact as f64 / (contact + free).max(1) as f64,
     }
 }
 
@@ -138,6 +156,7 @@ mod tests {
             us_per_robot_tick: us,
             bare_us_per_robot_tick: us / 2.0,
             ratio: 2.0,
+            contact_share: 1.0,
         }
     }
 
@@ -161,5 +180,10 @@ mod tests {
         let ticks = (24 + 2) * c.eval_ticks();
         assert_eq!(b.robot_ticks, ticks * 2);
         assert!(b.us_per_robot_tick > 0.0 && b.bare_us_per_robot_tick > 0.0);
+        assert!(
+            (0.0..=1.0).contains(&b.contact_share),
+            "{}",
+            b.contact_share
+        );
     }
 }

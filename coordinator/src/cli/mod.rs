@@ -1359,11 +1359,19 @@ fn cmd_bench_study(a: BenchStudyArgs) -> anyhow::Result<()> {
         );
         return Ok(());
     }
-    println!("robots  runs  robot-ticks   µs/robot-tick  bare Rapier µs  learning/bare");
+    println!(
+        "robots  runs  robot-ticks   µs/robot-tick  bare Rapier µs  learning/bare  contact steps"
+    );
     for b in &table {
         println!(
-            "{:>6}  {:>4}  {:>11}  {:>14.3}  {:>14.3}  {:>13.2}",
-            b.robots, b.runs, b.robot_ticks, b.us_per_robot_tick, b.bare_us_per_robot_tick, b.ratio
+            "{:>6}  {:>4}  {:>11}  {:>14.3}  {:>14.3}  {:>13.2}  {:>12.1}%",
+            b.robots,
+            b.runs,
+            b.robot_ticks,
+            b.us_per_robot_tick,
+            b.bare_us_per_robot_tick,
+            b.ratio,
+            100.0 * b.contact_share
         );
     }
     println!(
