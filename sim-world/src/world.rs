@@ -324,8 +324,10 @@ impl World {
     /// Audits the free-motion shortcut from now on (tests and diagnostics; it
     /// costs a Rapier step per free step): each free step is also stepped by
     /// Rapier from the same poses and velocities, the differences are recorded
-    /// in [`World::free_motion_audit`], and the closed form is kept, so the
-    /// robots move as without the audit.
+    /// in [`World::free_motion_audit`], and the closed-form poses are kept.
+    /// Rapier's contact memory (its warm-start impulses) does see the extra
+    /// steps, so later contact steps may differ in the last bits from a run
+    /// without the audit: an audited run is for measuring, not for results.
     pub fn audit_free_motion(&mut self) {
         self.audit.get_or_insert_with(FreeMotionAudit::default);
     }

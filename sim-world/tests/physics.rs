@@ -443,10 +443,11 @@ fn the_arena_telemetry_is_the_world_as_it_stands() {
 }
 
 /// Drives `robots` robots in an arena of side `arena` m for `slots` slots of a 20 s
-/// evaluation, with the free-motion audit on if `audit`: each robot holds a random command
+/// evaluation, with the free-motion audit on; returns the world and
+/// the robot-ticks in which a robot moved. Each robot holds a random command
 /// (mostly forwards, at up to the top speed) for 1-2 s, so robots run into
 /// walls and into each other all the time and cross open floor between.
-fn drive(robots: usize, arena: f64, slots: u32, audit: bool) -> (World, u64) {
+fn audited_run(robots: usize, arena: f64, slots: u32) -> (World, u64) {
     use rand::{Rng, SeedableRng};
     let config = WorldConfig {
         robots,
@@ -456,9 +457,7 @@ fn drive(robots: usize, arena: f64, slots: u32, audit: bool) -> (World, u64) {
     let max = config.robot.max_wheel_speed;
     let ticks = config.ticks_for(20.0);
     let mut world = World::new(config, 11).unwrap();
-    if audit {
-        world.audit_free_motion();
-    }
+    world.audit_free_motion();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let mut wheels = vec![Wheels::default(); robots];
     let mut hold = vec![0u32; robots];
@@ -524,7 +523,7 @@ fn the_shortcut_agrees_with_plain_rapier_on_every_free_step_of_long_runs_with_co
     for (robots, arena, slots, min_free) in
         [(8, 1.0, 20, 200), (4, 1.0, 20, 1000), (1, 1.0, 20, 4000)]
     {
-        let (world, moved) = drive(robots, arena, slots, true);
+        let (world, moved) = audited_run(robots, arena, slots);
         let (contact, free) = world.step_counts();
         let audit = world.free_motion_audit().unwrap();
         eprintln!("{robots} robot(s): {contact} contact steps, {free} free; {audit:?}");
@@ -541,15 +540,4 @@ fn the_shortcut_agrees_with_plain_rapier_on_every_free_step_of_long_runs_with_co
         // The audit compares something: the two paths are not the same numbers.
         assert!(audit.max_position_error > 0.0, "{audit:?}");
     }
-}
-
-/// The audit keeps the closed form: an audited run moves as an unaudited one,
-/// bit for bit, through free and contact steps.
-#[test]
-fn the_audit_leaves_the_motion_unchanged() {
-    let (audited, _) = drive(4, 1.0, 3, true);
-    let (plain, _) = drive(4, 1.0, 3, false);
-    assert_eq!(audited.poses(), plain.poses());
-    assert_eq!(audited.step_counts(), plain.step_counts());
-    assert!(plain.free_motion_audit().is_none());
 }
