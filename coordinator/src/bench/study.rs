@@ -15,7 +15,7 @@ use serde::Serialize;
 use sim_world::World;
 
 use crate::run::config::RunConfig;
-use crate::run::local::{run_learning_with_commands, LocalOptions, Silent};
+use crate::run::local::{run_learning_with_commands, LocalOptions, Silent, SlotCommands};
 
 /// One robot count.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -76,25 +76,12 @@ pub fn bench(robots: usize, seconds: f64, iterations: u32) -> StudyBench {
         // The same motion, bare: Rapier on every step, nothing else.
         let mut bare = c.world.clone();
         bare.free_motion_shortcut = false;
-        let mut world = World::new(bare, c.seed).expect("validated");
         let start = Instant::now();
-        for slot in &slots {
-            world.begin_slot(slot.id);
-            for tick in slot.wheels.chunks(robots) {
-                world.step_bare(tick);
-            }
-        }
+        replay(bare, c.seed, &slots);
         bare_s += start.elapsed().as_secs_f64();
         // And once more as learning stepped it, for its share of contact steps
         // (the commands are the same, so the motion is too).
-        let mut world = World::new(c.world.clone(), c.seed).expect("validated");
-        for slot in &slots {
-            world.begin_slot(slot.id);
-            for tick in slot.wheels.chunks(robots) {
-                world.step_bare(tick);
-            }
-        }
-        let (c, f) = world.step_counts();
+        let (c, f) = replay(c.world.clone(), c.seed, &slots).step_counts();
         contact += c;
         free += f;
         runs += 1;
@@ -109,6 +96,20 @@ pub fn bench(robots: usize, seconds: f64, iterations: u32) -> StudyBench {
         ratio: learn_s / bare_s.max(f64::MIN_POSITIVE),
         contact_share: contact as f64 / (contact + free).max(1) as f64,
     }
+}
+
+/// Steps a world of `config` through every slot's recorded wheel commands,
+/// motion only (no sensors); returns it for its step counts.
+fn replay(config: sim_world::WorldConfig, seed: u64, slots: &[SlotCommands]) -> World {
+    let robots = config.robots;
+    let mut world = World::new(config, seed).expect("validated");
+    for slot in slots {
+        world.begin_slot(slot.id);
+        for tick in slot.wheels.chunks(robots) {
+            world.step_bare(tick);
+        }
+    }
+    world
 }
 
 /// µs per robot-tick at `robots`, interpolated linearly between the measured
