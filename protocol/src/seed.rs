@@ -3,7 +3,8 @@
 //! which process or thread draws from it.
 
 use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::block::BlockRngCore;
+use rand_chacha::{ChaCha8Core, ChaCha8Rng};
 
 /// What a random stream is used for; part of its name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,8 +28,8 @@ fn mix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// The random stream named by `(seed, stream, ids)`.
-pub fn rng(seed: u64, stream: Stream, ids: &[u64]) -> ChaCha8Rng {
+/// The key of the stream named by `(seed, stream, ids)`.
+fn key(seed: u64, stream: Stream, ids: &[u64]) -> [u8; 32] {
     let mut key = [0u8; 32];
     let mut h = mix(seed ^ mix(stream as u64));
     for &id in ids {
@@ -38,13 +39,71 @@ pub fn rng(seed: u64, stream: Stream, ids: &[u64]) -> ChaCha8Rng {
         h = mix(h.wrapping_add(i as u64));
         chunk.copy_from_slice(&h.to_le_bytes());
     }
-    ChaCha8Rng::from_seed(key)
+    key
+}
+
+/// The random stream named by `(seed, stream, ids)`.
+pub fn rng(seed: u64, stream: Stream, ids: &[u64]) -> ChaCha8Rng {
+    ChaCha8Rng::from_seed(key(seed, stream, ids))
+}
+
+/// The first 2·`n` numbers of the stream [`rng`] names, as `n` pairs in [0, 1)
+/// handed to `f(i, a, b)`: bit for bit what 2·`n` calls of `random::<f64>()` on
+/// it give, drawn straight from the ChaCha blocks without the generator's
+/// buffer (the swarm draws two per dimension of every particle move).
+#[inline]
+pub fn unit_pairs(
+    seed: u64,
+    stream: Stream,
+    ids: &[u64],
+    n: usize,
+    mut f: impl FnMut(usize, f64, f64),
+) {
+    /// Pairs in one generated block of 64 words: 4 words (two u64) a pair.
+    const PAIRS: usize = 16;
+    let mut core = ChaCha8Core::from_seed(key(seed, stream, ids));
+    let mut block = <ChaCha8Core as BlockRngCore>::Results::default();
+    let mut i = 0;
+    while i < n {
+        core.generate(&mut block);
+        let words: &[u32] = block.as_ref();
+        let m = (n - i).min(PAIRS);
+        for (k, w) in words.chunks_exact(4).take(m).enumerate() {
+            // A u64 of the stream is its next two words, the low one first.
+            let a = u64::from(w[0]) | (u64::from(w[1]) << 32);
+            let b = u64::from(w[2]) | (u64::from(w[3]) << 32);
+            f(i + k, unit_f64(a), unit_f64(b));
+        }
+        i += m;
+    }
+}
+
+/// A number in [0, 1) from 64 random bits as `rand`'s `StandardUniform` makes
+/// an f64: the top 53 bits, scaled.
+fn unit_f64(bits: u64) -> f64 {
+    (bits >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::Rng;
+
+    #[test]
+    fn unit_pairs_are_the_numbers_of_one_draw_after_the_other() {
+        for n in [0, 1, 2, 15, 16, 17, 24, 32, 33, 100] {
+            let mut one = rng(5, Stream::ParticleMove, &[n as u64, 2]);
+            let each: Vec<u64> = (0..2 * n).map(|_| one.random::<f64>().to_bits()).collect();
+            let mut paired = Vec::new();
+            let mut order = Vec::new();
+            unit_pairs(5, Stream::ParticleMove, &[n as u64, 2], n, |i, a, b| {
+                order.push(i);
+                paired.extend([a.to_bits(), b.to_bits()]);
+            });
+            assert_eq!(each, paired, "{n} pairs");
+            assert_eq!(order, (0..n).collect::<Vec<_>>());
+        }
+    }
 
     #[test]
     fn same_name_same_stream_other_name_other_stream() {

@@ -333,6 +333,7 @@ pub enum Rejected {
 /// out with the job), with its result once in.
 #[derive(Debug, Clone, PartialEq)]
 struct Pending {
+    slot: u32,
     particle: ParticleId,
     kind: JobKind,
     fitness: Option<f64>,
@@ -341,6 +342,7 @@ struct Pending {
 impl Pending {
     fn of(job: &Job) -> Pending {
         Pending {
+            slot: job.slot,
             particle: job.particle,
             kind: job.kind,
             fitness: None,
@@ -348,13 +350,101 @@ impl Pending {
     }
 }
 
+/// The jobs of the iteration under way, in slot order. Slots are only ever
+/// added above the highest one (a phase's slots in order, then an adopter's
+/// extra ones after them), so a vector searched by slot serves where a map
+/// would cost an allocation per job.
+#[derive(Debug, Clone, PartialEq, Default)]
+struct BySlot(Vec<Pending>);
+
+impl BySlot {
+    /// Adds the job of `slot`, which must be above every slot held.
+    fn insert(&mut self, slot: u32, job: Pending) {
+        debug_assert!(self.last_slot().is_none_or(|last| slot > last));
+        debug_assert_eq!(job.slot, slot);
+        self.0.push(job);
+    }
+
+    fn get_mut(&mut self, slot: &u32) -> Option<&mut Pending> {
+        let i = self.0.binary_search_by_key(slot, |p| p.slot).ok()?;
+        Some(&mut self.0[i])
+    }
+
+    fn last_slot(&self) -> Option<u32> {
+        self.0.last().map(|p| p.slot)
+    }
+
+    fn values(&self) -> impl Iterator<Item = &Pending> {
+        self.0.iter()
+    }
+
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
+/// The particles a swarm holds, in id order. Its own block is contiguous, so a
+/// particle is found at `id − first id` without a search; an adopted one is
+/// found by binary search.
+#[derive(Debug, Clone, PartialEq, Default)]
+struct Held(Vec<Particle>);
+
+impl Held {
+    fn index(&self, id: ParticleId) -> Result<usize, usize> {
+        let first = self.0.first().map_or(0, |p| p.id);
+        let guess = id.wrapping_sub(first) as usize;
+        match self.0.get(guess) {
+            Some(p) if p.id == id => Ok(guess),
+            _ => self.0.binary_search_by_key(&id, |p| p.id),
+        }
+    }
+
+    fn get(&self, id: &ParticleId) -> Option<&Particle> {
+        self.index(*id).ok().map(|i| &self.0[i])
+    }
+
+    fn get_mut(&mut self, id: &ParticleId) -> Option<&mut Particle> {
+        self.index(*id).ok().map(|i| &mut self.0[i])
+    }
+
+    fn contains_key(&self, id: &ParticleId) -> bool {
+        self.index(*id).is_ok()
+    }
+
+    /// Adds `p` under `id` (its own id), replacing the particle held under it.
+    fn insert(&mut self, id: ParticleId, p: Particle) {
+        debug_assert_eq!(p.id, id);
+        match self.index(id) {
+            Ok(i) => self.0[i] = p,
+            Err(i) => self.0.insert(i, p),
+        }
+    }
+
+    fn keys(&self) -> impl Iterator<Item = &ParticleId> {
+        self.0.iter().map(|p| &p.id)
+    }
+
+    fn values(&self) -> std::slice::Iter<'_, Particle> {
+        self.0.iter()
+    }
+
+    fn values_mut(&mut self) -> std::slice::IterMut<'_, Particle> {
+        self.0.iter_mut()
+    }
+
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 enum Phase {
     /// Waiting for the results of these jobs (by slot); `done` of them are in.
-    Evaluating {
-        pending: BTreeMap<u32, Pending>,
-        done: usize,
-    },
+    Evaluating { pending: BySlot, done: usize },
     /// Iteration `iteration` is done; waiting for the neighbours' bests.
     WaitingForNeighbours,
     /// All iterations done.
@@ -367,7 +457,7 @@ pub struct Swarm {
     params: PsoParams,
     seed: u64,
     slots_per_phase: u32,
-    particles: BTreeMap<ParticleId, Particle>,
+    particles: Held,
     iteration: u32,
     phase: Phase,
     /// Bests from other agents, by (iteration, particle).
@@ -392,9 +482,11 @@ impl Swarm {
     /// phases of `slots_per_phase` slots. `params` must have been validated.
     pub fn new(params: PsoParams, seed: u64, particles: Range<u32>, slots_per_phase: u32) -> Swarm {
         let held = particles.len() as u32;
-        let particles = particles
-            .map(|id| (id, Self::initial(&params, seed, id)))
-            .collect();
+        let particles = Held(
+            particles
+                .map(|id| Self::initial(&params, seed, id))
+                .collect(),
+        );
         Swarm {
             params,
             seed,
@@ -413,8 +505,10 @@ impl Swarm {
 
     /// This swarm for a driver where no agent can die (the local driver, the
     /// benchmark functions): it publishes no particle states and keeps none of
-    /// its own past bests, which only an adopter uses. Neither feeds back into
-    /// the swarm's own moves, so the run is the same, bit for bit.
+    /// its own past bests, which only an adopter uses, and publishes the bests
+    /// of only the particles with a ring neighbour held by another agent. None
+    /// of these feeds back into the swarm's own moves, so the run is the same,
+    /// bit for bit.
     pub fn without_adoption(mut self) -> Swarm {
         self.adoption = false;
         self
@@ -633,12 +727,9 @@ impl Swarm {
         let base = self.slots_per_phase * (self.params.reevals + 1);
         let (mut pending, done) = match std::mem::replace(&mut self.phase, Phase::Finished) {
             Phase::Evaluating { pending, done } => (pending, done),
-            _ => (BTreeMap::new(), 0),
+            _ => (BySlot::default(), 0),
         };
-        let first_extra = pending
-            .keys()
-            .next_back()
-            .map_or(base, |s| (s + 1).max(base));
+        let first_extra = pending.last_slot().map_or(base, |s| (s + 1).max(base));
         let mut out = Vec::new();
         for (m, p) in ready.into_iter().enumerate() {
             for phase in 0..=self.params.reevals {
@@ -674,16 +765,20 @@ impl Swarm {
     /// The velocity and position update of SPEC §5 for iteration `it`.
     fn move_particle(&self, p: &mut Particle, nbest: &[f64], it: u32) {
         let pr = &self.params;
-        let mut rng = seed::rng(self.seed, Stream::ParticleMove, &[p.id as u64, it as u64]);
-        for d in 0..pr.dim {
-            let r1: f64 = rng.random();
-            let r2: f64 = rng.random();
-            let v = pr.inertia * p.velocity[d]
-                + pr.personal_weight * r1 * (p.best_position[d] - p.position[d])
-                + pr.neighbour_weight * r2 * (nbest[d] - p.position[d]);
-            p.velocity[d] = v.clamp(-pr.vmax, pr.vmax);
-            p.position[d] += p.velocity[d];
-        }
+        let ids = [p.id as u64, it as u64];
+        seed::unit_pairs(
+            self.seed,
+            Stream::ParticleMove,
+            &ids,
+            pr.dim,
+            |d, r1, r2| {
+                let v = pr.inertia * p.velocity[d]
+                    + pr.personal_weight * r1 * (p.best_position[d] - p.position[d])
+                    + pr.neighbour_weight * r2 * (nbest[d] - p.position[d]);
+                p.velocity[d] = v.clamp(-pr.vmax, pr.vmax);
+                p.position[d] += p.velocity[d];
+            },
+        );
     }
 
     fn evaluation_done(
@@ -777,7 +872,18 @@ impl Swarm {
             self.evaluations += 1;
         }
         let mut out = Vec::new();
+        let n = self.params.population;
         for p in self.particles.values() {
+            // Without adoption a best is only for the ring neighbours held
+            // elsewhere; a particle whose neighbours are all here has none.
+            let read_elsewhere = || {
+                neighbourhood(n, p.id)
+                    .iter()
+                    .any(|j| !self.particles.contains_key(j))
+            };
+            if !self.adoption && !read_elsewhere() {
+                continue;
+            }
             let best = ParticleBest {
                 iteration: self.iteration,
                 particle: p.id,
@@ -872,7 +978,7 @@ impl Swarm {
         let k = self.slots_per_phase.max(self.particles.len() as u32);
         let nre = self.params.reevals;
         let it = self.iteration;
-        let mut pending = BTreeMap::new();
+        let mut pending = BySlot::default();
         let mut out = Vec::with_capacity(self.particles.len() * (nre as usize + 1));
         // Phase by phase, particle by particle: slot order (phase · k + j, j < k).
         for phase in 0..=nre {
@@ -1067,7 +1173,7 @@ mod tests {
         let mut with = Swarm::new(params.clone(), 9, 0..4, 4);
         let mut without = Swarm::new(params, 9, 0..4, 4).without_adoption();
         let (mut a, mut b) = (with.start(), without.start());
-        let mut states = 0;
+        let (mut states, mut bests_out) = (0, 0);
         while !with.is_finished() {
             assert_eq!(jobs(&a), jobs(&b));
             states += a
@@ -1075,6 +1181,12 @@ mod tests {
                 .filter(|o| matches!(o, Output::PublishState(_)))
                 .count();
             assert!(!b.iter().any(|o| matches!(o, Output::PublishState(_))));
+            bests_out += a
+                .iter()
+                .filter(|o| matches!(o, Output::PublishBest(_)))
+                .count();
+            // It holds the whole ring: nobody else reads its bests.
+            assert!(!b.iter().any(|o| matches!(o, Output::PublishBest(_))));
             let js = jobs(&a);
             let (mut next_a, mut next_b) = (Vec::new(), Vec::new());
             for j in &js {
@@ -1090,6 +1202,7 @@ mod tests {
         }
         assert!(without.is_finished());
         assert!(states > 0, "the ordinary swarm publishes states");
+        assert!(bests_out > 0, "the ordinary swarm publishes its bests");
         let bests = |s: &Swarm| -> Vec<(Vec<f64>, u64)> {
             s.particles()
                 .map(|p| (p.best_position.clone(), p.best_fitness.to_bits()))
@@ -1100,6 +1213,39 @@ mod tests {
             without.handle(Input::Adopt(vec![(2, None)])),
             Err(Rejected::Unadoptable { .. })
         ));
+    }
+
+    #[test]
+    fn without_adoption_only_the_bests_a_neighbour_elsewhere_reads_are_published() {
+        // Particles 0..5 of a ring of 10: 0 borders 9 and 4 borders 5.
+        let params = small(10, 3, 0);
+        let published = |mut s: Swarm| -> (Vec<u32>, Vec<u32>) {
+            let jobs = jobs(&s.start());
+            let mut out = Vec::new();
+            for j in &jobs {
+                out.extend(
+                    s.handle(Input::EvaluationDone {
+                        iteration: j.iteration,
+                        slot: j.slot,
+                        fitness: j.particle as f64,
+                    })
+                    .unwrap(),
+                );
+            }
+            let bests = out
+                .iter()
+                .filter_map(|o| match o {
+                    Output::PublishBest(b) => Some(b.particle),
+                    _ => None,
+                })
+                .collect();
+            (bests, s.remote_neighbours())
+        };
+        let (all, _) = published(Swarm::new(params.clone(), 4, 0..5, 5));
+        assert_eq!(all, vec![0, 1, 2, 3, 4]);
+        let (read, remote) = published(Swarm::new(params, 4, 0..5, 5).without_adoption());
+        assert_eq!(read, vec![0, 4]);
+        assert_eq!(remote, vec![5, 9]);
     }
 
     #[test]
