@@ -77,6 +77,8 @@ pub struct World {
     free_steps: u64,
     /// Set by [`World::audit_free_motion`].
     audit: Option<FreeMotionAudit>,
+    /// Set by [`World::set_broad_phase_optimiser`].
+    broad_phase_optimiser: bool,
     tick: u64,
 }
 
@@ -101,6 +103,7 @@ impl World {
             contact_steps: 0,
             free_steps: 0,
             audit: None,
+            broad_phase_optimiser: false,
             tick: 0,
             config,
             seed,
@@ -332,6 +335,14 @@ impl World {
         self.audit.get_or_insert_with(FreeMotionAudit::default);
     }
 
+    /// Turns Rapier's incremental broad-phase tree optimisation on or off from
+    /// the next slot on (tests and diagnostics). It is off in this world: it would
+    /// rebuild the tree on every step and changes only the tree's shape, never a
+    /// pose; a test runs worlds both ways and compares them bit for bit.
+    pub fn set_broad_phase_optimiser(&mut self, on: bool) {
+        self.broad_phase_optimiser = on;
+    }
+
     /// What the audit found so far; `None` unless [`World::audit_free_motion`]
     /// was called.
     pub fn free_motion_audit(&self) -> Option<FreeMotionAudit> {
@@ -523,6 +534,17 @@ impl World {
     fn rebuild_physics(&mut self) {
         let c = &self.config;
         let mut physics = PhysicsWorld::new();
+        // Rapier re-optimises its broad-phase tree on any step where a sixteenth of
+        // the colliders moved, which here (a dozen colliders, every robot moving)
+        // is every step: a tree rebuild per step, 6 % of a learning tick with 8
+        // robots. Only the tree's quality depends on it, never which pairs it
+        // finds; the physics is rebuilt every slot, so the tree never ages long.
+        // Runs with and without it are the same bit for bit (a test in
+        // tests/physics.rs; `set_broad_phase_optimiser`).
+        if !self.broad_phase_optimiser {
+            physics.broad_phase =
+                BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
+        }
         physics.gravity = Vector::ZERO;
         physics.integration_parameters.dt = (c.control_period / c.substeps as f64) as f32;
         // Rapier's tolerances (allowed penetration, prediction distance) scale with

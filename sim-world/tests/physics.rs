@@ -448,20 +448,38 @@ fn the_arena_telemetry_is_the_world_as_it_stands() {
 /// (mostly forwards, at up to the top speed) for 1-2 s, so robots run into
 /// walls and into each other all the time and cross open floor between.
 fn audited_run(robots: usize, arena: f64, slots: u32) -> (World, u64) {
-    use rand::{Rng, SeedableRng};
-    let config = WorldConfig {
+    let mut world = World::new(study_arena(robots, arena), 11).unwrap();
+    world.audit_free_motion();
+    let mut moved = 0;
+    random_drive(&mut world, slots, |before, world| {
+        moved += before
+            .iter()
+            .zip(world.poses())
+            .filter(|(a, b)| (a.x - b.x).hypot(a.y - b.y) > 1e-4)
+            .count() as u64;
+    });
+    (world, moved)
+}
+
+fn study_arena(robots: usize, arena: f64) -> WorldConfig {
+    WorldConfig {
         robots,
         arena_side: arena,
         ..WorldConfig::default()
-    };
-    let max = config.robot.max_wheel_speed;
-    let ticks = config.ticks_for(20.0);
-    let mut world = World::new(config, 11).unwrap();
-    world.audit_free_motion();
+    }
+}
+
+/// Drives every robot of `world` for `slots` slots of a 20 s evaluation, each
+/// holding a random command (mostly forwards, at up to the top speed) for 1-2 s;
+/// calls `after(poses before, world)` after every tick.
+fn random_drive(world: &mut World, slots: u32, mut after: impl FnMut(&[Pose], &World)) {
+    use rand::{Rng, SeedableRng};
+    let robots = world.config().robots;
+    let max = world.config().robot.max_wheel_speed;
+    let ticks = world.config().ticks_for(20.0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let mut wheels = vec![Wheels::default(); robots];
     let mut hold = vec![0u32; robots];
-    let mut moved = 0;
     for slot in 0..slots {
         world.begin_slot(SlotId { iteration: 0, slot });
         for _ in 0..ticks {
@@ -479,14 +497,35 @@ fn audited_run(robots: usize, arena: f64, slots: u32) -> (World, u64) {
             }
             let before = world.poses().to_vec();
             world.step_bare(&wheels);
-            moved += before
-                .iter()
-                .zip(world.poses())
-                .filter(|(a, b)| (a.x - b.x).hypot(a.y - b.y) > 1e-4)
-                .count() as u64;
+            after(&before, world);
         }
     }
-    (world, moved)
+}
+
+/// The world leaves Rapier's incremental broad-phase optimisation off (it would
+/// rebuild the tree every step): the same runs with it on give the same poses
+/// at every tick, bit for bit, through thousands of contact steps.
+#[test]
+fn the_broad_phase_optimiser_changes_no_pose() {
+    for robots in [8, 4, 2] {
+        let mut poses = Vec::new();
+        let mut counts = Vec::new();
+        for optimiser in [false, true] {
+            let mut world = World::new(study_arena(robots, 1.0), 3).unwrap();
+            world.set_broad_phase_optimiser(optimiser);
+            let mut trace = Vec::new();
+            random_drive(&mut world, 10, |_, world| {
+                trace.extend(world.poses().iter().map(|p| [p.x, p.y, p.theta]));
+            });
+            poses.push(trace);
+            counts.push(world.step_counts());
+        }
+        assert_eq!(counts[0], counts[1]);
+        let (contact, _) = counts[0];
+        assert!(contact > 1000, "{robots} robots: {contact} contact steps");
+        let first_difference = poses[0].iter().zip(&poses[1]).position(|(a, b)| a != b);
+        assert_eq!(first_difference, None, "{robots} robots");
+    }
 }
 
 /// The shortcut against plain Rapier, over long runs with many contacts: every
