@@ -537,10 +537,10 @@ impl World {
         // Rapier re-optimises its broad-phase tree on any step where a sixteenth of
         // the colliders moved, which here (a dozen colliders, every robot moving)
         // is every step: a tree rebuild per step, 6 % of a learning tick with 8
-        // robots. Only the tree's quality depends on it, never which pairs it
-        // finds; the physics is rebuilt every slot, so the tree never ages long.
+        // robots. Only the tree's shape depends on it, not the pairs it finds,
+        // and the physics is rebuilt every slot, so the tree never ages long.
         // Runs with and without it are the same bit for bit (a test in
-        // tests/physics.rs; `set_broad_phase_optimiser`).
+        // tests/physics.rs, through `set_broad_phase_optimiser`).
         if !self.broad_phase_optimiser {
             physics.broad_phase =
                 BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
