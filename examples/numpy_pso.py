@@ -12,6 +12,7 @@ right after, and the ratio. It uses numpy's own generator, so its values are not
 ours bit for bit, only the same algorithm.
 """
 import argparse
+import shutil
 import statistics
 import subprocess
 import tempfile
@@ -50,7 +51,15 @@ def main():
     ap.add_argument("--functions", default=",".join(FUNCTIONS))
     ap.add_argument("--against", metavar="COORDINATOR", help="a coordinator binary to time on the same runs")
     args = ap.parse_args()
-    for name in args.functions.split(","):
+    names = args.functions.split(",")
+    unknown = [n for n in names if n not in FUNCTIONS]
+    if unknown:
+        ap.error(f"unknown function(s) {', '.join(unknown)}; known: {', '.join(FUNCTIONS)}")
+    if args.runs < 1:
+        ap.error("--runs must be at least 1")
+    if args.against and not shutil.which(args.against):
+        ap.error(f"--against {args.against}: no such executable (build it: cargo build --release -p coordinator)")
+    for name in names:
         rng = np.random.default_rng(1)
         start = time.perf_counter()
         best = [minimise(FUNCTIONS[name], rng) for _ in range(args.runs)]
