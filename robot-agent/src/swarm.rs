@@ -358,10 +358,9 @@ impl Pending {
 struct BySlot(Vec<Pending>);
 
 impl BySlot {
-    /// Adds the job of `slot`, which must be above every slot held.
-    fn insert(&mut self, slot: u32, job: Pending) {
-        debug_assert!(self.last_slot().is_none_or(|last| slot > last));
-        debug_assert_eq!(job.slot, slot);
+    /// Adds `job`, whose slot must be above every slot held.
+    fn push(&mut self, job: Pending) {
+        debug_assert!(self.last_slot().is_none_or(|last| job.slot > last));
         self.0.push(job);
     }
 
@@ -415,10 +414,9 @@ impl Held {
         self.index(*id).is_ok()
     }
 
-    /// Adds `p` under `id` (its own id), replacing the particle held under it.
-    fn insert(&mut self, id: ParticleId, p: Particle) {
-        debug_assert_eq!(p.id, id);
-        match self.index(id) {
+    /// Adds `p`, replacing the particle held under its id.
+    fn insert(&mut self, p: Particle) {
+        match self.index(p.id) {
             Ok(i) => self.0[i] = p,
             Err(i) => self.0.insert(i, p),
         }
@@ -679,7 +677,7 @@ impl Swarm {
                     });
                 }
                 // It has done iteration k (or is carried on as if it had).
-                self.particles.insert(id, particle);
+                self.particles.insert(particle);
             }
         }
         self.orphans.extend(redo);
@@ -735,10 +733,10 @@ impl Swarm {
             for phase in 0..=self.params.reevals {
                 let slot = first_extra + (m as u32) * (self.params.reevals + 1) + phase;
                 let job = self.job(&p, k, phase, slot);
-                pending.insert(slot, Pending::of(&job));
+                pending.push(Pending::of(&job));
                 out.push(Output::StartEvaluation(job));
             }
-            self.particles.insert(p.id, p);
+            self.particles.insert(p);
         }
         self.iteration = k;
         self.phase = Phase::Evaluating { pending, done };
@@ -984,7 +982,7 @@ impl Swarm {
         for phase in 0..=nre {
             for (j, p) in self.particles.values().enumerate() {
                 let job = self.job(p, it, phase, phase * k + j as u32);
-                pending.insert(job.slot, Pending::of(&job));
+                pending.push(Pending::of(&job));
                 out.push(Output::StartEvaluation(job));
             }
         }

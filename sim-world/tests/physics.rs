@@ -442,11 +442,9 @@ fn the_arena_telemetry_is_the_world_as_it_stands() {
     assert!(t.robots[0].wheels[0] > 0.0);
 }
 
-/// Drives `robots` robots in an arena of side `arena` m for `slots` slots of a 20 s
-/// evaluation, with the free-motion audit on; returns the world and
-/// the robot-ticks in which a robot moved. Each robot holds a random command
-/// (mostly forwards, at up to the top speed) for 1-2 s, so robots run into
-/// walls and into each other all the time and cross open floor between.
+/// [`random_drive`] of `robots` robots in an arena of side `arena` m for `slots`
+/// slots, with the free-motion audit on; returns the world and the robot-ticks
+/// in which a robot moved.
 fn audited_run(robots: usize, arena: f64, slots: u32) -> (World, u64) {
     let mut world = World::new(study_arena(robots, arena), 11).unwrap();
     world.audit_free_motion();
@@ -470,8 +468,9 @@ fn study_arena(robots: usize, arena: f64) -> WorldConfig {
 }
 
 /// Drives every robot of `world` for `slots` slots of a 20 s evaluation, each
-/// holding a random command (mostly forwards, at up to the top speed) for 1-2 s;
-/// calls `after(poses before, world)` after every tick.
+/// holding a random command (mostly forwards, at up to the top speed) for 1-2 s,
+/// so robots run into walls and into each other all the time and cross open
+/// floor between; calls `after(poses before, world)` after every tick.
 fn random_drive(world: &mut World, slots: u32, mut after: impl FnMut(&[Pose], &World)) {
     use rand::{Rng, SeedableRng};
     let robots = world.config().robots;
