@@ -246,3 +246,20 @@ fn a_killed_sweep_process_resumes_without_losing_or_repeating_runs() {
     assert_eq!(table.lines().count(), 37);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_sweep_folder_of_another_model_is_refused_not_resumed() {
+    let dir = temp("model");
+    run_sweep(TINY, "tiny", &dir, Some(1), 2, Shard::ALL, &Silent).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(dir.join("model-version")).unwrap(),
+        protocol::MODEL_VERSION.to_string()
+    );
+    // A folder of model 3 (white robots, wheels that never stall).
+    std::fs::write(dir.join("model-version"), "3").unwrap();
+    let e = run_sweep(TINY, "tiny", &dir, Some(2), 2, Shard::ALL, &Silent).unwrap_err();
+    let text = format!("{e:#}");
+    assert!(text.contains("another model (version 3"), "{text}");
+    assert!(text.contains("choose another --out"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -41,5 +41,14 @@ pub use receive::{receive, receive_experiment, Dropped, Message};
 pub use validate::{is_run_name, Invalid, Limits, Validate};
 pub use world_to_agent::Observation;
 
+/// Version of the model a run simulates and learns with: bumped with every change
+/// that changes results, so that a sweep folder never mixes two models (it refuses
+/// to resume under another) and every `summary.json` says which model made it.
+/// 1: the first model; 2: the motor model and the measured-speed fitness; 3: the
+/// real-body agent (the wire format of the same version); 4: other robots reflect
+/// infra-red as a grey body (0.632) and wheels stall against what stops them
+/// (SPEC §1).
+pub const MODEL_VERSION: u16 = 4;
+
 /// Number of infrared proximity sensors on a Khepera III (SPEC §1).
 pub const NUM_SENSORS: usize = 9;

@@ -62,6 +62,18 @@ pub struct KheperaConfig {
     pub table: Vec<TableRow>,
     /// Whether readings carry the table's Gaussian noise.
     pub sensor_noise: bool,
+    /// Infra-red reflectance f of the robot's body, in (0, 1] (SPEC §1, Infrared
+    /// proximity sensors): another robot at distance d reads as the table's white
+    /// wall at d / f. As in Webots, f = 0.2 + 0.8 · red · (1 − 0.5 · roughness);
+    /// the default 0.632 is Webots' grey Khepera III body (0.6, roughness 0.2).
+    pub ir_reflectance: f64,
+    /// Whether the wheels stall when the body is stopped (SPEC §1, Motors and
+    /// wheel encoders): after each physics step in which a contact changed the
+    /// body's motion, each wheel's measured speed is the ground speed of its
+    /// contact point (v ± ω·L/2 from the change of pose, clamped to ±max), and
+    /// the next step accelerates from there. `false` gives the model before it,
+    /// whose encoders report the wheel state even against a wall.
+    pub wheels_stall: bool,
 }
 
 /// The study's sensor positions and directions (SPEC §1 table).
@@ -136,6 +148,8 @@ impl Default for KheperaConfig {
             sensor_layout: SensorLayout::Study,
             table: default_table(),
             sensor_noise: true,
+            ir_reflectance: 0.632,
+            wheels_stall: true,
         }
     }
 }
@@ -160,6 +174,9 @@ pub struct WorldConfig {
     /// wall, moving the bodies by the same integration instead. Contacts always go
     /// through Rapier. Turn off to run every step through Rapier.
     pub free_motion_shortcut: bool,
+    /// Infra-red reflectance f of the walls, in (0, 1]: a wall at distance d reads
+    /// as the table at d / f. The table was calibrated on a white wall (f = 1).
+    pub wall_ir_reflectance: f64,
     /// The robot model.
     pub robot: KheperaConfig,
 }
@@ -174,6 +191,7 @@ impl Default for WorldConfig {
             wall_thickness: 0.1,
             physics_length_unit: 0.1,
             free_motion_shortcut: true,
+            wall_ir_reflectance: 1.0,
             robot: KheperaConfig::default(),
         }
     }
@@ -187,6 +205,19 @@ pub struct ConfigError {
     pub field: &'static str,
     /// What is wrong with it.
     pub problem: String,
+}
+
+/// A reflectance must be in (0, 1]: 0 would make every obstacle invisible, and
+/// above 1 an obstacle would read nearer than the white wall of the table.
+fn reflectance(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 && v <= 1.0 {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            field,
+            problem: format!("must be a reflectance in (0, 1], got {v}"),
+        })
+    }
 }
 
 fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
@@ -231,6 +262,8 @@ impl WorldConfig {
             self.robot.max_wheel_acceleration,
         )?;
         positive("robot.sensor_range", self.robot.sensor_range)?;
+        reflectance("wall_ir_reflectance", self.wall_ir_reflectance)?;
+        reflectance("robot.ir_reflectance", self.robot.ir_reflectance)?;
         if self.robots == 0 || self.robots > u16::MAX as usize {
             return Err(ConfigError {
                 field: "robots",
@@ -324,6 +357,32 @@ mod tests {
                 "{a}"
             );
         }
+    }
+
+    #[test]
+    fn a_reflectance_outside_zero_to_one_names_the_field() {
+        for f in [0.0, -0.5, 1.01, f64::NAN, f64::INFINITY] {
+            let mut c = WorldConfig::default();
+            c.robot.ir_reflectance = f;
+            assert_eq!(
+                c.validate().unwrap_err().field,
+                "robot.ir_reflectance",
+                "{f}"
+            );
+            let c = WorldConfig {
+                wall_ir_reflectance: f,
+                ..WorldConfig::default()
+            };
+            assert_eq!(
+                c.validate().unwrap_err().field,
+                "wall_ir_reflectance",
+                "{f}"
+            );
+        }
+        let mut c = WorldConfig::default();
+        c.robot.ir_reflectance = 1.0;
+        c.wall_ir_reflectance = 0.2;
+        assert_eq!(c.validate(), Ok(()));
     }
 
     #[test]

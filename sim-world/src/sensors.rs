@@ -1,11 +1,12 @@
 //! The IR sensor model (SPEC §1): one ray per sensor, cast analytically against the
 //! four walls and the other robots' discs (a general ray-cast query costs several
-//! times this), then the calibrated lookup table with relative Gaussian noise.
+//! times this), the distance to what it hits divided by that obstacle's
+//! reflectance, then the calibrated lookup table with relative Gaussian noise.
 
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::config::{sensor_specs, KheperaConfig, TableRow};
+use crate::config::{sensor_specs, TableRow, WorldConfig};
 use protocol::NUM_SENSORS;
 
 /// Highest raw reading a sensor can give.
@@ -24,6 +25,9 @@ pub struct SensorModel {
     reach: f64,
     table: Vec<TableRow>,
     noise: bool,
+    /// Reflectance of the walls and of the other robots' bodies (SPEC §1).
+    wall_reflectance: f64,
+    robot_reflectance: f64,
 }
 
 /// Distance along the unit ray (o, d) to the inside of the square walls of
@@ -63,8 +67,9 @@ pub fn ray_to_disc(o: [f64; 2], d: [f64; 2], c: [f64; 2], r: f64) -> Option<f64>
 }
 
 impl SensorModel {
-    /// Precomputes the sensors of `robot`.
-    pub fn new(robot: &KheperaConfig) -> Self {
+    /// Precomputes the sensors of the robots of `world`.
+    pub fn new(world: &WorldConfig) -> Self {
+        let robot = &world.robot;
         let specs = sensor_specs(robot.sensor_layout);
         let mut origins = [[0.0; 2]; NUM_SENSORS];
         let mut directions = [[0.0; 2]; NUM_SENSORS];
@@ -84,6 +89,8 @@ impl SensorModel {
             reach: farthest + robot.sensor_range,
             table: robot.table.clone(),
             noise: robot.sensor_noise,
+            wall_reflectance: world.wall_ir_reflectance,
+            robot_reflectance: robot.ir_reflectance,
         }
     }
 
@@ -122,9 +129,10 @@ impl SensorModel {
     /// Whether a disc of radius `r` centred at `centre` can change a reading of
     /// the robot centred at `at`. One farther away is hit, if at all, beyond the
     /// sensors' range, where every distance reads the table's last row, the same
-    /// as nothing hit: leaving it out of [`SensorModel::distances`] changes no
-    /// reading (a test checks it), and makes the sensing of a large swarm cost
-    /// what its near neighbours cost instead of every pair.
+    /// as nothing hit (a reflectance below 1 only pushes it farther): leaving it
+    /// out of [`SensorModel::distances`] changes no reading (a test checks it),
+    /// and makes the sensing of a large swarm cost what its near neighbours cost
+    /// instead of every pair.
     pub fn within_reach(&self, at: [f64; 2], centre: [f64; 2], r: f64) -> bool {
         let (dx, dy) = (centre[0] - at[0], centre[1] - at[1]);
         let limit = self.reach + r;
@@ -133,7 +141,10 @@ impl SensorModel {
 
     /// Distances seen by the 9 sensors of the robot at `pose` (x, y, cos θ, sin θ),
     /// among the walls of half-side `half` and the discs `others` (centres, radius
-    /// `r`); `INFINITY` where nothing is hit. The robot's own disc is not in `others`.
+    /// `r`), as the table reads them: the distance to the nearest obstacle hit
+    /// divided by its reflectance (SPEC §1; Webots' infra-red sensors), so that
+    /// a grey robot reads as a white wall farther away; `INFINITY` where nothing
+    /// is hit. The robot's own disc is not in `others`.
     pub fn distances(
         &self,
         pose: [f64; 4],
@@ -148,13 +159,19 @@ impl SensorModel {
             let [dx, dy] = self.directions[k];
             let o = [x + c * ox - s * oy, y + s * ox + c * oy];
             let d = [c * dx - s * dy, s * dx + c * dy];
-            let mut t = ray_to_walls(o, d, half);
+            let wall = ray_to_walls(o, d, half);
+            let mut robot = f64::INFINITY;
             for centre in others.clone() {
                 if let Some(h) = ray_to_disc(o, d, centre, r) {
-                    t = t.min(h);
+                    robot = robot.min(h);
                 }
             }
-            *slot = t;
+            // What the ray hits first decides how much of it comes back.
+            *slot = if robot < wall {
+                robot / self.robot_reflectance
+            } else {
+                wall / self.wall_reflectance
+            };
         }
         out
     }
@@ -188,7 +205,7 @@ mod tests {
     #[test]
     fn leaving_out_discs_beyond_reach_changes_no_reading() {
         use rand::{Rng, SeedableRng};
-        let m = SensorModel::new(&KheperaConfig::default());
+        let m = SensorModel::new(&WorldConfig::default());
         let r = 0.064;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let mut culled = 0;
@@ -220,7 +237,7 @@ mod tests {
 
     #[test]
     fn the_table_is_interpolated_and_ends_at_the_last_row() {
-        let m = SensorModel::new(&KheperaConfig::default());
+        let m = SensorModel::new(&WorldConfig::default());
         assert_eq!(m.table_at(0.0180), (2645.0, 0.1913));
         let (v, _) = m.table_at((0.0180 + 0.0225) / 2.0);
         assert!((v - (2645.0 + 1945.0) / 2.0).abs() < 1e-9);

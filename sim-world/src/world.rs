@@ -67,8 +67,12 @@ pub struct World {
     noise: Vec<ChaCha8Rng>,
     readings: Vec<[f64; NUM_SENSORS]>,
     /// Each robot's measured wheel speeds: what its wheels turned at during the
-    /// last step (SPEC §1, Motors and wheel encoders); 0 at placement.
+    /// last step (SPEC §1, Motors and wheel encoders); 0 at placement. With
+    /// stalling wheels this is also the wheel state the next step accelerates from.
     wheels: Vec<Wheels>,
+    /// Per robot, for the Rapier step under way: the pose and the velocity set
+    /// before it, in Rapier's f32 (reused, not reallocated, every step).
+    before_step: Vec<(Pose2, Vector, f32)>,
     /// (v, ω) of each robot for the current step, from its wheel speeds.
     velocity: Vec<(f64, f64)>,
     /// Poses moved by free motion that the Rapier bodies do not have yet.
@@ -88,7 +92,7 @@ impl World {
         config.validate()?;
         let n = config.robots;
         let mut world = World {
-            model: SensorModel::new(&config.robot),
+            model: SensorModel::new(&config),
             physics: PhysicsWorld::new(),
             bodies: Vec::with_capacity(n),
             alive: vec![true; n],
@@ -98,6 +102,7 @@ impl World {
                 .collect(),
             readings: vec![[0.0; NUM_SENSORS]; n],
             wheels: vec![Wheels::default(); n],
+            before_step: Vec::with_capacity(n),
             velocity: vec![(0.0, 0.0); n],
             physics_stale: false,
             contact_steps: 0,
@@ -384,7 +389,10 @@ impl World {
         (self.contact_steps, self.free_steps)
     }
 
-    /// One Rapier step with the current velocities, poses read back.
+    /// One Rapier step with the current velocities, poses read back. With
+    /// stalling wheels, a robot whose motion a contact changed has its wheels
+    /// measured from that motion (SPEC §1): a blocked wheel turns no faster
+    /// than the ground under it.
     fn rapier_step(&mut self) {
         if self.physics_stale {
             for (r, pose) in self.poses.iter().enumerate() {
@@ -397,19 +405,23 @@ impl World {
             }
             self.physics_stale = false;
         }
+        self.before_step.clear();
         for (r, handle) in self.bodies.iter().enumerate() {
-            if !self.alive[r] {
+            let Some(body) = self.physics.bodies.get_mut(*handle) else {
                 continue;
-            }
-            let (v, omega) = self.velocity[r];
-            if let Some(body) = self.physics.bodies.get_mut(*handle) {
+            };
+            if self.alive[r] {
+                let (v, omega) = self.velocity[r];
                 let theta = body.rotation().angle();
                 let dir = Vec2::new(theta.cos(), theta.sin());
                 body.set_linvel(dir * v as f32, true);
                 body.set_angvel(omega as f32, true);
             }
+            self.before_step
+                .push((*body.position(), body.linvel(), body.angvel()));
         }
         self.physics.step();
+        let stall = self.config.robot.wheels_stall;
         for (r, handle) in self.bodies.iter().enumerate() {
             if let Some(body) = self.physics.bodies.get(*handle) {
                 let t = body.translation();
@@ -418,7 +430,36 @@ impl World {
                     y: t.y as f64,
                     theta: body.rotation().angle() as f64,
                 };
+                let (start, linvel, angvel) = self.before_step[r];
+                // Rapier changes a body's velocity only through a contact: where
+                // none acted, the wheels turned as they were driven, bit for bit.
+                if stall && self.alive[r] && (body.linvel() != linvel || body.angvel() != angvel) {
+                    self.wheels[r] = self.ground_speeds(start, *body.position());
+                    let w = self.wheels[r];
+                    let axle = self.config.robot.axle_length;
+                    self.velocity[r] = ((w.left + w.right) / 2.0, (w.right - w.left) / axle);
+                }
             }
+        }
+    }
+
+    /// What the wheels of a robot that moved from `start` to `end` in one physics
+    /// step turned at: the ground speed of each wheel's contact point, v ∓ ω·L/2
+    /// with v the displacement along the starting heading and ω the turn, per
+    /// second, each clamped to ±max (SPEC §1, Motors and wheel encoders).
+    fn ground_speeds(&self, start: Pose2, end: Pose2) -> Wheels {
+        let c = &self.config;
+        let dt = c.control_period / c.substeps as f64;
+        let theta = start.rotation.angle() as f64;
+        let dx = end.translation.x as f64 - start.translation.x as f64;
+        let dy = end.translation.y as f64 - start.translation.y as f64;
+        let v = (dx * theta.cos() + dy * theta.sin()) / dt;
+        let turn = wrap_angle(end.rotation.angle() as f64 - theta);
+        let half_axle_omega = turn / dt * c.robot.axle_length / 2.0;
+        let max = c.robot.max_wheel_speed;
+        Wheels {
+            left: (v - half_axle_omega).clamp(-max, max),
+            right: (v + half_axle_omega).clamp(-max, max),
         }
     }
 

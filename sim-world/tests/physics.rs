@@ -313,8 +313,10 @@ fn a_robot_never_sees_itself_but_sees_another() {
         },
     );
     let r = w.readings()[0];
+    // About 3 cm along the rays, read as a white wall at 3 / 0.632 ≈ 4.6 cm (the
+    // grey body's reflectance): about 500, where nothing would read 7.
     assert!(
-        r[3] > 500.0 && r[4] > 500.0,
+        r[3] > 300.0 && r[4] > 300.0,
         "front sensors did not see the robot: {r:?}"
     );
     assert_eq!(r[8], 7.0);

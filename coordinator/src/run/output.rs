@@ -34,6 +34,8 @@ pub struct Summary {
     pub seed: u64,
     /// `local` or `zenoh`.
     pub transport: String,
+    /// The model the run simulated ([`protocol::MODEL_VERSION`]).
+    pub model_version: u16,
     /// Robots learning at once.
     pub robots: usize,
     /// Np.
@@ -107,6 +109,7 @@ impl Summary {
             run: c.name.clone(),
             seed: c.seed,
             transport: transport.into(),
+            model_version: protocol::MODEL_VERSION,
             robots: c.robots,
             population: c.pso.population,
             iterations: c.pso.iterations,

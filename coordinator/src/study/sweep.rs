@@ -689,21 +689,20 @@ fn run_one(spec: &SweepSpec, point: &Point, run: u32, dir: &Path) -> anyhow::Res
     Ok(row)
 }
 
-/// Makes `dir` the home of experiment `text`, or checks that it already is.
-/// The model a sweep folder's runs were made with: the protocol version, bumped
-/// with every change of the model (the motor model and measured speeds are 2).
+/// The model a sweep folder's runs were made with ([`protocol::MODEL_VERSION`]).
 /// A folder of another model is never resumed, so that no table mixes two models.
 const MODEL_FILE: &str = "model-version";
 
 /// Refuses a sweep folder made with another model than this build's.
 fn same_model(dir: &Path) -> anyhow::Result<()> {
-    let ours = protocol::PROTOCOL_VERSION.to_string();
+    let ours = protocol::MODEL_VERSION.to_string();
     // Folders from before the version file are of the first model.
     let theirs = fs::read_to_string(dir.join(MODEL_FILE)).unwrap_or_else(|_| "1".into());
     if theirs.trim() != ours {
         bail!(
-            "{} holds runs of another model (version {}, this build is {ours}; version 2 brought \
-             the motor model and the measured-speed fitness): choose another --out",
+            "{} holds runs of another model (version {}, this build is {ours}; version 4 brought \
+             grey robots to the infra-red sensors and wheels that stall against obstacles): \
+             choose another --out",
             dir.display(),
             theirs.trim()
         );
@@ -718,7 +717,7 @@ fn claim(dir: &Path, spec: &SweepSpec, text: &str) -> anyhow::Result<()> {
     if file.exists() {
         same_model(dir)?;
     } else {
-        write_atomic(&model, protocol::PROTOCOL_VERSION.to_string().as_bytes())?;
+        write_atomic(&model, protocol::MODEL_VERSION.to_string().as_bytes())?;
     }
     match fs::read_to_string(&file) {
         Ok(existing) => {
