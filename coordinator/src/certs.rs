@@ -90,7 +90,7 @@ impl Ca {
 
 /// What `coordinator certs` makes.
 #[derive(Debug, Clone)]
-pub struct Plan {
+pub struct Issue {
     /// The run.
     pub run: String,
     /// Robots: one agent certificate each.
@@ -119,34 +119,16 @@ pub fn parse_san(s: &str) -> Result<(Option<String>, String), String> {
     Ok((name, addr.to_string()))
 }
 
-/// Parses a duration such as `90s`, `30m`, `12h` or `7d`.
-pub fn parse_duration(s: &str) -> Result<Duration, String> {
-    let err = || format!("`{s}`: write a number and a unit, as in 90s, 30m, 12h or 7d");
-    let (n, unit) = s.split_at(s.find(|c: char| !c.is_ascii_digit()).ok_or_else(err)?);
-    let n: u64 = n.parse().map_err(|_| err())?;
-    let secs = match unit {
-        "s" => n,
-        "m" => n * 60,
-        "h" => n * 3600,
-        "d" => n * 86_400,
-        _ => return Err(err()),
-    };
-    if secs == 0 {
-        return Err(format!("`{s}`: certificates valid for no time at all"));
-    }
-    Ok(Duration::from_secs(secs))
-}
-
 /// Makes the folder `out` of `plan`: `ca.pem`, `<name>.pem` and `<name>.key`
 /// for every process (keys readable by the owner only, the folder too), and the
 /// manifest. An existing certificate folder is replaced; any other non-empty
 /// folder is refused.
-pub fn write(plan: &Plan, out: &Path) -> anyhow::Result<Manifest> {
+pub fn write(plan: &Issue, out: &Path) -> anyhow::Result<Manifest> {
     write_keeping_ca(plan, out).map(|(m, _)| m)
 }
 
 /// [`write()`], and the CA (for tests that issue more certificates of the run).
-pub fn write_keeping_ca(plan: &Plan, out: &Path) -> anyhow::Result<(Manifest, Ca)> {
+pub fn write_keeping_ca(plan: &Issue, out: &Path) -> anyhow::Result<(Manifest, Ca)> {
     if !protocol::is_run_name(&plan.run) {
         anyhow::bail!(
             "run name `{}`: use 1 to 64 letters, digits, `-` or `_` (it is a chunk of every key)",
@@ -237,8 +219,8 @@ fn restrict(path: &Path, mode: u32) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    fn plan() -> Plan {
-        Plan {
+    fn plan() -> Issue {
+        Issue {
             run: "r".into(),
             robots: 3,
             valid_for: Duration::from_secs(3600),
@@ -298,11 +280,6 @@ mod tests {
 
     #[test]
     fn bad_flags_are_refused_with_what_to_write() {
-        assert_eq!(parse_duration("12h").unwrap(), Duration::from_secs(43_200));
-        assert_eq!(parse_duration("90s").unwrap(), Duration::from_secs(90));
-        assert!(parse_duration("12").is_err());
-        assert!(parse_duration("h").is_err());
-        assert!(parse_duration("0m").is_err());
         assert_eq!(parse_san("10.0.0.5").unwrap(), (None, "10.0.0.5".into()));
         assert_eq!(
             parse_san("agent-4=10.0.0.5").unwrap(),

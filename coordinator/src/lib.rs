@@ -9,6 +9,8 @@
 //! - [`cli`]: the command line (the binary's `main` only calls [`cli::run`]).
 //! - [`view`]: `coordinator view`, the live arena in a browser, from the telemetry.
 //! - [`pool`]: the one ordered worker pool that runs slots, runs and sweeps.
+//! - [`duration`]: the one grammar of a duration on the command line.
+//! - [`stats`]: mean/std, percentiles, Mann-Whitney U and Kolmogorov-Smirnov tests.
 //!
 //! The coordinator never moves a particle: the swarms do.
 #![warn(missing_docs)]
@@ -16,8 +18,10 @@
 pub mod bench;
 pub mod certs;
 pub mod cli;
+pub mod duration;
 pub mod pool;
 pub mod run;
+pub mod stats;
 pub mod study;
 pub mod view;
 

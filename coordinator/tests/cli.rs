@@ -201,19 +201,21 @@ fn benchmark_writes_one_row_per_run() {
 #[test]
 fn smoke_bench_sim_prints_one_json_object_per_robot_count() {
     let o = coordinator()
-        .args(["bench-sim", "--robots", "1,2", "--seconds", "20", "--json"])
+        .args(["bench-sim", "--robots", "1,8", "--seconds", "20", "--json"])
         .output()
         .unwrap();
     assert!(o.status.success());
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rows = v.as_array().unwrap();
     assert_eq!(rows.len(), 2);
-    // The learned avoider drives: two robots in 1 m meet walls within 20 s.
+    // The learned avoider drives: eight robots in 1 m come close enough to each
+    // other within 20 s for Rapier's contact pipeline (it keeps clear of the
+    // walls, so fewer robots may never need it).
     assert!(
         rows[1]["rapier_step_fraction"].as_f64().unwrap() > 0.0,
         "{v}"
     );
-    for (row, n) in rows.iter().zip([1, 2]) {
+    for (row, n) in rows.iter().zip([1, 8]) {
         assert_eq!(row["robots"], n);
         for key in [
             "full_us_per_tick",

@@ -3,7 +3,7 @@
 //! its own section.
 
 use coordinator::RunConfig;
-use robot_agent::agent::AgentConfig;
+use robot_agent::config::AgentConfig;
 use sim_world::lockstep::world_from_experiment;
 
 fn config() -> RunConfig {

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use coordinator::study::sweep::SweepSpec;
+use coordinator::study::spec::SweepSpec;
 use coordinator::RunConfig;
 
 fn experiments() -> PathBuf {

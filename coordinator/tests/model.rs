@@ -12,7 +12,7 @@ fn repo(path: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
 }
 
-fn run(file: &str) -> coordinator::run::local::RunResult {
+fn run(file: &str) -> coordinator::run::result::RunResult {
     let mut c = RunConfig::from_toml_file(&repo(file)).unwrap();
     c.validate().unwrap();
     let options = LocalOptions {

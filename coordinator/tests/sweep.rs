@@ -4,8 +4,27 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use coordinator::run::local::Silent;
-use coordinator::study::sweep::{merge, read_rows, run_sweep, Row, Shard};
+use coordinator::run::result::Silent;
+use coordinator::study::exec::{run_sweep, Shard, SweepOutcome};
+use coordinator::study::spec::SweepSpec;
+use coordinator::study::store::{merge, read_rows, Row};
+
+/// Runs the experiment `text` into `dir` as `coordinator sweep` does: parsed
+/// once, `runs` per point if given.
+fn sweep(
+    text: &str,
+    origin: &str,
+    dir: &Path,
+    runs: Option<u32>,
+    jobs: usize,
+    shard: Shard,
+) -> anyhow::Result<SweepOutcome> {
+    let mut spec = SweepSpec::from_toml_str(text, origin)?;
+    if let Some(r) = runs {
+        spec.runs = r;
+    }
+    run_sweep(&spec, text, dir, jobs, shard, &Silent)
+}
 
 const TINY: &str = r#"
 name = "tiny"
@@ -72,7 +91,7 @@ fn find(dir: &Path, name: &str, out: &mut Vec<PathBuf>) {
 #[test]
 fn a_resumed_sweep_redoes_only_the_missing_runs() {
     let dir = temp("resume");
-    let first = run_sweep(TINY, "tiny", &dir, None, 2, Shard::ALL, &Silent).unwrap();
+    let first = sweep(TINY, "tiny", &dir, None, 2, Shard::ALL).unwrap();
     // 2 robot counts × (2 + 1) points × 3 runs.
     assert_eq!((first.done, first.skipped), (18, 0));
     let full = comparable(read_rows(&dir).unwrap());
@@ -84,11 +103,11 @@ fn a_resumed_sweep_redoes_only_the_missing_runs() {
     std::fs::remove_file(&marks[0]).unwrap();
     std::fs::remove_file(&marks[7]).unwrap();
     std::fs::write(marks[7].with_extension("tmp"), b"half a fi").unwrap();
-    let again = run_sweep(TINY, "tiny", &dir, None, 2, Shard::ALL, &Silent).unwrap();
+    let again = sweep(TINY, "tiny", &dir, None, 2, Shard::ALL).unwrap();
     assert_eq!((again.done, again.skipped), (2, 16));
     assert_eq!(comparable(read_rows(&dir).unwrap()), full);
     // More runs per point only adds the new ones.
-    let more = run_sweep(TINY, "tiny", &dir, Some(4), 2, Shard::ALL, &Silent).unwrap();
+    let more = sweep(TINY, "tiny", &dir, Some(4), 2, Shard::ALL).unwrap();
     assert_eq!((more.done, more.skipped), (6, 18));
     let rows = read_rows(&dir).unwrap();
     assert_eq!(rows.len(), 24);
@@ -101,13 +120,13 @@ fn a_resumed_sweep_redoes_only_the_missing_runs() {
 #[test]
 fn any_single_run_can_be_redone_alone_from_its_folder() {
     let dir = temp("alone");
-    run_sweep(TINY, "tiny", &dir, Some(2), 2, Shard::ALL, &Silent).unwrap();
+    sweep(TINY, "tiny", &dir, Some(2), 2, Shard::ALL).unwrap();
     let rows = read_rows(&dir).unwrap();
     let row = rows
         .iter()
         .find(|r| r.robots == Some(2) && r.run == 1)
         .unwrap();
-    let folder = coordinator::study::sweep::run_dir(&dir, &row.point, row.run);
+    let folder = coordinator::study::store::run_dir(&dir, &row.point, row.run);
     let mut config = coordinator::RunConfig::from_toml_file(&folder.join("config.toml")).unwrap();
     config.validate().unwrap();
     assert_eq!(config.seed, row.seed);
@@ -121,20 +140,11 @@ fn any_single_run_can_be_redone_alone_from_its_folder() {
 #[test]
 fn shards_merge_to_the_table_of_one_sweep() {
     let whole = temp("whole");
-    run_sweep(TINY, "tiny", &whole, None, 2, Shard::ALL, &Silent).unwrap();
+    sweep(TINY, "tiny", &whole, None, 2, Shard::ALL).unwrap();
     let mut shards = Vec::new();
     for k in 1..=3 {
         let d = temp(&format!("shard{k}"));
-        let s = run_sweep(
-            TINY,
-            "tiny",
-            &d,
-            None,
-            1,
-            Shard { index: k, count: 3 },
-            &Silent,
-        )
-        .unwrap();
+        let s = sweep(TINY, "tiny", &d, None, 1, Shard { index: k, count: 3 }).unwrap();
         assert_eq!(s.done, 6);
         shards.push(d);
     }
@@ -154,9 +164,9 @@ fn shards_merge_to_the_table_of_one_sweep() {
 #[test]
 fn another_experiment_in_the_same_folder_is_refused() {
     let dir = temp("clash");
-    run_sweep(TINY, "tiny", &dir, Some(1), 2, Shard::ALL, &Silent).unwrap();
+    sweep(TINY, "tiny", &dir, Some(1), 2, Shard::ALL).unwrap();
     let other = TINY.replace("name = \"tiny\"", "name = \"other\"");
-    let err = run_sweep(&other, "other", &dir, Some(1), 2, Shard::ALL, &Silent).unwrap_err();
+    let err = sweep(&other, "other", &dir, Some(1), 2, Shard::ALL).unwrap_err();
     assert!(err.to_string().contains("another experiment"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -164,7 +174,7 @@ fn another_experiment_in_the_same_folder_is_refused() {
 #[test]
 fn the_report_contains_every_figure_it_lists() {
     let dir = temp("report");
-    run_sweep(TINY, "tiny", &dir, None, 2, Shard::ALL, &Silent).unwrap();
+    sweep(TINY, "tiny", &dir, None, 2, Shard::ALL).unwrap();
     let md =
         coordinator::study::report::report(&dir, coordinator::study::report::Format::Png).unwrap();
     let text = std::fs::read_to_string(&md).unwrap();
@@ -250,14 +260,14 @@ fn a_killed_sweep_process_resumes_without_losing_or_repeating_runs() {
 #[test]
 fn a_sweep_folder_of_another_model_is_refused_not_resumed() {
     let dir = temp("model");
-    run_sweep(TINY, "tiny", &dir, Some(1), 2, Shard::ALL, &Silent).unwrap();
+    sweep(TINY, "tiny", &dir, Some(1), 2, Shard::ALL).unwrap();
     assert_eq!(
         std::fs::read_to_string(dir.join("model-version")).unwrap(),
         protocol::MODEL_VERSION.to_string()
     );
     // A folder of model 3 (white robots, wheels that never stall).
     std::fs::write(dir.join("model-version"), "3").unwrap();
-    let e = run_sweep(TINY, "tiny", &dir, Some(2), 2, Shard::ALL, &Silent).unwrap_err();
+    let e = sweep(TINY, "tiny", &dir, Some(2), 2, Shard::ALL).unwrap_err();
     let text = format!("{e:#}");
     assert!(text.contains("another model (version 3"), "{text}");
     assert!(text.contains("choose another --out"), "{text}");

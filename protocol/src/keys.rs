@@ -36,6 +36,49 @@ impl Role {
     }
 }
 
+/// One process of a run: its role and id, as its liveliness token names it;
+/// written `role/id` (`agent/3`, `world/0`) in files and telemetry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Who {
+    /// Its role.
+    pub role: Role,
+    /// Its id (the robot of an agent; 0 for the world and the coordinator).
+    pub id: u32,
+}
+
+impl Who {
+    /// The world (there is one).
+    pub const WORLD: Who = Who {
+        role: Role::World,
+        id: 0,
+    };
+    /// The coordinator (there is one).
+    pub const COORDINATOR: Who = Who {
+        role: Role::Coordinator,
+        id: 0,
+    };
+
+    /// The agent of robot `robot`.
+    pub fn agent(robot: RobotId) -> Who {
+        Who {
+            role: Role::Agent,
+            id: robot as u32,
+        }
+    }
+}
+
+impl std::fmt::Display for Who {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.role.name(), self.id)
+    }
+}
+
+impl serde::Serialize for Who {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
 /// A key of a run, parsed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Key {

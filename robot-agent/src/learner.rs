@@ -8,19 +8,37 @@
 //! A body adapter asks it what to do next ([`Learner::what_next`]), starts the
 //! evaluation of a slot ([`Learner::start`]), runs it tick by tick in whatever
 //! body it drives, and hands the fitness back ([`Learner::finish`]):
-//! - [`crate::agent::AgentCore`] maps it onto the lockstep of `sim-world`;
+//! - [`crate::lockstep::LockstepAgent`] maps it onto the lockstep of `sim-world`;
 //! - [`crate::realtime::RealtimeAgent`] runs it on a [`crate::body::Body`] at the
 //!   control period of the wall clock.
 
 use std::collections::BTreeMap;
 
 use protocol::{
-    FinalReport, IterationReport, ParticleBest, ParticleId, ParticleState, RobotId, SlotId,
+    Command, FinalReport, IterationReport, ParticleBest, ParticleId, ParticleState, RobotId, SlotId,
 };
 
-use crate::agent::{AgentConfig, Outgoing};
+use crate::config::AgentConfig;
 use crate::swarm::{block, slots_per_phase, Input, Job, Output};
 use crate::{Evaluation, Swarm};
+
+/// What the agent sends.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outgoing {
+    /// To the world: the answer to an observation.
+    Command(Command),
+    /// To every agent: a personal best.
+    Best(ParticleBest),
+    /// To every agent: a particle state, for adoption.
+    State(ParticleState),
+    /// To the coordinator: an iteration finished.
+    Report(IterationReport),
+    /// To the coordinator: the run is over for this agent.
+    Final(FinalReport),
+    /// To the operator: something went wrong that loses work (an adoption
+    /// refused); the edge logs it as an error.
+    Alarm(String),
+}
 
 /// What the learner wants done when no evaluation is in progress.
 #[derive(Debug, Clone, PartialEq)]

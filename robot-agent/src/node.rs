@@ -1,5 +1,5 @@
 //! [`AgentNode`]: every decision of the `robot-agent` process, sans-IO, around
-//! the [`AgentCore`]: the history it serves (every iteration report it sent or
+//! its [`Body`]'s learner: the history it serves (every iteration report it sent or
 //! heard, its final report, the world outages it saw), when it declares that the
 //! run has started, when the world is gone and for how long, when a live world
 //! has abandoned it, and when it may leave (its results collected, or `linger`
@@ -13,45 +13,48 @@ use protocol::{
     RobotId,
 };
 
-use crate::agent::{AgentConfig, AgentCore, Outgoing};
-use crate::learner::Learner;
+use crate::config::AgentConfig;
+use crate::learner::{Learner, Outgoing};
+use crate::lockstep::LockstepAgent;
 use crate::realtime::{RealtimeAgent, RealtimeConfig};
 
-/// A body adapter around a [`Learner`]: [`AgentCore`] (the lockstep of a
-/// simulated world) or [`RealtimeAgent`] (a real body in real time).
-pub trait Adapter {
+/// The body an agent drives, chosen once when the node is made: a robot of a
+/// simulated world in lockstep, or a real body on the wall clock.
+#[derive(Debug, Clone)]
+pub enum Body {
+    /// A robot of `sim-world` ([`LockstepAgent`]).
+    Lockstep(LockstepAgent),
+    /// A real body in real time ([`RealtimeAgent`]).
+    Realtime(RealtimeAgent),
+}
+
+impl Body {
     /// The learning inside.
-    fn learner(&self) -> &Learner;
-    /// The learning inside, for the messages of the other agents.
-    fn learner_mut(&mut self) -> &mut Learner;
+    pub fn learner(&self) -> &Learner {
+        match self {
+            Body::Lockstep(a) => a.learner(),
+            Body::Realtime(a) => a.learner(),
+        }
+    }
+
+    fn learner_mut(&mut self) -> &mut Learner {
+        match self {
+            Body::Lockstep(a) => a.learner_mut(),
+            Body::Realtime(a) => a.learner_mut(),
+        }
+    }
+
     /// What it is doing, for telemetry ([`Learner::status`]).
-    fn status(&self) -> protocol::telemetry::AgentStatus;
-}
-
-impl Adapter for AgentCore {
-    fn learner(&self) -> &Learner {
-        AgentCore::learner(self)
-    }
-    fn learner_mut(&mut self) -> &mut Learner {
-        AgentCore::learner_mut(self)
-    }
     fn status(&self) -> protocol::telemetry::AgentStatus {
-        self.learner().status(self.assignment(), false)
-    }
-}
-
-impl Adapter for RealtimeAgent {
-    fn learner(&self) -> &Learner {
-        RealtimeAgent::learner(self)
-    }
-    fn learner_mut(&mut self) -> &mut Learner {
-        RealtimeAgent::learner_mut(self)
-    }
-    fn status(&self) -> protocol::telemetry::AgentStatus {
-        let (doing, recovering) = self.assignment();
-        let mut status = self.learner().status(doing, recovering);
-        status.timing = Some(self.timing());
-        status
+        match self {
+            Body::Lockstep(a) => a.learner().status(a.assignment(), false),
+            Body::Realtime(a) => {
+                let (doing, recovering) = a.assignment();
+                let mut status = a.learner().status(doing, recovering);
+                status.timing = Some(a.timing());
+                status
+            }
+        }
     }
 }
 
@@ -116,9 +119,10 @@ pub enum AgentEvent {
     Leave(Result<Leaving, AgentFailure>),
 }
 
-/// The agent process's state machine, around a body adapter.
-pub struct AgentNode<A = AgentCore> {
-    core: A,
+/// The agent process's state machine, around its body.
+#[derive(Debug, Clone)]
+pub struct AgentNode {
+    body: Body,
     config: NodeConfig,
     history: History,
     started: bool,
@@ -132,7 +136,7 @@ pub struct AgentNode<A = AgentCore> {
     iterations: u32,
 }
 
-impl AgentNode<AgentCore> {
+impl AgentNode {
     /// The agent of `cfg.robot` in the lockstep of a simulated world at `now`,
     /// with what it publishes first.
     pub fn new(
@@ -140,28 +144,10 @@ impl AgentNode<AgentCore> {
         config: NodeConfig,
         now: Duration,
     ) -> (AgentNode, Vec<AgentEvent>) {
-        let robot = cfg.robot;
-        let iterations = cfg.pso.iterations;
-        let (core, first) = AgentCore::new(cfg);
-        AgentNode::around(core, first, robot, iterations, config, now)
+        let (agent, first) = LockstepAgent::new(cfg);
+        AgentNode::around(Body::Lockstep(agent), first, config, now)
     }
 
-    /// An observation for this robot (checked against its key and the limits).
-    pub fn on_observation(&mut self, obs: &Observation, now: Duration) -> Vec<AgentEvent> {
-        self.last_observation = now;
-        let mut events = Vec::new();
-        if !self.started {
-            // Tells a restarted world that this run is in progress.
-            self.started = true;
-            events.push(AgentEvent::DeclareStarted);
-        }
-        let out = self.core.on_observation(obs);
-        events.extend(self.emit(out, now));
-        events
-    }
-}
-
-impl AgentNode<RealtimeAgent> {
     /// The agent of `cfg.robot` on a real body at `now`, with what it
     /// publishes first.
     pub fn realtime(
@@ -169,50 +155,21 @@ impl AgentNode<RealtimeAgent> {
         rt: RealtimeConfig,
         config: NodeConfig,
         now: Duration,
-    ) -> (AgentNode<RealtimeAgent>, Vec<AgentEvent>) {
-        let robot = cfg.robot;
-        let iterations = cfg.pso.iterations;
-        let (core, first) = RealtimeAgent::new(cfg, rt);
-        AgentNode::around(core, first, robot, iterations, config, now)
+    ) -> (AgentNode, Vec<AgentEvent>) {
+        let (agent, first) = RealtimeAgent::new(cfg, rt);
+        AgentNode::around(Body::Realtime(agent), first, config, now)
     }
 
-    /// One control tick of the body (see [`RealtimeAgent::tick`]): the wheel
-    /// speeds to set, and the events. A body that failed too often gives
-    /// `Leave(Err(..))` and wheels at 0.
-    pub fn on_tick(
-        &mut self,
-        reading: Result<crate::body::Reading, String>,
-        late: Duration,
-        skipped: u64,
-        now: Duration,
-    ) -> ((f64, f64), Vec<AgentEvent>) {
-        self.last_observation = now;
-        match self.core.tick(reading, late, skipped) {
-            Ok(t) => (t.drive, self.emit(t.out, now)),
-            Err(e) => ((0.0, 0.0), vec![AgentEvent::Leave(Err(e.into()))]),
-        }
-    }
-
-    /// The wheels could not be set this tick.
-    pub fn on_drive_failed(&mut self, why: &str) -> Vec<AgentEvent> {
-        match self.core.drive_failed(why) {
-            Ok(()) => Vec::new(),
-            Err(e) => vec![AgentEvent::Leave(Err(e.into()))],
-        }
-    }
-}
-
-impl<A: Adapter> AgentNode<A> {
     fn around(
-        core: A,
+        body: Body,
         first: Vec<Outgoing>,
-        robot: RobotId,
-        iterations: u32,
         config: NodeConfig,
         now: Duration,
-    ) -> (AgentNode<A>, Vec<AgentEvent>) {
+    ) -> (AgentNode, Vec<AgentEvent>) {
+        let cfg = body.learner().config();
+        let (robot, iterations) = (cfg.robot, cfg.pso.iterations);
         let mut node = AgentNode {
-            core,
+            body,
             config,
             history: History {
                 robot,
@@ -230,14 +187,73 @@ impl<A: Adapter> AgentNode<A> {
         (node, out)
     }
 
-    /// The body adapter inside.
-    pub fn core(&self) -> &A {
-        &self.core
+    /// An observation for this robot (checked against its key and the limits);
+    /// a real body hears no world, and ignores it.
+    pub fn on_observation(&mut self, obs: &Observation, now: Duration) -> Vec<AgentEvent> {
+        let Body::Lockstep(agent) = &mut self.body else {
+            return Vec::new();
+        };
+        self.last_observation = now;
+        let mut events = Vec::new();
+        if !self.started {
+            // Tells a restarted world that this run is in progress.
+            self.started = true;
+            events.push(AgentEvent::DeclareStarted);
+        }
+        let out = agent.on_observation(obs);
+        events.extend(self.emit(out, now));
+        events
+    }
+
+    /// One control tick of a real body (see [`RealtimeAgent::tick`]): the wheel
+    /// speeds to set, and the events. A body that failed too often gives
+    /// `Leave(Err(..))` and wheels at 0; a simulated body has no ticks of its own.
+    pub fn on_tick(
+        &mut self,
+        reading: Result<crate::body::Reading, String>,
+        late: Duration,
+        skipped: u64,
+        now: Duration,
+    ) -> ((f64, f64), Vec<AgentEvent>) {
+        let Body::Realtime(agent) = &mut self.body else {
+            return ((0.0, 0.0), Vec::new());
+        };
+        self.last_observation = now;
+        match agent.tick(reading, late, skipped) {
+            Ok(t) => (t.drive, self.emit(t.out, now)),
+            Err(e) => ((0.0, 0.0), vec![AgentEvent::Leave(Err(e.into()))]),
+        }
+    }
+
+    /// The wheels of a real body could not be set this tick.
+    pub fn on_drive_failed(&mut self, why: &str) -> Vec<AgentEvent> {
+        let Body::Realtime(agent) = &mut self.body else {
+            return Vec::new();
+        };
+        match agent.drive_failed(why) {
+            Ok(()) => Vec::new(),
+            Err(e) => vec![AgentEvent::Leave(Err(e.into()))],
+        }
+    }
+
+    /// The body and its learner.
+    pub fn body(&self) -> &Body {
+        &self.body
+    }
+
+    /// The learning inside.
+    pub fn learner(&self) -> &Learner {
+        self.body.learner()
+    }
+
+    /// Whether the run is over for this agent (its final report sent).
+    pub fn is_done(&self) -> bool {
+        self.learner().is_done()
     }
 
     /// What this agent is doing, for its telemetry.
     pub fn status(&self) -> protocol::telemetry::AgentStatus {
-        self.core.status()
+        self.body.status()
     }
 
     /// What this agent knows of the run's bookkeeping, for its history queryable.
@@ -255,7 +271,7 @@ impl<A: Adapter> AgentNode<A> {
         self.history.robot
     }
 
-    /// The core's messages as events, recording what the history keeps; marks
+    /// The learner's messages as events, recording what the history keeps; marks
     /// the end of the run.
     fn emit(&mut self, out: Vec<Outgoing>, now: Duration) -> Vec<AgentEvent> {
         let mut events = Vec::with_capacity(out.len());
@@ -274,7 +290,7 @@ impl<A: Adapter> AgentNode<A> {
             };
             events.push(AgentEvent::Send(o));
         }
-        if self.core.learner().is_done() && self.linger_until.is_none() {
+        if self.body.learner().is_done() && self.linger_until.is_none() {
             self.linger_until = Some(now + self.config.linger);
             events.push(AgentEvent::RunOver);
         }
@@ -283,13 +299,13 @@ impl<A: Adapter> AgentNode<A> {
 
     /// Another agent's personal best.
     pub fn on_best(&mut self, best: ParticleBest, now: Duration) -> Vec<AgentEvent> {
-        let out = self.core.learner_mut().on_best(best);
+        let out = self.body.learner_mut().on_best(best);
         self.emit(out, now)
     }
 
     /// Another agent's particle state.
     pub fn on_state(&mut self, state: ParticleState) {
-        self.core.learner_mut().on_state(state);
+        self.body.learner_mut().on_state(state);
     }
 
     /// An iteration report heard on the bus: kept for a coordinator that attaches
@@ -305,18 +321,22 @@ impl<A: Adapter> AgentNode<A> {
         if up || robot == self.robot() {
             return Vec::new();
         }
-        let out = self.core.learner_mut().on_agent_lost(robot);
+        let out = self.body.learner_mut().on_agent_lost(robot);
         let mut events = vec![AgentEvent::AgentLost(robot)];
         events.extend(self.emit(out, now));
         events
     }
 
-    /// The world's liveliness changed.
+    /// The world's liveliness changed. A real body has no world: a stray world
+    /// process changes nothing for it.
     pub fn on_world(&mut self, up: bool, now: Duration) -> Vec<AgentEvent> {
+        if let Body::Realtime(_) = self.body {
+            return Vec::new();
+        }
         let mut events = Vec::new();
-        let learning = self.started && !self.core.learner().is_done();
+        let learning = self.started && !self.body.learner().is_done();
         if !up && self.world_up && learning {
-            self.outage = Some((now, self.core.learner().swarm().iteration_under_way()));
+            self.outage = Some((now, self.body.learner().swarm().iteration_under_way()));
             events.push(AgentEvent::WorldLost);
         }
         if up {
@@ -336,7 +356,7 @@ impl<A: Adapter> AgentNode<A> {
 
     /// A coordinator says whose results it has.
     pub fn on_collected(&mut self, c: &Collected) -> Vec<AgentEvent> {
-        if self.core.learner().is_done() && c.robots.contains(&self.robot()) {
+        if self.body.learner().is_done() && c.robots.contains(&self.robot()) {
             return vec![AgentEvent::Leave(Ok(Leaving::Collected))];
         }
         Vec::new()
@@ -345,11 +365,7 @@ impl<A: Adapter> AgentNode<A> {
     /// The clock: abandonment by a live world, and the end of the linger time.
     pub fn on_timer(&mut self, now: Duration) -> Vec<AgentEvent> {
         let silent = now.saturating_sub(self.last_observation);
-        if self.world_up
-            && self.started
-            && !self.core.learner().is_done()
-            && silent > self.config.abandoned
-        {
+        if self.may_be_abandoned() && silent > self.config.abandoned {
             return vec![AgentEvent::Leave(Err(AgentFailure::Abandoned(
                 silent.as_secs_f64(),
             )))];
@@ -358,6 +374,23 @@ impl<A: Adapter> AgentNode<A> {
             Some(until) if now >= until => vec![AgentEvent::Leave(Ok(Leaving::LingerOver))],
             _ => Vec::new(),
         }
+    }
+
+    /// The next moment [`AgentNode::on_timer`] has something to decide, if any:
+    /// the end of the linger time, or when a live world's silence would mean
+    /// that it has abandoned this agent. Nothing changes before it unless a
+    /// message or a liveliness change comes in.
+    pub fn poll_timeout(&self) -> Option<Duration> {
+        let abandoned = self
+            .may_be_abandoned()
+            .then(|| self.last_observation + self.config.abandoned + Duration::from_nanos(1));
+        [abandoned, self.linger_until].into_iter().flatten().min()
+    }
+
+    /// Whether a silent world would mean that it declared this agent dead: it
+    /// is up, the run has started and this agent is still learning.
+    fn may_be_abandoned(&self) -> bool {
+        self.world_up && self.started && !self.body.learner().is_done()
     }
 
     /// The history as replies that each stay well under the codec's size limit:
@@ -563,12 +596,12 @@ mod tests {
     }
 
     #[test]
-    fn another_agents_death_is_passed_to_the_core() {
+    fn another_agents_death_is_passed_to_the_learner() {
         let (mut n, _) = AgentNode::new(config(0, 2), NodeConfig::default(), s(0));
         let events = n.on_agent(1, false, s(1));
         assert_eq!(events[0], AgentEvent::AgentLost(1));
         // It adopted robot 1's two particles and queued their evaluations.
-        assert_eq!(n.core().swarm().particles().count(), 4);
+        assert_eq!(n.learner().swarm().particles().count(), 4);
         assert!(n.on_agent(1, true, s(2)).is_empty());
     }
 }

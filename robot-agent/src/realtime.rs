@@ -19,9 +19,9 @@ use std::time::Duration;
 use protocol::validate::WHEEL_SPEED_TOLERANCE;
 use protocol::TickTiming;
 
-use crate::agent::{AgentConfig, Outgoing};
 use crate::body::Reading;
-use crate::learner::{Assignment, Learner, Next};
+use crate::config::AgentConfig;
+use crate::learner::{Assignment, Learner, Next, Outgoing};
 use crate::{Controller, Evaluation};
 
 /// How a real-time agent handles its body.

@@ -11,7 +11,8 @@
 //!   (start, restart, resend, end), with time passed in.
 //!
 //! The world is sans-IO: it takes seeds and commands and returns readings. The
-//! `sim-world` binary puts a zenoh edge around the node (`src/edge.rs`).
+//! `sim-world` binary (`src/bin/sim-world/`, behind the default `edge` feature)
+//! puts a zenoh edge around the node; the library uses no zenoh, tokio or clap.
 #![warn(missing_docs)]
 
 pub mod config;

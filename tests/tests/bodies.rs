@@ -397,6 +397,7 @@ fn a_killed_real_body_agent_has_its_particles_adopted_by_the_survivors() {
     let faults = s["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{faults:?}");
     assert_eq!(faults[0]["who"], "agent/1");
+    assert_eq!(faults[0]["kind"], "agent_lost", "{faults:?}");
     assert!(
         faults[0]["what"]
             .as_str()

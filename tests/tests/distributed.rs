@@ -49,6 +49,7 @@ fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
     let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
     assert_eq!(who, ["agent/1", "agent/4", "agent/6"], "{faults:?}");
     for f in faults {
+        assert_eq!(f["kind"], "agent_lost", "{f}");
         let what = f["what"].as_str().unwrap();
         assert!(what.contains("adopted by agent"), "{what}");
         assert!(f["iteration"].as_u64().unwrap() >= 1);
@@ -127,6 +128,7 @@ fn a_killed_coordinator_stops_no_learning_and_attach_collects_the_same_result() 
     let faults = z["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{faults:?}");
     assert_eq!(faults[0]["who"], "coordinator/0");
+    assert_eq!(faults[0]["kind"], "reattached");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -152,8 +154,12 @@ fn attach_after_an_agent_and_the_world_died_still_counts_every_evaluation_and_fa
     let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
     // The world's outage, seen by the first coordinator only, came from the agents.
     assert_eq!(who, ["world/0", "coordinator/0", "agent/1"], "{faults:?}");
-    let outage = faults[0]["what"].as_str().unwrap();
-    assert!(outage.contains("back after"), "{outage}");
+    let kinds: Vec<&str> = faults.iter().map(|f| f["kind"].as_str().unwrap()).collect();
+    assert_eq!(
+        kinds,
+        ["world_back", "reattached", "agent_lost"],
+        "{faults:?}"
+    );
     let what = faults[2]["what"].as_str().unwrap();
     assert!(
         what.contains("particles [2, 3] adopted by agent 2"),
@@ -201,6 +207,7 @@ fn a_hung_agent_is_declared_dead_after_its_lease_and_leaves_when_it_wakes() {
     let faults = z["faults"].as_array().unwrap();
     let who: Vec<&str> = faults.iter().map(|f| f["who"].as_str().unwrap()).collect();
     assert_eq!(who, ["agent/2"], "{faults:?}");
+    assert_eq!(faults[0]["kind"], "agent_lost", "{faults:?}");
     assert_eq!(z["evaluations"], 8 * 12 * 2);
     assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
     let _ = std::fs::remove_dir_all(&dir);
@@ -223,10 +230,7 @@ fn a_killed_world_restarted_resumes_the_run_and_changes_nothing() {
     let faults = z["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{faults:?}");
     assert_eq!(faults[0]["who"], "world/0");
-    assert!(
-        faults[0]["what"].as_str().unwrap().contains("back after"),
-        "{faults:?}"
-    );
+    assert_eq!(faults[0]["kind"], "world_back", "{faults:?}");
     // Every slot is placed from its own seed, so the evaluations redone in the
     // restarted world are those the first would have run.
     let l = local(3, 7, 12, 4.0, &dir.join("local"));

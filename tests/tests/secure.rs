@@ -23,7 +23,7 @@ const SPAN: f64 = 3.0;
 /// Certificates of run `run` in `dir/certs`, and the CA that made them.
 fn certs(run: &str, dir: &Path) -> (PathBuf, coordinator::certs::Ca) {
     let out = dir.join("certs");
-    let plan = coordinator::certs::Plan {
+    let plan = coordinator::certs::Issue {
         run: run.into(),
         robots: ROBOTS as u16,
         valid_for: Duration::from_secs(3600),

@@ -241,7 +241,7 @@ pub fn real(
     let mut secure_flags = Vec::new();
     if secure {
         let dir = logs.join(format!("certs-{n}"));
-        let plan = crate::certs::Plan {
+        let plan = crate::certs::Issue {
             run: run.clone(),
             robots: n as u16,
             valid_for: Duration::from_secs(3600),

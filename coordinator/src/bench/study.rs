@@ -15,7 +15,8 @@ use serde::Serialize;
 use sim_world::World;
 
 use crate::run::config::RunConfig;
-use crate::run::local::{run_learning_with_commands, LocalOptions, Silent, SlotCommands};
+use crate::run::local::{run_learning_with_commands, LocalOptions, SlotCommands};
+use crate::run::result::Silent;
 
 /// One robot count.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -143,6 +144,79 @@ pub fn project(
         .map(|(robots, s)| s / control_period * *robots as f64 * cost_at(table, *robots))
         .sum();
     us / 1e6 / jobs.max(1) as f64
+}
+
+/// The projection of one sweep file: its size and its wall time at the costs
+/// of a measured table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Projection {
+    /// The experiment file.
+    pub experiment: String,
+    /// Its runs (points × runs per point, as the file asks).
+    pub runs: usize,
+    /// Its robot-ticks (world ticks × robots).
+    pub robot_ticks: f64,
+    /// Projected hours on the measurement's cores.
+    pub hours_on_jobs: f64,
+    /// Projected hours on 8 cores.
+    pub hours_on_8: f64,
+}
+
+/// The projection of every robot sweep file of `dir` (`fig*.toml`, the
+/// function sweeps left out) at the costs of `table`, on `jobs` cores and on 8.
+pub fn project_files(
+    dir: &std::path::Path,
+    table: &[StudyBench],
+    jobs: usize,
+) -> anyhow::Result<Vec<Projection>> {
+    use anyhow::Context;
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            name.starts_with("fig") && name.ends_with(".toml") && !name.contains("functions")
+        })
+        .collect();
+    files.sort();
+    let mut out = Vec::new();
+    for f in &files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+        let origin = f.display().to_string();
+        let spec = crate::study::spec::SweepSpec::from_toml_str(&text, &origin)?;
+        let size = crate::study::exec::plan_sweep(&spec)?;
+        let period = spec.base.world.control_period;
+        let robot_ticks: f64 = size
+            .simulated_s_by_robots
+            .iter()
+            .map(|(r, s)| s / period * *r as f64)
+            .sum();
+        out.push(Projection {
+            experiment: origin,
+            runs: size.runs,
+            robot_ticks,
+            hours_on_jobs: project(&size.simulated_s_by_robots, period, table, jobs) / 3600.0,
+            hours_on_8: project(&size.simulated_s_by_robots, period, table, 8) / 3600.0,
+        });
+    }
+    Ok(out)
+}
+
+/// A sweep's projected wall time on `jobs` cores, s, from a quick measurement
+/// made now (2 s of learning at each of its robot counts), with the table.
+pub fn dry_run(
+    size: &crate::study::exec::SweepSize,
+    control_period: f64,
+    jobs: usize,
+) -> (Vec<StudyBench>, f64) {
+    let table: Vec<StudyBench> = size
+        .simulated_s_by_robots
+        .keys()
+        .map(|n| bench(*n, 2.0, 2))
+        .collect();
+    let s = project(&size.simulated_s_by_robots, control_period, &table, jobs);
+    (table, s)
 }
 
 #[cfg(test)]

@@ -13,7 +13,7 @@ use std::collections::BTreeSet;
 use serde::{Deserialize, Serialize};
 use sim_world::Pose;
 
-use crate::run::local::Trajectory;
+use crate::run::result::Trajectory;
 
 /// Below this mean displacement over 1 s, m, the learned controller does not move.
 pub const MIN_MOVING_DISPLACEMENT_M: f64 = 0.02;
@@ -189,7 +189,7 @@ fn wrap(a: f64) -> f64 {
 /// The behaviour of a run's final test, recorded with
 /// [`crate::run::local::LocalOptions::record_final_trajectories`]; distributions
 /// sampled every `interval_s` seconds.
-pub fn behaviour_of(result: &crate::run::local::RunResult, interval_s: f64) -> Behaviour {
+pub fn behaviour_of(result: &crate::run::result::RunResult, interval_s: f64) -> Behaviour {
     let world = &result.config.world;
     let interval = world.ticks_for(interval_s).max(1) as usize;
     let arena = Arena {

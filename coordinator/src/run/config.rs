@@ -1,6 +1,7 @@
 //! The description of one learning run: read from TOML, overridden by flags,
 //! validated once. Every default is the study's baseline (SPEC §5 table).
 
+use robot_agent::config::LearningConfig;
 use robot_agent::{FitnessConfig, PsoParams};
 use serde::{Deserialize, Serialize};
 use sim_world::WorldConfig;
@@ -51,6 +52,81 @@ impl Default for RunConfig {
     }
 }
 
+/// Values set on top of an experiment file's: `coordinator run`'s flags, and a
+/// sweep series' `set` (and the value its `vary` takes). Unset fields leave the
+/// file's value. The one list of what can be overridden, for both.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, clap::Args)]
+#[serde(deny_unknown_fields)]
+pub struct Overrides {
+    /// Run name (default from the file, else `run`).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Run seed (every random stream derives from it).
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    /// Robots learning at once in the arena.
+    #[arg(long, value_name = "N")]
+    pub robots: Option<usize>,
+    /// Population size Np.
+    #[arg(long, value_name = "NP")]
+    pub population: Option<u32>,
+    /// Iterations Ni.
+    #[arg(long, value_name = "NI")]
+    pub iterations: Option<u32>,
+    /// Re-evaluations of each personal best per iteration, Nre.
+    #[arg(long, value_name = "NRE")]
+    pub reevals: Option<u32>,
+    /// Evaluation span te in seconds.
+    #[arg(
+        long = "eval-span",
+        value_name = "SECONDS",
+        allow_negative_numbers = true
+    )]
+    pub eval_span_s: Option<f64>,
+    /// Side of the square arena in metres.
+    #[arg(long = "arena", value_name = "METRES", allow_negative_numbers = true)]
+    pub arena_side: Option<f64>,
+    /// Evaluations of the final test.
+    #[arg(long = "final-evals", value_name = "N")]
+    pub final_evaluations: Option<u32>,
+    /// Span of each final-test evaluation in seconds.
+    #[arg(
+        long = "final-span",
+        value_name = "SECONDS",
+        allow_negative_numbers = true
+    )]
+    pub final_span_s: Option<f64>,
+}
+
+impl Overrides {
+    /// The optimiser's part of these overrides, applied to `pso` (a benchmark
+    /// function's run has no other).
+    pub fn apply_pso(&self, pso: &mut PsoParams) {
+        if let Some(v) = self.population {
+            pso.population = v;
+        }
+        if let Some(v) = self.iterations {
+            pso.iterations = v;
+        }
+        if let Some(v) = self.reevals {
+            pso.reevals = v;
+        }
+    }
+
+    /// The fields a sweep's grid sets itself (its robot counts, its run seeds,
+    /// its point names), which a series may not: their names, if any is set.
+    pub fn grid_fields(&self) -> Vec<&'static str> {
+        [
+            ("name", self.name.is_some()),
+            ("seed", self.seed.is_some()),
+            ("robots", self.robots.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(f, set)| set.then_some(f))
+        .collect()
+    }
+}
+
 /// A run description that cannot be used, with the field at fault.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -98,6 +174,32 @@ impl RunConfig {
         })
     }
 
+    /// Sets every value `o` gives (call [`RunConfig::validate`] after).
+    pub fn apply(&mut self, o: &Overrides) {
+        if let Some(v) = &o.name {
+            self.name.clone_from(v);
+        }
+        if let Some(v) = o.seed {
+            self.seed = v;
+        }
+        if let Some(v) = o.robots {
+            self.robots = v;
+        }
+        o.apply_pso(&mut self.pso);
+        if let Some(v) = o.eval_span_s {
+            self.eval_span_s = v;
+        }
+        if let Some(v) = o.arena_side {
+            self.world.arena_side = v;
+        }
+        if let Some(v) = o.final_evaluations {
+            self.final_evaluations = v;
+        }
+        if let Some(v) = o.final_span_s {
+            self.final_span_s = v;
+        }
+    }
+
     /// Checks every value; call once after overrides. Fills `world.robots`.
     pub fn validate(&mut self) -> Result<(), ConfigError> {
         let invalid = |field: &str, problem: String| {
@@ -133,30 +235,6 @@ impl RunConfig {
             }
         }
         self.world.robots = self.robots;
-        self.pso.validate().map_err(|e| ConfigError::Invalid {
-            field: format!("pso.{}", e.field),
-            problem: e.problem,
-        })?;
-        let sensors = self.body.kind.sensors();
-        let weights = robot_agent::body::weights_for(sensors);
-        if self.pso.dim != weights {
-            return invalid(
-                "pso.dim",
-                format!(
-                    "the controller of a `{}` body ({sensors} IR sensors) has {weights} weights, got {}",
-                    self.body.kind, self.pso.dim
-                ),
-            );
-        }
-        if !(self.body.recovery_s.is_finite() && self.body.recovery_s >= 0.0) {
-            return invalid(
-                "body.recovery_s",
-                format!(
-                    "must be 0 or a positive number of seconds, got {}",
-                    self.body.recovery_s
-                ),
-            );
-        }
         self.world.validate().map_err(|e| ConfigError::Invalid {
             field: if e.field == "robots" {
                 "robots".to_string()
@@ -165,6 +243,15 @@ impl RunConfig {
             },
             problem: e.problem,
         })?;
+        // The agents' section, checked as the agents check it; its fields are
+        // this file's (`pso.*`, `body.*`; its speed and period are the world's,
+        // checked above).
+        self.learning()
+            .validate()
+            .map_err(|e| ConfigError::Invalid {
+                field: e.field,
+                problem: e.problem,
+            })?;
         if self.world.ticks_for(self.eval_span_s) == 0 {
             return invalid("eval_span_s", "is shorter than one control period".into());
         }
@@ -178,13 +265,7 @@ impl RunConfig {
     /// as run `run`: the typed fields every process needs, computed here once,
     /// and one section per crate, each the TOML of a type that crate owns.
     pub fn experiment(&self, run: &str) -> protocol::Experiment {
-        let learning = robot_agent::agent::LearningConfig {
-            pso: self.pso.clone(),
-            fitness: self.fitness,
-            max_wheel_speed: self.world.robot.max_wheel_speed,
-            control_period_s: self.world.control_period,
-            body: self.body,
-        };
+        let learning = self.learning();
         protocol::Experiment {
             run: run.to_string(),
             seed: self.seed,
@@ -196,6 +277,17 @@ impl RunConfig {
             world: self.world.to_section(),
             agent: learning.to_section(),
             coordinator: self.to_section(),
+        }
+    }
+
+    /// The agents' section of the experiment: what learning needs.
+    pub fn learning(&self) -> LearningConfig {
+        LearningConfig {
+            pso: self.pso.clone(),
+            fitness: self.fitness,
+            max_wheel_speed: self.world.robot.max_wheel_speed,
+            control_period_s: self.world.control_period,
+            body: self.body,
         }
     }
 

@@ -8,18 +8,18 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Duration;
 
-use protocol::keys::Role;
+use protocol::keys::{Role, Who};
 use protocol::{encode, Collected, FinalReport, History, IterationReport, RobotId};
 use robot_agent::swarm::block;
 
 use crate::run::config::RunConfig;
-use crate::run::local::RunResult;
-use crate::run::output::Fault;
+use crate::run::output::{Fault, FaultKind};
+use crate::run::result::RunResult;
 use crate::run::rows::{rows_from_reports, IterationRow};
 
 /// What the distributed run gave, beyond the result.
 #[derive(Debug, Clone)]
-pub struct ZenohOutcome {
+pub struct Outcome {
     /// The result, shaped as the local driver's.
     pub result: RunResult,
     /// Faults seen: deaths with who adopted what, world losses, re-attachment,
@@ -154,14 +154,14 @@ impl Follower {
             Role::World => {
                 if up && !self.world {
                     if let Some((i, since)) = self.world_lost.take() {
-                        let secs = now.saturating_sub(since).as_secs_f64();
-                        self.faults[i].what = format!("lost; back after {secs:.1} s");
-                        notes.push(Note::WorldBack(secs));
+                        let seconds = now.saturating_sub(since).as_secs_f64();
+                        self.faults[i].kind = FaultKind::WorldBack { seconds };
+                        notes.push(Note::WorldBack(seconds));
                     }
                 } else if !up && self.world && !self.is_over() {
                     self.faults.push(Fault {
-                        who: "world/0".into(),
-                        what: "lost; not back".into(),
+                        who: Some(Who::WORLD),
+                        kind: FaultKind::WorldLost,
                         iteration: self.iteration_under_way(),
                         at_s,
                     });
@@ -177,8 +177,11 @@ impl Follower {
                 }
                 if !up && self.agents[r] && !self.finals.contains_key(&(r as RobotId)) {
                     self.faults.push(Fault {
-                        who: format!("agent/{r}"),
-                        what: "died".into(),
+                        who: Some(Who::agent(r as RobotId)),
+                        kind: FaultKind::AgentLost {
+                            before_attach: false,
+                            adopted: None,
+                        },
                         iteration: self.iteration_under_way(),
                         at_s,
                     });
@@ -217,15 +220,15 @@ impl Follower {
         }
         for o in outages {
             self.faults.push(Fault {
-                who: "world/0".into(),
-                what: format!("lost; back after {:.1} s", o.seconds),
+                who: Some(Who::WORLD),
+                kind: FaultKind::WorldBack { seconds: o.seconds },
                 iteration: o.iteration,
                 at_s: 0.0,
             });
         }
         self.faults.push(Fault {
-            who: "coordinator/0".into(),
-            what: "re-attached after the coordinator was lost".into(),
+            who: Some(Who::COORDINATOR),
+            kind: FaultKind::Reattached,
             iteration: self.iteration_under_way(),
             at_s: 0.0,
         });
@@ -234,8 +237,11 @@ impl Follower {
                 // Its last report, heard by the others, says when.
                 let last = self.reports.iter().filter(|x| x.robot as usize == r);
                 self.faults.push(Fault {
-                    who: format!("agent/{r}"),
-                    what: "died before the coordinator re-attached".into(),
+                    who: Some(Who::agent(r as RobotId)),
+                    kind: FaultKind::AgentLost {
+                        before_attach: true,
+                        adopted: None,
+                    },
                     iteration: last.map(|x| x.iteration).max().unwrap_or(0) + 1,
                     at_s: 0.0,
                 });
@@ -279,34 +285,27 @@ impl Follower {
     }
 
     /// The result of the run at `now`, as the local driver shapes it.
-    pub fn outcome(&self, config: &RunConfig, now: Duration) -> anyhow::Result<ZenohOutcome> {
+    pub fn outcome(&self, config: &RunConfig, now: Duration) -> anyhow::Result<Outcome> {
         let mut faults = self.faults.clone();
         // Who adopted what: where each dead agent's first block ended up.
-        for f in faults.iter_mut().filter(|f| f.who.starts_with("agent/")) {
-            let r: u32 = f.who["agent/".len()..].parse().expect("we wrote it");
-            let own = block(config.pso.population, self.robots as u32, r);
-            let text: Vec<String> = self
-                .finals
-                .iter()
-                .filter_map(|(holder, fin)| {
-                    let taken: Vec<u32> = fin
-                        .particles
-                        .iter()
-                        .copied()
-                        .filter(|p| own.contains(p))
-                        .collect();
-                    (!taken.is_empty())
-                        .then(|| format!("particles {taken:?} adopted by agent {holder}"))
-                })
-                .collect();
-            f.what = format!(
-                "{}; {}",
-                f.what,
-                if text.is_empty() {
-                    "held no particle".into()
-                } else {
-                    text.join(", ")
-                }
+        for f in faults.iter_mut() {
+            let (Some(who), FaultKind::AgentLost { adopted, .. }) = (f.who, &mut f.kind) else {
+                continue;
+            };
+            let own = block(config.pso.population, self.robots as u32, who.id);
+            *adopted = Some(
+                self.finals
+                    .iter()
+                    .filter_map(|(holder, fin)| {
+                        let taken: Vec<u32> = fin
+                            .particles
+                            .iter()
+                            .copied()
+                            .filter(|p| own.contains(p))
+                            .collect();
+                        (!taken.is_empty()).then_some((*holder, taken))
+                    })
+                    .collect(),
             );
         }
         // Every particle must be held by someone at the end; say so loudly if not.
@@ -320,10 +319,8 @@ impl Follower {
             .collect();
         if !lost.is_empty() {
             faults.push(Fault {
-                who: "swarm".into(),
-                what: format!(
-                    "particles {lost:?} were held by no agent at the end: lost to the run"
-                ),
+                who: None,
+                kind: FaultKind::ParticlesLost { particles: lost },
                 iteration: config.pso.iterations,
                 at_s: now.saturating_sub(self.started).as_secs_f64(),
             });
@@ -369,7 +366,7 @@ impl Follower {
             .iter()
             .filter_map(|(r, f)| Some((*r, f.timing.clone()?)))
             .collect();
-        Ok(ZenohOutcome {
+        Ok(Outcome {
             result,
             faults,
             dropped,
@@ -465,10 +462,17 @@ mod tests {
         assert_eq!(o.faults.len(), 1);
         let fault = &o.faults[0];
         assert_eq!(
-            (fault.who.as_str(), fault.iteration, fault.at_s),
-            ("agent/1", 2, 2.5)
+            (fault.who, fault.iteration, fault.at_s),
+            (Some(Who::agent(1)), 2, 2.5)
         );
-        assert_eq!(fault.what, "died; particles [2, 3] adopted by agent 2");
+        assert_eq!(
+            fault.kind,
+            FaultKind::AgentLost {
+                before_attach: false,
+                adopted: Some(vec![(2, vec![2, 3])])
+            }
+        );
+        assert_eq!(fault.what(), "died; particles [2, 3] adopted by agent 2");
         assert_eq!(o.result.final_fitness, vec![0.4, 0.4, 0.6, 0.6]);
         assert_eq!(o.result.messages, 6);
         assert_eq!(o.dropped, 2);
@@ -492,13 +496,15 @@ mod tests {
             f.on_final(fin(r, vec![r as u32]));
         }
         let o = f.outcome(&config(), s(9.0)).unwrap();
-        assert_eq!(o.faults[0].what, "lost; back after 1.5 s");
+        assert_eq!(o.faults[0].kind, FaultKind::WorldBack { seconds: 1.5 });
+        assert_eq!(o.faults[0].what(), "lost; back after 1.5 s");
         assert_eq!(o.faults[0].at_s, 3.0);
-        assert_eq!(o.faults[1].who, "swarm");
-        assert!(
-            o.faults[1].what.contains("[3, 4, 5]"),
-            "{}",
-            o.faults[1].what
+        assert_eq!(o.faults[1].who, None);
+        assert_eq!(
+            o.faults[1].kind,
+            FaultKind::ParticlesLost {
+                particles: vec![3, 4, 5]
+            }
         );
     }
 
@@ -530,10 +536,17 @@ mod tests {
             f.on_final(fin(2, vec![4, 5]));
             f.outcome(&config(), s(1.0)).unwrap()
         };
-        let who: Vec<&str> = o.faults.iter().map(|x| x.who.as_str()).collect();
+        let who: Vec<String> = o
+            .faults
+            .iter()
+            .map(|x| x.who.unwrap().to_string())
+            .collect();
         assert_eq!(who, ["world/0", "coordinator/0", "agent/1"]);
         assert_eq!(o.faults[2].iteration, 2, "after its last report");
-        assert!(o.faults[2].what.contains("adopted by agent 0"));
+        assert_eq!(
+            o.faults[2].what(),
+            "died before the coordinator re-attached; particles [2, 3] adopted by agent 0"
+        );
         assert_eq!(o.result.iterations.len(), 1);
     }
 }

@@ -1,5 +1,5 @@
 //! The distributed protocol in one process: the world's [`Lockstep`] and one
-//! [`AgentCore`] per robot exchange the very messages of the zenoh transport,
+//! [`LockstepAgent`] per robot exchange the very messages of the zenoh transport,
 //! each encoded and decoded with the protocol codec, in a fixed order.
 //!
 //! It is the reference that the multi-process run must match, and a test bed for
@@ -10,7 +10,9 @@ use std::collections::{BTreeMap, VecDeque};
 
 use anyhow::bail;
 use protocol::{decode, encode, FinalReport, IterationReport, RobotId};
-use robot_agent::agent::{AgentConfig, AgentCore, Outgoing};
+use robot_agent::config::AgentConfig;
+use robot_agent::learner::Outgoing;
+use robot_agent::lockstep::LockstepAgent;
 use sim_world::lockstep::{world_from_experiment, Lockstep};
 use sim_world::World;
 
@@ -54,11 +56,11 @@ pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<Lockst
         world_from_experiment(&experiment).map_err(|e| anyhow::anyhow!(e))?;
     let n = world_config.robots;
     let mut lockstep = Lockstep::new(World::new(world_config, seed)?, 1);
-    let mut agents: Vec<Option<AgentCore>> = Vec::with_capacity(n);
+    let mut agents: Vec<Option<LockstepAgent>> = Vec::with_capacity(n);
     let mut mail = Mail::default();
     for r in 0..n as RobotId {
         let cfg = AgentConfig::from_experiment(r, &experiment).map_err(|e| anyhow::anyhow!(e))?;
-        let (core, out) = AgentCore::new(cfg);
+        let (core, out) = LockstepAgent::new(cfg);
         agents.push(Some(core));
         mail.queue.extend(out.into_iter().map(|o| (r, o)));
         lockstep.set_live(r as usize, true);
@@ -76,13 +78,13 @@ pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<Lockst
                 agents[k.robot as usize] = None;
                 lockstep.set_live(k.robot as usize, false);
                 for (r, a) in others(&mut agents, k.robot) {
-                    let out = a.on_agent_lost(k.robot);
+                    let out = a.learner_mut().on_agent_lost(k.robot);
                     mail.queue.extend(out.into_iter().map(|o| (r, o)));
                 }
                 deliver(&mut agents, &mut lockstep, &mut mail);
             }
         }
-        if agents.iter().flatten().all(AgentCore::is_done) {
+        if agents.iter().flatten().all(|a| a.learner().is_done()) {
             break;
         }
         if agents.iter().all(Option::is_none) {
@@ -120,9 +122,9 @@ pub fn run_lockstep(config: &RunConfig, kills: &[Kill]) -> anyhow::Result<Lockst
 
 /// The live agents other than `from`, in id order.
 fn others(
-    agents: &mut [Option<AgentCore>],
+    agents: &mut [Option<LockstepAgent>],
     from: RobotId,
-) -> impl Iterator<Item = (RobotId, &mut AgentCore)> {
+) -> impl Iterator<Item = (RobotId, &mut LockstepAgent)> {
     agents
         .iter_mut()
         .enumerate()
@@ -140,7 +142,7 @@ struct Mail {
 }
 
 /// Delivers every queued message (and those it causes), in order.
-fn deliver(agents: &mut [Option<AgentCore>], lockstep: &mut Lockstep, mail: &mut Mail) {
+fn deliver(agents: &mut [Option<LockstepAgent>], lockstep: &mut Lockstep, mail: &mut Mail) {
     let Mail {
         queue,
         reports,
@@ -154,13 +156,13 @@ fn deliver(agents: &mut [Option<AgentCore>], lockstep: &mut Lockstep, mail: &mut
             }
             Outgoing::Best(b) => {
                 for (r, a) in others(agents, from) {
-                    let out = a.on_best(roundtrip(&b));
+                    let out = a.learner_mut().on_best(roundtrip(&b));
                     queue.extend(out.into_iter().map(|o| (r, o)));
                 }
             }
             Outgoing::State(s) => {
                 for (_, a) in others(agents, from) {
-                    a.on_state(roundtrip(&s));
+                    a.learner_mut().on_state(roundtrip(&s));
                 }
             }
             Outgoing::Report(r) => reports.push(roundtrip(&r)),

@@ -6,23 +6,123 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::Context;
+use protocol::keys::Who;
+use protocol::RobotId;
 use serde::Serialize;
 
 use crate::run::config::RunConfig;
-use crate::run::local::RunResult;
-use crate::study::stats::mean_std;
+use crate::run::result::RunResult;
+use crate::stats::mean_std;
 
-/// A fault seen during a run (none in the local driver).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// A fault seen during a run (none in the local driver), kept typed and
+/// rendered to words only when `summary.json` is written: `who` (`agent/3`,
+/// `world/0`, `coordinator/0`, or `swarm`), `kind`, `what` (a sentence),
+/// `iteration` and `at_s`.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Fault {
-    /// Process role and id, e.g. `agent/3`.
-    pub who: String,
+    /// The process at fault; `None`: the swarm as a whole.
+    pub who: Option<Who>,
     /// What happened.
-    pub what: String,
+    pub kind: FaultKind,
     /// Iteration under way.
     pub iteration: u32,
-    /// Seconds since the run started.
+    /// Seconds since the run started (0 when a re-attached coordinator cannot
+    /// know).
     pub at_s: f64,
+}
+
+/// What a [`Fault`] was.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FaultKind {
+    /// An agent died before its final report.
+    AgentLost {
+        /// Before a re-attached coordinator was there to see it.
+        before_attach: bool,
+        /// Once the run is over: who holds the particles of its first block
+        /// (holder, particles); empty when it held none.
+        adopted: Option<Vec<(RobotId, Vec<u32>)>>,
+    },
+    /// The world went during the run and did not come back.
+    WorldLost,
+    /// The world went and came back after `seconds`.
+    WorldBack {
+        /// How long it was away.
+        seconds: f64,
+    },
+    /// A coordinator re-attached after the run's first one was lost.
+    Reattached,
+    /// Particles that no agent held at the end: lost to the run.
+    ParticlesLost {
+        /// Which.
+        particles: Vec<u32>,
+    },
+}
+
+impl FaultKind {
+    /// Its stable name in `summary.json` (`agent_lost`, `world_lost`,
+    /// `world_back`, `reattached`, `particles_lost`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            FaultKind::AgentLost { .. } => "agent_lost",
+            FaultKind::WorldLost => "world_lost",
+            FaultKind::WorldBack { .. } => "world_back",
+            FaultKind::Reattached => "reattached",
+            FaultKind::ParticlesLost { .. } => "particles_lost",
+        }
+    }
+}
+
+impl Fault {
+    /// What happened, in words, as `summary.json`'s `what` says it.
+    pub fn what(&self) -> String {
+        match &self.kind {
+            FaultKind::AgentLost {
+                before_attach,
+                adopted,
+            } => {
+                let mut text = if *before_attach {
+                    "died before the coordinator re-attached".to_string()
+                } else {
+                    "died".to_string()
+                };
+                match adopted.as_deref() {
+                    None => {}
+                    Some([]) => text.push_str("; held no particle"),
+                    Some(adopted) => {
+                        let parts: Vec<String> = adopted
+                            .iter()
+                            .map(|(holder, ps)| {
+                                format!("particles {ps:?} adopted by agent {holder}")
+                            })
+                            .collect();
+                        text.push_str("; ");
+                        text.push_str(&parts.join(", "));
+                    }
+                }
+                text
+            }
+            FaultKind::WorldLost => "lost; not back".into(),
+            FaultKind::WorldBack { seconds } => format!("lost; back after {seconds:.1} s"),
+            FaultKind::Reattached => "re-attached after the coordinator was lost".into(),
+            FaultKind::ParticlesLost { particles } => {
+                format!("particles {particles:?} were held by no agent at the end: lost to the run")
+            }
+        }
+    }
+}
+
+impl Serialize for Fault {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut f = s.serialize_struct("Fault", 5)?;
+        let who = self.who.map_or("swarm".to_string(), |w| w.to_string());
+        f.serialize_field("who", &who)?;
+        f.serialize_field("kind", self.kind.name())?;
+        f.serialize_field("what", &self.what())?;
+        f.serialize_field("iteration", &self.iteration)?;
+        f.serialize_field("at_s", &self.at_s)?;
+        f.end()
+    }
 }
 
 /// The contents of `summary.json`.

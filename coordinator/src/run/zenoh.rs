@@ -12,29 +12,26 @@ use protocol::{encode, FinalReport, History, IterationReport};
 use tokio::sync::mpsc::UnboundedReceiver;
 
 use crate::run::config::RunConfig;
-pub use crate::run::follower::ZenohOutcome;
+pub use crate::run::follower::Outcome;
 use crate::run::follower::{Follower, Note};
-use crate::run::local::Progress;
+use crate::run::result::Progress;
 use crate::run::rows::curve_row;
 use protocol::telemetry::{FaultEvent, TELEMETRY_VERSION};
 
 /// Writes a finished run's results. It is called before the agents are told
 /// their results are collected (after which they leave), so a coordinator that
 /// dies before it has written anything leaves the agents waiting for `attach`.
-pub type Save<'a> = &'a dyn Fn(&RunConfig, &ZenohOutcome) -> anyhow::Result<()>;
+pub type Save<'a> = &'a dyn Fn(&RunConfig, &Outcome) -> anyhow::Result<()>;
 
-/// Runs `config` (validated) over zenoh as run `run`; `save` writes the results;
-/// `view`, if given, is fed the run's telemetry from this session (the live
-/// view of `run --view`).
-pub async fn run_zenoh(
+/// The coordinator's session for running `config` (validated) as run `run`:
+/// secured if `zargs` says so (and then only with certificates for enough
+/// robots), listening where the agents look for a world when the robots are
+/// real bodies (there is no world: the coordinator is the meeting point).
+pub async fn open(
     config: &RunConfig,
     run: &str,
     zargs: &bus::ZenohArgs,
-    patience: Duration,
-    progress: &dyn Progress,
-    save: Save<'_>,
-    view: Option<std::sync::Arc<crate::view::Hub>>,
-) -> anyhow::Result<ZenohOutcome> {
+) -> anyhow::Result<bus::zenoh::Session> {
     let zargs = &zargs.member(run, bus::secure::Identity::Coordinator);
     if let Some(m) = zargs.secured()? {
         let manifest = bus::secure::check(&m)?;
@@ -49,35 +46,44 @@ pub async fn run_zenoh(
             );
         }
     }
-    // With real bodies there is no world: the coordinator is the meeting point,
-    // listening where the agents look for a world by default.
-    let session = if config.body.kind.needs_world() {
-        bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?
+    if config.body.kind.needs_world() {
+        bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await
     } else {
-        bus::open(zargs, &[bus::WORLD_ENDPOINT], &[]).await?
-    };
-    let _view_feed = match view {
-        Some(hub) => crate::view::server::feed(&session, hub).await?,
-        None => Vec::new(),
-    };
-    let mut edge = Edge::open(&session, run, config.limits()).await?;
+        bus::open(zargs, &[bus::WORLD_ENDPOINT], &[]).await
+    }
+}
+
+/// The coordinator's session for attaching to run `run`.
+pub async fn open_attach(run: &str, zargs: &bus::ZenohArgs) -> anyhow::Result<bus::zenoh::Session> {
+    let zargs = &zargs.member(run, bus::secure::Identity::Coordinator);
+    bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await
+}
+
+/// Runs `config` (validated) over `session` (from [`open`]) as run `run`;
+/// `save` writes the results. The caller may feed the same session to a live
+/// view.
+pub async fn run_zenoh(
+    session: &bus::zenoh::Session,
+    config: &RunConfig,
+    run: &str,
+    patience: Duration,
+    progress: &dyn Progress,
+    save: Save<'_>,
+) -> anyhow::Result<Outcome> {
+    let mut edge = Edge::open(session, run, config.limits()).await?;
     let experiment = encode(&config.experiment(run));
-    let _queryable = bus::serve(
-        &session,
-        keys::config(run),
-        move || vec![experiment.clone()],
-    )
-    .await?;
-    let _token = coordinator_token(&session, run).await?;
-    let mut f = Follower::new(config, edge.now());
+    let _queryable =
+        bus::serve(session, keys::config(run), move || vec![experiment.clone()]).await?;
+    let _token = coordinator_token(session, run).await?;
+    let mut follower = Follower::new(config, edge.now());
     let mut tick = tokio::time::interval(Duration::from_millis(500));
     // Wait for the world and every agent.
-    while !f.everyone_is_there() {
+    while !follower.everyone_is_there() {
         tokio::select! {
-            Some((key, up)) = edge.alive.recv() => edge.alive_changed(&mut f, &key, up),
+            Some((key, up)) = edge.alive.recv() => edge.alive_changed(&mut follower, &key, up),
             _ = tick.tick() => {
                 if edge.now() > patience {
-                    let (world, missing) = f.missing();
+                    let (world, missing) = follower.missing();
                     bail!(
                         "after {} s: world {}, agents missing {:?}; start `sim-world --run {run}` and \
                          `robot-agent --run {run} --id K` for each robot (launch/spawn.sh does it)",
@@ -87,27 +93,25 @@ pub async fn run_zenoh(
             }
         }
     }
-    edge.follow(&mut f, progress).await?;
-    let outcome = edge.outcome(&f, config)?;
+    edge.follow(&mut follower, progress).await?;
+    let outcome = edge.outcome(&follower, config)?;
     save(config, &outcome)?;
-    edge.release(&mut f).await;
+    edge.release(&mut follower).await;
     Ok(outcome)
 }
 
-/// Re-attaches to run `run`, whose coordinator died: takes the experiment and
-/// every report so far from the agents, follows the run to its end and builds
-/// the result as [`run_zenoh`] would have; `save` writes it. Returns the run's
-/// configuration too.
+/// Re-attaches to run `run`, whose coordinator died, over `session` (from
+/// [`open_attach`]): takes the experiment and every report so far from the
+/// agents, follows the run to its end and builds the result as [`run_zenoh`]
+/// would have; `save` writes it. Returns the run's configuration too.
 pub async fn attach_zenoh(
+    session: &bus::zenoh::Session,
     run: &str,
-    zargs: &bus::ZenohArgs,
     patience: Duration,
     progress: &dyn Progress,
     save: Save<'_>,
-) -> anyhow::Result<(RunConfig, ZenohOutcome)> {
-    let zargs = &zargs.member(run, bus::secure::Identity::Coordinator);
-    let session = bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await?;
-    let experiment = bus::fetch_experiment(&session, run, patience)
+) -> anyhow::Result<(RunConfig, Outcome)> {
+    let experiment = bus::fetch_experiment(session, run, patience)
         .await
         .map_err(|_| {
             anyhow::anyhow!(
@@ -117,39 +121,38 @@ pub async fn attach_zenoh(
             )
         })?;
     let config = RunConfig::from_experiment(&experiment)?;
-    let mut edge = Edge::open(&session, run, experiment.limits).await?;
+    let mut edge = Edge::open(session, run, experiment.limits).await?;
     let bytes = encode(&experiment);
-    let _queryable = bus::serve(&session, keys::config(run), move || vec![bytes.clone()]).await?;
-    let _token = coordinator_token(&session, run).await?;
-    let mut f = Follower::new(&config, edge.now());
+    let _queryable = bus::serve(session, keys::config(run), move || vec![bytes.clone()]).await?;
+    let _token = coordinator_token(session, run).await?;
+    let mut follower = Follower::new(&config, edge.now());
     // Let the mesh form (peers do not relay: we hear an agent only over a direct
     // link), so that every live agent's token and history reach us.
     let settle = Duration::from_millis(1500);
     while let Ok(Some((key, up))) = tokio::time::timeout(settle, edge.alive.recv()).await {
-        edge.alive_changed(&mut f, &key, up);
+        edge.alive_changed(&mut follower, &key, up);
     }
     let mut histories = Vec::new();
-    for sample in bus::query_all(&session, &pattern::histories(run), Duration::from_secs(2)).await?
-    {
+    for sample in bus::query_all(session, &pattern::histories(run), Duration::from_secs(2)).await? {
         if let Some(h) = edge.inbox.take::<History>(&sample) {
             histories.push(h);
         }
     }
     let answered = histories.len();
-    f.attach(histories);
-    if f.nobody() {
+    follower.attach(histories);
+    if follower.nobody() {
         bail!("no agent of run `{run}` answered: is it still running, and is --connect right?");
     }
     tracing::info!(
-        live = f.live(),
+        live = follower.live(),
         histories = answered,
-        reports = f.reports().len(),
+        reports = follower.reports().len(),
         "attached"
     );
-    edge.follow(&mut f, progress).await?;
-    let outcome = edge.outcome(&f, &config)?;
+    edge.follow(&mut follower, progress).await?;
+    let outcome = edge.outcome(&follower, &config)?;
     save(&config, &outcome)?;
-    edge.release(&mut f).await;
+    edge.release(&mut follower).await;
     Ok((config, outcome))
 }
 
@@ -210,11 +213,11 @@ impl<'a> Edge<'a> {
         self.clock.elapsed()
     }
 
-    fn alive_changed(&mut self, f: &mut Follower, key: &str, up: bool) {
+    fn alive_changed(&mut self, follower: &mut Follower, key: &str, up: bool) {
         let Some((role, id)) = self.inbox.alive(key) else {
             return;
         };
-        for note in f.on_alive(role, id, up, self.now()) {
+        for note in follower.on_alive(role, id, up, self.now()) {
             let (kind, robot, detail) = match note {
                 Note::WorldLost => (
                     "world_lost",
@@ -252,37 +255,41 @@ impl<'a> Edge<'a> {
 
     /// Shows the iterations completed since the last call, and sends them as
     /// telemetry.
-    async fn catch_up(&mut self, f: &mut Follower, progress: &dyn Progress) {
-        for row in f.new_rows() {
-            progress.advance(f.slots_per_iteration());
+    async fn catch_up(&mut self, follower: &mut Follower, progress: &dyn Progress) {
+        for row in follower.new_rows() {
+            progress.advance(follower.slots_per_iteration());
             progress.iteration(&row);
-            let curve = curve_row(&row, self.best_so_far, f.reports());
+            let curve = curve_row(&row, self.best_so_far, follower.reports());
             self.best_so_far = curve.best_so_far;
             self.curve.send(&curve).await;
         }
     }
 
     /// Follows reports and liveliness until every live agent has reported its end.
-    async fn follow(&mut self, f: &mut Follower, progress: &dyn Progress) -> anyhow::Result<()> {
-        progress.start(f.total_slots(), "slots");
-        self.catch_up(f, progress).await;
-        while !f.is_over() {
-            if f.all_gone() {
+    async fn follow(
+        &mut self,
+        follower: &mut Follower,
+        progress: &dyn Progress,
+    ) -> anyhow::Result<()> {
+        progress.start(follower.total_slots(), "slots");
+        self.catch_up(follower, progress).await;
+        while !follower.is_over() {
+            if follower.all_gone() {
                 bail!("every agent is gone before the end of the run");
             }
             tokio::select! {
                 Some(sample) = self.reports.recv() => {
                     if let Some(r) = self.inbox.take::<IterationReport>(&sample) {
-                        f.on_report(r);
-                        self.catch_up(f, progress).await;
+                        follower.on_report(r);
+                        self.catch_up(follower, progress).await;
                     }
                 }
                 Some(sample) = self.finals.recv() => {
                     if let Some(fin) = self.inbox.take::<FinalReport>(&sample) {
-                        f.on_final(fin);
+                        follower.on_final(fin);
                     }
                 }
-                Some((key, up)) = self.alive.recv() => self.alive_changed(f, &key, up),
+                Some((key, up)) = self.alive.recv() => self.alive_changed(follower, &key, up),
             }
             self.flush_faults().await;
         }
@@ -290,23 +297,23 @@ impl<'a> Edge<'a> {
         Ok(())
     }
 
-    fn outcome(&self, f: &Follower, config: &RunConfig) -> anyhow::Result<ZenohOutcome> {
-        let mut o = f.outcome(config, self.now())?;
+    fn outcome(&self, follower: &Follower, config: &RunConfig) -> anyhow::Result<Outcome> {
+        let mut o = follower.outcome(config, self.now())?;
         o.dropped += self.inbox.drops().total();
         Ok(o)
     }
 
     /// Tells the agents their results are collected, again every 300 ms until
     /// they have left (at most 5 s: a finished agent leaves on its own later).
-    async fn release(&mut self, f: &mut Follower) {
-        let done = encode(&f.collected());
+    async fn release(&mut self, follower: &mut Follower) {
+        let done = encode(&follower.collected());
         let key = keys::collected(&self.run);
         let deadline = self.now() + Duration::from_secs(5);
         let mut again = tokio::time::interval(Duration::from_millis(300));
-        while f.live() > 0 && self.now() < deadline {
+        while follower.live() > 0 && self.now() < deadline {
             tokio::select! {
                 _ = again.tick() => { let _ = bus::put(self.session, key.clone(), done.clone()).await; }
-                Some((k, up)) = self.alive.recv() => self.alive_changed(f, &k, up),
+                Some((k, up)) = self.alive.recv() => self.alive_changed(follower, &k, up),
             }
             self.flush_faults().await;
         }

@@ -1,13 +1,20 @@
 //! The parameter study of SPEC §8.
 //!
-//! - [`sweep`]: experiments of many runs: grids, seeds, resume, shards, merge.
+//! - [`spec`]: the experiment-file schema of a sweep (series, parameters, plot).
+//! - [`grid`]: the points an experiment expands to, validated, and run seeds.
+//! - [`store`]: a sweep folder on disk: run folders, rows, the table, the
+//!   model check, resume and merge.
+//! - [`exec`]: running a sweep (several runs at once, shards, resume) and its
+//!   size beforehand.
 //! - [`report`]: figures, tables and tests of a sweep, as markdown with images.
-//! - [`stats`]: mean/std, Mann-Whitney U and Kolmogorov-Smirnov tests.
-//! - [`functions`]: benchmark-function runs with the same swarm.
+//! - [`functions`]: the benchmark functions of SPEC §6 and their runs with the
+//!   same swarm.
 //! - [`plan`]: the time-budget guidelines of SPEC §7.
 
+pub mod exec;
 pub mod functions;
+pub mod grid;
 pub mod plan;
 pub mod report;
-pub mod stats;
-pub mod sweep;
+pub mod spec;
+pub mod store;

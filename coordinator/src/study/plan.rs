@@ -81,53 +81,32 @@ pub fn plan(
     })
 }
 
-/// Parses a duration such as `8h`, `90m`, `3600s`, `1.5h`, `1h30m` or a bare
-/// number of seconds.
-pub fn parse_duration(text: &str) -> Result<f64, String> {
-    let t = text.trim();
-    if t.is_empty() {
-        return Err("empty duration".into());
-    }
-    if let Ok(s) = t.parse::<f64>() {
-        return if s.is_finite() && s > 0.0 {
-            Ok(s)
-        } else {
-            Err(format!("duration must be positive, got `{text}`"))
-        };
-    }
-    let mut total = 0.0;
-    let mut number = String::new();
-    for c in t.chars() {
-        if c.is_ascii_digit() || c == '.' {
-            number.push(c);
-            continue;
+impl Plan {
+    /// What a user should know of a plan's choices, beyond the numbers: an
+    /// evaluation span too short for a robot to cross an `arena` m arena at
+    /// `max_speed` (it may never meet an obstacle), and no re-evaluation with
+    /// several robots sharing the arena (SPEC §7).
+    pub fn advice(
+        arena: f64,
+        max_speed: f64,
+        eval_span_s: f64,
+        robots: u32,
+        reevals: u32,
+    ) -> Vec<String> {
+        let mut out = Vec::new();
+        let cross = arena / max_speed;
+        if eval_span_s < cross {
+            out.push(format!(
+                "warning: te = {eval_span_s} s is shorter than the {cross:.1} s a robot needs to cross a \
+                 {arena} m arena at top speed; it may never meet an obstacle during an evaluation"
+            ));
         }
-        let unit = match c {
-            'd' => 86400.0,
-            'h' => 3600.0,
-            'm' => 60.0,
-            's' => 1.0,
-            _ => {
-                return Err(format!(
-                    "`{text}`: unknown unit `{c}` (use d, h, m or s, e.g. 8h or 90m)"
-                ))
-            }
-        };
-        let n: f64 = number
-            .parse()
-            .map_err(|_| format!("`{text}`: expected a number before `{c}`"))?;
-        total += n * unit;
-        number.clear();
-    }
-    if !number.is_empty() {
-        return Err(format!(
-            "`{text}`: a unit must follow `{number}` (e.g. 8h, 90m, 3600s)"
-        ));
-    }
-    if total > 0.0 && total.is_finite() {
-        Ok(total)
-    } else {
-        Err(format!("duration must be positive, got `{text}`"))
+        if robots > 1 && reevals == 0 {
+            out.push(
+                "note: with several robots sharing the arena the study advises --reevals 1".into(),
+            );
+        }
+        out
     }
 }
 
@@ -153,22 +132,24 @@ mod tests {
     }
 
     #[test]
+    fn advice_warns_of_a_span_too_short_to_cross_the_arena_and_of_no_reevaluation() {
+        let a = Plan::advice(1.0, 0.25, 20.0, 8, 1);
+        assert!(a.is_empty(), "{a:?}");
+        let a = Plan::advice(8.0, 0.25, 20.0, 8, 0);
+        assert_eq!(a.len(), 2, "{a:?}");
+        assert!(
+            a[0].contains("32.0 s a robot needs to cross a 8 m arena"),
+            "{}",
+            a[0]
+        );
+        assert!(a[1].contains("--reevals 1"), "{}", a[1]);
+    }
+
+    #[test]
     fn a_budget_below_one_iteration_is_an_error() {
         assert!(matches!(
             plan(60.0, true, 1, 24, 20.0, 1),
             Err(PlanError::TooShort { .. })
         ));
-    }
-
-    #[test]
-    fn durations_in_several_units() {
-        assert_eq!(parse_duration("8h"), Ok(28800.0));
-        assert_eq!(parse_duration("90m"), Ok(5400.0));
-        assert_eq!(parse_duration("3600s"), Ok(3600.0));
-        assert_eq!(parse_duration("1h30m"), Ok(5400.0));
-        assert_eq!(parse_duration("3600"), Ok(3600.0));
-        assert!(parse_duration("8x").is_err());
-        assert!(parse_duration("-3h").is_err());
-        assert!(parse_duration("h").is_err());
     }
 }

@@ -13,7 +13,7 @@ use robot_agent::swarm::block;
 use sim_world::World;
 
 use super::Hub;
-use crate::run::local::Progress;
+use crate::run::result::Progress;
 use crate::run::rows::IterationRow;
 
 /// A [`Progress`] that also feeds a [`Hub`].

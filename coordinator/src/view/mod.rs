@@ -12,7 +12,7 @@ pub mod server;
 use std::collections::BTreeMap;
 use std::sync::Mutex;
 
-use protocol::keys::{self, Key, Role};
+use protocol::keys::{self, Key, Role, Who};
 use protocol::telemetry::{self, AgentStatus, Arena, CurveRow, FaultEvent};
 use serde::Serialize;
 use serde_json::Value;
@@ -43,8 +43,8 @@ pub struct Snapshot {
     pub curve: Vec<Value>,
     /// The newest faults, oldest first.
     pub faults: Vec<Value>,
-    /// Liveliness by `role/id`.
-    pub alive: BTreeMap<String, bool>,
+    /// Liveliness by process (`role/id` in JSON).
+    pub alive: BTreeMap<Who, bool>,
     /// Telemetry messages refused (not JSON of the documented shape, another
     /// version, or a key of no telemetry kind).
     pub refused: u64,
@@ -58,7 +58,7 @@ impl Snapshot {
             data: serde_json::json!({"run": self.run, "refused": self.refused}),
         }];
         for (who, up) in &self.alive {
-            out.push(alive_update(who, *up));
+            out.push(alive_update(*who, *up));
         }
         out.extend(self.arena.iter().map(|a| Update {
             kind: "arena",
@@ -80,11 +80,10 @@ impl Snapshot {
     }
 }
 
-fn alive_update(who: &str, up: bool) -> Update {
-    let (role, id) = who.split_once('/').unwrap_or((who, "0"));
+fn alive_update(who: Who, up: bool) -> Update {
     Update {
         kind: "alive",
-        data: serde_json::json!({"role": role, "id": id.parse::<u32>().unwrap_or(0), "alive": up}),
+        data: serde_json::json!({"role": who.role.name(), "id": who.id, "alive": up}),
     }
 }
 
@@ -164,10 +163,10 @@ impl Hub {
 
     /// A liveliness token of the run appeared (`up`) or went.
     pub fn alive(&self, role: Role, id: u32, up: bool) {
-        let who = format!("{}/{id}", role.name());
+        let who = Who { role, id };
         let mut state = self.state.lock().expect("not poisoned");
-        state.alive.insert(who.clone(), up);
-        let _ = self.tx.send(alive_update(&who, up));
+        state.alive.insert(who, up);
+        let _ = self.tx.send(alive_update(who, up));
     }
 
     fn check(&self, key: &str, payload: &[u8]) -> Result<Update, String> {

@@ -1,6 +1,7 @@
-//! Statistics for the report: mean and standard deviation, the Mann-Whitney U test
-//! (two-sided, normal approximation with tie and continuity correction), and the
-//! two-sample Kolmogorov-Smirnov test (asymptotic Kolmogorov distribution).
+//! Statistics of runs and reports: mean and standard deviation, percentiles, the
+//! Mann-Whitney U test (two-sided, normal approximation with tie and continuity
+//! correction), and the two-sample Kolmogorov-Smirnov test (asymptotic
+//! Kolmogorov distribution).
 
 use serde::Serialize;
 
@@ -164,9 +165,29 @@ pub fn ks_two_sample(a: &[f64], b: &[f64]) -> Option<KolmogorovSmirnov> {
     })
 }
 
+/// Linear-interpolated percentile `q` in [0, 1] of `values`.
+pub fn percentile(values: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| !x.is_nan()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    v[lo] + (pos - lo as f64) * (v[hi] - v[lo])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn percentiles_interpolate() {
+        let v = [4.0, 1.0, 3.0, 2.0, 5.0];
+        assert_eq!(percentile(&v, 0.5), 3.0);
+        assert_eq!(percentile(&v, 0.1), 1.4);
+        assert_eq!(percentile(&v, 1.0), 5.0);
+    }
 
     fn close(a: f64, b: f64, rel: f64) -> bool {
         (a - b).abs() <= rel * b.abs().max(1e-300)

@@ -20,10 +20,11 @@ use protocol::keys::{self, pattern, Role};
 use protocol::{
     encode, Collected, IterationReport, Observation, ParticleBest, ParticleState, RobotId,
 };
-use robot_agent::agent::{AgentConfig, Outgoing};
 use robot_agent::body::Kind;
+use robot_agent::config::AgentConfig;
+use robot_agent::learner::Outgoing;
 use robot_agent::node::{AgentEvent, AgentNode, Leaving, NodeConfig};
-use robot_agent::realtime::{RealtimeAgent, RealtimeConfig};
+use robot_agent::realtime::RealtimeConfig;
 use serde_json::json;
 /// One robot of the distributed swarm: runs its controller in its own body,
 /// evaluates the particles it holds and trades bests with its ring neighbours.
@@ -164,17 +165,13 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         ..NodeConfig::default()
     };
     let (node, first) = match body {
-        None => {
-            let (n, first) = AgentNode::new(cfg, node_config, clock.elapsed());
-            (Node::Lockstep(n), first)
-        }
+        None => AgentNode::new(cfg, node_config, clock.elapsed()),
         Some(_) => {
             let rt = RealtimeConfig {
                 recovery_ticks: (cfg.body.recovery_s / cfg.control_period_s).round() as u64,
                 max_bus_failures: args.body.max_bus_failures,
             };
-            let (n, first) = AgentNode::realtime(cfg, rt, node_config, clock.elapsed());
-            (Node::Realtime(n), first)
+            AgentNode::realtime(cfg, rt, node_config, clock.elapsed())
         }
     };
     // Stops the wheels when dropped: at the end, on an error, and on a panic.
@@ -347,86 +344,6 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
     }
 }
 
-/// The agent's state machine, with the body adapter it was started with.
-enum Node {
-    Lockstep(AgentNode),
-    Realtime(AgentNode<RealtimeAgent>),
-}
-
-/// Calls the same method on either node.
-macro_rules! both {
-    ($node:expr, $n:ident => $call:expr) => {
-        match $node {
-            Node::Lockstep($n) => $call,
-            Node::Realtime($n) => $call,
-        }
-    };
-}
-
-impl Node {
-    fn is_done(&self) -> bool {
-        both!(self, n => robot_agent::node::Adapter::learner(n.core()).is_done())
-    }
-    fn on_timer(&mut self, now: Duration) -> Vec<AgentEvent> {
-        both!(self, n => n.on_timer(now))
-    }
-    fn on_observation(&mut self, obs: &Observation, now: Duration) -> Vec<AgentEvent> {
-        match self {
-            Node::Lockstep(n) => n.on_observation(obs, now),
-            Node::Realtime(_) => Vec::new(),
-        }
-    }
-    fn on_tick(
-        &mut self,
-        reading: Result<robot_agent::body::Reading, String>,
-        late: Duration,
-        skipped: u64,
-        now: Duration,
-    ) -> ((f64, f64), Vec<AgentEvent>) {
-        match self {
-            Node::Realtime(n) => n.on_tick(reading, late, skipped, now),
-            Node::Lockstep(_) => ((0.0, 0.0), Vec::new()),
-        }
-    }
-    fn on_drive_failed(&mut self, why: &str) -> Vec<AgentEvent> {
-        match self {
-            Node::Realtime(n) => n.on_drive_failed(why),
-            Node::Lockstep(_) => Vec::new(),
-        }
-    }
-    fn on_report(&mut self, r: IterationReport) {
-        both!(self, n => n.on_report(r))
-    }
-    fn on_collected(&mut self, c: &Collected) -> Vec<AgentEvent> {
-        both!(self, n => n.on_collected(c))
-    }
-    fn on_best(&mut self, b: ParticleBest, now: Duration) -> Vec<AgentEvent> {
-        both!(self, n => n.on_best(b, now))
-    }
-    fn on_state(&mut self, s: ParticleState) {
-        both!(self, n => n.on_state(s))
-    }
-    fn on_world(&mut self, up: bool, now: Duration) -> Vec<AgentEvent> {
-        match self {
-            Node::Lockstep(n) => n.on_world(up, now),
-            // A real body has no world: a stray world process changes nothing.
-            Node::Realtime(_) => Vec::new(),
-        }
-    }
-    fn on_agent(&mut self, r: RobotId, up: bool, now: Duration) -> Vec<AgentEvent> {
-        both!(self, n => n.on_agent(r, up, now))
-    }
-    fn set_edge_drops(&mut self, d: u64) {
-        both!(self, n => n.set_edge_drops(d))
-    }
-    fn history_chunks(&self) -> Vec<Vec<u8>> {
-        both!(self, n => n.history_chunks())
-    }
-    fn status(&self) -> protocol::telemetry::AgentStatus {
-        both!(self, n => n.status())
-    }
-}
-
 /// The agent's telemetry: its status (`telemetry/agent/<id>`) when it changes,
 /// at most `--telemetry-hz` times a second and at least once a second while
 /// someone watches, and
@@ -466,7 +383,7 @@ impl StatusFeed {
 
     /// After the node has handled an input: `lost`, the agents it has just seen
     /// die; `over`, whether its run has just ended (that status always goes).
-    async fn update(&mut self, node: &Mutex<Node>, lost: &[RobotId], over: bool) {
+    async fn update(&mut self, node: &Mutex<AgentNode>, lost: &[RobotId], over: bool) {
         use protocol::telemetry::{FaultEvent, TELEMETRY_VERSION};
         let Some(every) = self.every else {
             return;

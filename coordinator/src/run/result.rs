@@ -1,0 +1,66 @@
+//! What a learning run produces, whichever driver ran it ([`RunResult`], with
+//! its final-test [`Trajectory`]s), and what it tells as it goes ([`Progress`]).
+
+use protocol::{ParticleId, SlotId};
+use serde::Serialize;
+use sim_world::{Pose, World};
+
+use crate::run::config::RunConfig;
+use crate::run::rows::IterationRow;
+
+/// What happens as a run goes, for progress bars and logs.
+pub trait Progress: Sync {
+    /// Work of `total` slots is starting, described by `what`.
+    fn start(&self, _total: u64, _what: &str) {}
+    /// `n` more slots are done.
+    fn advance(&self, _n: u64) {}
+    /// An iteration finished.
+    fn iteration(&self, _row: &IterationRow) {}
+    /// The work is over.
+    fn finish(&self) {}
+    /// The world of slot `slot` after each of its ticks (the live view of a
+    /// local run samples it; slots may run on several threads at once).
+    fn world(&self, _slot: SlotId, _world: &World) {}
+}
+
+/// Reports nothing.
+pub struct Silent;
+impl Progress for Silent {}
+
+/// Poses of every robot at every tick of one final-test evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct Trajectory {
+    /// Final-test evaluation index.
+    pub evaluation: u32,
+    /// `poses[tick][robot]`.
+    pub poses: Vec<Vec<Pose>>,
+}
+
+/// Everything a learning run produced.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// The validated configuration it ran.
+    pub config: RunConfig,
+    /// Particle whose personal best won.
+    pub best_particle: ParticleId,
+    /// Its position: the learned controller's 24 weights.
+    pub best_weights: Vec<f64>,
+    /// Its mean fitness during learning.
+    pub best_fitness: f64,
+    /// Evaluations behind that mean.
+    pub best_evaluations: u32,
+    /// Every final-test fitness (evaluations × robots).
+    pub final_fitness: Vec<f64>,
+    /// One row per iteration.
+    pub iterations: Vec<IterationRow>,
+    /// Evaluations performed during learning.
+    pub evaluations: u64,
+    /// Arena time simulated, s (learning and final test).
+    pub simulated_seconds: f64,
+    /// Wall time of the run, s.
+    pub wall_seconds: f64,
+    /// Personal bests passed between agents.
+    pub messages: u64,
+    /// Final-test trajectories, if asked for.
+    pub trajectories: Vec<Trajectory>,
+}

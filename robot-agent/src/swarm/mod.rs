@@ -1,0 +1,446 @@
+//! [`Swarm`]: the noise-resistant PSO with a ring topology of SPEC §5, for the
+//! particles one agent holds, as a sans-IO state machine.
+//!
+//! The swarm is fed [`Input`]s (evaluation results, neighbours' personal bests) and
+//! answers with [`Output`]s (evaluations to start, bests and states to publish,
+//! iteration summaries). It never does I/O and never reads a clock; its randomness
+//! is named by (seed, particle, iteration), so how the particles are split among
+//! agents does not change the algorithm.
+//!
+//! The folder, by concern:
+//! - [`params`]: [`PsoParams`], the SPEC §5 table, validated.
+//! - [`pso`]: SPEC §5 itself: neighbourhood, initial particle, move, personal best.
+//! - [`schedule`]: blocks, slots and jobs of the synchronous schedule.
+//! - `held`: the particles held ([`Particle`]).
+//! - `adopt`: carrying on a dead agent's particles.
+//! - this file: the state machine that ties them together.
+
+use std::collections::BTreeMap;
+use std::ops::Range;
+
+use protocol::{ParticleBest, ParticleId, ParticleState, ParticleSummary};
+
+mod adopt;
+mod held;
+pub mod params;
+pub mod pso;
+pub mod schedule;
+#[cfg(test)]
+mod tests;
+
+use held::Held;
+pub use held::Particle;
+pub use params::{ParamError, PsoParams};
+pub use pso::neighbourhood;
+use pso::{best_ref, initial, personal_best};
+use schedule::BySlot;
+pub use schedule::{block, slots_per_phase, Job, JobKind};
+
+/// What the swarm is told.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Input {
+    /// The result of the job of `slot` in `iteration`.
+    EvaluationDone {
+        /// Iteration of the job.
+        iteration: u32,
+        /// Slot of the job.
+        slot: u32,
+        /// Its fitness (maximised).
+        fitness: f64,
+    },
+    /// A personal best published by another agent.
+    PeerBest(ParticleBest),
+    /// Particles of a dead agent to carry on with, each from its last published
+    /// state (`None`: it never published one, so it starts from its initial
+    /// position). Evaluations the dead agent had in flight are redone here.
+    Adopt(Vec<(ParticleId, Option<ParticleState>)>),
+}
+
+/// Summary of one finished iteration of this agent's particles.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IterationSummary {
+    /// Iteration just finished.
+    pub iteration: u32,
+    /// Evaluations this swarm has performed so far.
+    pub evaluations: u64,
+    /// The personal bests of its particles.
+    pub particles: Vec<ParticleSummary>,
+}
+
+/// What the swarm asks for.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    /// Run this evaluation in its slot.
+    StartEvaluation(Job),
+    /// Publish this personal best to the ring neighbours.
+    PublishBest(ParticleBest),
+    /// Publish this particle state for possible adopters.
+    PublishState(ParticleState),
+    /// An iteration finished.
+    IterationDone(IterationSummary),
+    /// The last iteration finished: the run is over for this swarm.
+    Finished,
+    /// An adopted particle's last state did not fit this swarm's iteration: it
+    /// was carried on from that state as if it had done iteration `now`, so the
+    /// run is no longer the undisturbed one (a fault to report).
+    AdoptedStale {
+        /// The particle.
+        particle: ParticleId,
+        /// The iteration its state was the end of.
+        iteration: u32,
+        /// This swarm's iteration.
+        now: u32,
+    },
+}
+
+/// Why an input was not used.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Rejected {
+    /// A result for a job that is not pending (a duplicate or from another iteration).
+    #[error("no pending evaluation for iteration {iteration} slot {slot}")]
+    UnknownJob {
+        /// Its iteration.
+        iteration: u32,
+        /// Its slot.
+        slot: u32,
+    },
+    /// A fitness that is NaN or infinite.
+    #[error("non-finite fitness")]
+    NotFinite,
+    /// An adopted state that does not fit where this swarm is.
+    #[error("cannot adopt particle {particle} at iteration {iteration}")]
+    Unadoptable {
+        /// Its particle.
+        particle: ParticleId,
+        /// The iteration of its state.
+        iteration: u32,
+    },
+    /// A best from an iteration already past.
+    #[error("best of particle {particle} from past iteration {iteration}")]
+    Stale {
+        /// Its particle.
+        particle: ParticleId,
+        /// Its iteration.
+        iteration: u32,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Phase {
+    /// Waiting for the results of these jobs (by slot); `done` of them are in.
+    Evaluating { pending: BySlot, done: usize },
+    /// Iteration `iteration` is done; waiting for the neighbours' bests.
+    WaitingForNeighbours,
+    /// All iterations done.
+    Finished,
+}
+
+/// The particles one agent holds and the PSO that moves them.
+#[derive(Debug, Clone)]
+pub struct Swarm {
+    params: PsoParams,
+    seed: u64,
+    slots_per_phase: u32,
+    particles: Held,
+    iteration: u32,
+    phase: Phase,
+    /// Bests from other agents, by (iteration, particle).
+    peer_bests: BTreeMap<(u32, ParticleId), ParticleBest>,
+    /// Our own published bests of the last iterations, for adoption.
+    own_bests: BTreeMap<(u32, ParticleId), ParticleBest>,
+    /// Adopted particles waiting for their neighbours' bests before they can redo
+    /// their iteration, with the iteration their state ends.
+    orphans: Vec<(Particle, u32)>,
+    evaluations: u64,
+    /// Peer bests taken that a particle held here needed (each (iteration,
+    /// particle) once): the swarm messages of the run, counted the same way by
+    /// every driver.
+    bests_used: u64,
+    /// Whether an agent may die and its particles be adopted: only then are
+    /// particle states published and our own bests kept for the adopter.
+    adoption: bool,
+}
+
+impl Swarm {
+    /// A swarm holding `particles` (ids of the run's population), evaluated in
+    /// phases of `slots_per_phase` slots. `params` must have been validated.
+    pub fn new(params: PsoParams, seed: u64, particles: Range<u32>, slots_per_phase: u32) -> Swarm {
+        let held = particles.len() as u32;
+        let particles = Held(particles.map(|id| initial(&params, seed, id)).collect());
+        Swarm {
+            params,
+            seed,
+            slots_per_phase: slots_per_phase.max(held),
+            particles,
+            iteration: 0,
+            phase: Phase::WaitingForNeighbours,
+            peer_bests: BTreeMap::new(),
+            own_bests: BTreeMap::new(),
+            orphans: Vec::new(),
+            evaluations: 0,
+            bests_used: 0,
+            adoption: true,
+        }
+    }
+
+    /// This swarm for a driver where no agent can die (the local driver, the
+    /// benchmark functions): it publishes no particle states and keeps none of
+    /// its own past bests, which only an adopter uses, and publishes the bests
+    /// of only the particles with a ring neighbour held by another agent. None
+    /// of these feeds back into the swarm's own moves, so the run is the same,
+    /// bit for bit.
+    pub fn without_adoption(mut self) -> Swarm {
+        self.adoption = false;
+        self
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &PsoParams {
+        &self.params
+    }
+
+    /// The particles held, by id.
+    pub fn particles(&self) -> impl Iterator<Item = &Particle> {
+        self.particles.values()
+    }
+
+    /// The iteration under way (or last finished).
+    pub fn iteration(&self) -> u32 {
+        self.iteration
+    }
+
+    /// The iteration whose evaluations are under way or next: after the last,
+    /// Ni + 1 (the final test).
+    pub fn iteration_under_way(&self) -> u32 {
+        match self.phase {
+            Phase::Evaluating { .. } => self.iteration.max(1),
+            _ => self.iteration + 1,
+        }
+    }
+
+    /// Peer bests this swarm took that one of its particles needed, each
+    /// (iteration, particle) once: the swarm messages of the run.
+    pub fn bests_used(&self) -> u64 {
+        self.bests_used
+    }
+
+    /// Evaluations whose results this swarm has used.
+    pub fn evaluations(&self) -> u64 {
+        self.evaluations
+    }
+
+    /// Whether the last iteration is done.
+    pub fn is_finished(&self) -> bool {
+        self.phase == Phase::Finished && self.orphans.is_empty()
+    }
+
+    /// Particles this swarm needs bests of from other agents each iteration.
+    pub fn remote_neighbours(&self) -> Vec<ParticleId> {
+        let mut out: Vec<ParticleId> = self
+            .particles
+            .keys()
+            .flat_map(|&i| neighbourhood(self.params.population, i))
+            .filter(|j| !self.particles.contains_key(j))
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// Starts iteration 1: the jobs that evaluate the initial positions.
+    pub fn start(&mut self) -> Vec<Output> {
+        if self.iteration != 0 {
+            return Vec::new();
+        }
+        self.iteration = 1;
+        self.begin_evaluations()
+    }
+
+    /// Handles one input; returns what to do next, or why the input was dropped.
+    pub fn handle(&mut self, input: Input) -> Result<Vec<Output>, Rejected> {
+        match input {
+            Input::EvaluationDone {
+                iteration,
+                slot,
+                fitness,
+            } => self.evaluation_done(iteration, slot, fitness),
+            Input::PeerBest(best) => self.peer_best(best),
+            Input::Adopt(states) => self.adopt(states),
+        }
+    }
+
+    /// The velocity and position update of SPEC §5 for iteration `it`.
+    fn move_particle(&self, p: &mut Particle, nbest: &[f64], it: u32) {
+        pso::move_particle(&self.params, self.seed, p, nbest, it);
+    }
+
+    fn evaluation_done(
+        &mut self,
+        iteration: u32,
+        slot: u32,
+        fitness: f64,
+    ) -> Result<Vec<Output>, Rejected> {
+        let unknown = Rejected::UnknownJob { iteration, slot };
+        if iteration != self.iteration {
+            return Err(unknown);
+        }
+        let Phase::Evaluating { pending, done } = &mut self.phase else {
+            return Err(unknown);
+        };
+        if !fitness.is_finite() {
+            return Err(Rejected::NotFinite);
+        }
+        match pending.get_mut(&slot) {
+            Some(job) if job.fitness.is_none() => job.fitness = Some(fitness),
+            _ => return Err(unknown),
+        }
+        *done += 1;
+        if *done < pending.len() {
+            return Ok(Vec::new());
+        }
+        Ok(self.finish_iteration())
+    }
+
+    fn peer_best(&mut self, best: ParticleBest) -> Result<Vec<Output>, Rejected> {
+        // A correct peer is never more than one iteration ahead (it needs our bests
+        // to move on). Bests of the iteration before ours are kept too: an adopter
+        // needs them to redo that iteration's move for a dead agent's particles.
+        if best.iteration + 1 < self.iteration.max(1) || best.iteration > self.iteration + 1 {
+            return Err(Rejected::Stale {
+                particle: best.particle,
+                iteration: best.iteration,
+            });
+        }
+        if self.particles.contains_key(&best.particle) {
+            // One of ours: our own copy is the truth.
+            return Ok(Vec::new());
+        }
+        // The first best of a (iteration, particle) is kept; a repeat changes nothing.
+        let n = self.params.population;
+        let needed = self
+            .particles
+            .keys()
+            .any(|i| neighbourhood(n, *i).contains(&best.particle));
+        if let std::collections::btree_map::Entry::Vacant(slot) =
+            self.peer_bests.entry((best.iteration, best.particle))
+        {
+            if needed {
+                self.bests_used += 1;
+            }
+            slot.insert(best);
+        }
+        Ok(self.retry_orphans())
+    }
+
+    /// Applies the results of the iteration in slot order, publishes, and moves on
+    /// if the neighbours' bests are already in.
+    fn finish_iteration(&mut self) -> Vec<Output> {
+        let Phase::Evaluating { pending, .. } =
+            std::mem::replace(&mut self.phase, Phase::WaitingForNeighbours)
+        else {
+            unreachable!("finish_iteration is only called while evaluating");
+        };
+        for job in pending.values() {
+            let f = job
+                .fitness
+                .expect("an iteration finishes once every result is in");
+            let p = self
+                .particles
+                .get_mut(&job.particle)
+                .expect("jobs are only made for held particles");
+            personal_best(p, job.kind, f);
+            self.evaluations += 1;
+        }
+        let mut out = Vec::new();
+        let n = self.params.population;
+        for p in self.particles.values() {
+            // Without adoption a best is only for the ring neighbours held
+            // elsewhere; a particle whose neighbours are all here has none.
+            let read_elsewhere = || {
+                neighbourhood(n, p.id)
+                    .iter()
+                    .any(|j| !self.particles.contains_key(j))
+            };
+            if !self.adoption && !read_elsewhere() {
+                continue;
+            }
+            let best = ParticleBest {
+                iteration: self.iteration,
+                particle: p.id,
+                position: p.best_position.clone(),
+                fitness: p.best_fitness,
+                evaluations: p.best_evaluations,
+            };
+            if self.adoption {
+                self.own_bests.insert((self.iteration, p.id), best.clone());
+            }
+            out.push(Output::PublishBest(best));
+        }
+        for p in self.particles.values().filter(|_| self.adoption) {
+            out.push(Output::PublishState(p.state(self.iteration)));
+        }
+        out.push(Output::IterationDone(IterationSummary {
+            iteration: self.iteration,
+            evaluations: self.evaluations,
+            particles: self
+                .particles
+                .values()
+                .map(|p| ParticleSummary {
+                    particle: p.id,
+                    best_fitness: p.best_fitness,
+                    best_evaluations: p.best_evaluations,
+                })
+                .collect(),
+        }));
+        if self.iteration >= self.params.iterations {
+            self.phase = Phase::Finished;
+            out.push(Output::Finished);
+            return out;
+        }
+        out.extend(self.try_advance());
+        out
+    }
+
+    /// The best (position, fitness) among `ids`, local or from peers, for the
+    /// iteration just finished; `None` if a peer's best is missing.
+    fn best_among(&self, ids: [u32; 3]) -> Option<(&[f64], f64)> {
+        best_ref(ids, |j| match self.particles.get(&j) {
+            Some(p) => Some((p.best_position.as_slice(), p.best_fitness)),
+            None => self
+                .peer_bests
+                .get(&(self.iteration, j))
+                .map(|b| (b.position.as_slice(), b.fitness)),
+        })
+    }
+
+    /// When waiting and every neighbour's best is in: moves every particle and
+    /// starts the next iteration.
+    fn try_advance(&mut self) -> Vec<Output> {
+        if self.phase != Phase::WaitingForNeighbours || self.iteration == 0 {
+            return Vec::new();
+        }
+        let n = self.params.population;
+        let dim = self.params.dim;
+        // Every particle's nbest, one after the other (one allocation).
+        let mut nbests = Vec::with_capacity(self.particles.len() * dim);
+        for &i in self.particles.keys() {
+            match self.best_among(neighbourhood(n, i)) {
+                Some((pos, _)) if pos.len() == dim => nbests.extend_from_slice(pos),
+                _ => return Vec::new(),
+            }
+        }
+        let next = self.iteration + 1;
+        let mut particles = std::mem::take(&mut self.particles);
+        for (p, nbest) in particles.values_mut().zip(nbests.chunks_exact(dim)) {
+            self.move_particle(p, nbest, next);
+        }
+        self.particles = particles;
+        // Keep the bests after the iteration just done: an adopter may need them to
+        // redo the next iteration of a dead agent's particles.
+        let done = self.iteration;
+        self.peer_bests.retain(|(it, _), _| *it >= done);
+        self.own_bests.retain(|(it, _), _| *it >= done);
+        self.iteration = next;
+        self.begin_evaluations()
+    }
+}

@@ -1,0 +1,510 @@
+//! The swarm's tests: the schedule, the PSO rules, adoption, and whole runs.
+
+use super::*;
+use crate::swarm::schedule::*;
+use proptest::prelude::*;
+
+fn small(population: u32, iterations: u32, reevals: u32) -> PsoParams {
+    PsoParams {
+        population,
+        iterations,
+        reevals,
+        ..PsoParams::benchmark()
+    }
+}
+
+fn jobs(out: &[Output]) -> Vec<Job> {
+    out.iter()
+        .filter_map(|o| match o {
+            Output::StartEvaluation(j) => Some(j.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn blocks_are_contiguous_and_cover_the_population() {
+    assert_eq!(block(10, 3, 0), 0..4);
+    assert_eq!(block(10, 3, 1), 4..8);
+    assert_eq!(block(10, 3, 2), 8..10);
+    assert_eq!(block(5, 8, 6), 5..5);
+    let total: u32 = (0..8).map(|a| block(100, 8, a).len() as u32).sum();
+    assert_eq!(total, 100);
+}
+
+#[test]
+fn ring_neighbours_are_by_index_and_cross_agent_boundaries() {
+    assert_eq!(neighbourhood(10, 0), [9, 0, 1]);
+    assert_eq!(neighbourhood(10, 9), [8, 9, 0]);
+    let s = Swarm::new(small(10, 3, 0), 1, block(10, 3, 1), 4);
+    assert_eq!(s.remote_neighbours(), vec![3, 8]);
+    let whole = Swarm::new(small(10, 3, 0), 1, 0..10, 10);
+    assert!(whole.remote_neighbours().is_empty());
+}
+
+#[test]
+fn an_agent_waits_for_its_neighbours_bests_before_moving() {
+    let mut s = Swarm::new(small(10, 3, 0), 1, block(10, 3, 1), 4);
+    let first = jobs(&s.start());
+    assert_eq!(first.len(), 4);
+    let mut out = Vec::new();
+    for j in &first {
+        out = s
+            .handle(Input::EvaluationDone {
+                iteration: 1,
+                slot: j.slot,
+                fitness: 0.5,
+            })
+            .unwrap();
+    }
+    assert!(out.iter().any(|o| matches!(o, Output::IterationDone(_))));
+    assert!(jobs(&out).is_empty(), "moved without the neighbours' bests");
+    let best = |particle| ParticleBest {
+        iteration: 1,
+        particle,
+        position: vec![0.0; 24],
+        fitness: 0.1,
+        evaluations: 1,
+    };
+    assert!(jobs(&s.handle(Input::PeerBest(best(3))).unwrap()).is_empty());
+    let next = jobs(&s.handle(Input::PeerBest(best(8))).unwrap());
+    assert_eq!(next.len(), 4);
+    assert!(next.iter().all(|j| j.iteration == 2));
+    // The bests of iteration 1 are stale now.
+    // Bests of the iteration just done are still kept (for adopters); far
+    // future ones are refused.
+    assert_eq!(s.handle(Input::PeerBest(best(3))), Ok(Vec::new()));
+    let mut future = best(3);
+    future.iteration = 9;
+    assert!(matches!(
+        s.handle(Input::PeerBest(future)),
+        Err(Rejected::Stale { .. })
+    ));
+}
+
+#[test]
+fn an_agent_without_particles_finishes_without_evaluating() {
+    let mut s = Swarm::new(small(5, 4, 1), 1, block(5, 8, 7), 1);
+    let out = s.start();
+    assert!(jobs(&out).is_empty());
+    assert!(s.is_finished());
+    assert_eq!(s.evaluations(), 0);
+}
+
+#[test]
+fn the_personal_best_mean_includes_every_evaluation() {
+    // One particle, Nre = 2: iteration 1 evaluates x once and re-evaluates it twice.
+    let mut s = Swarm::new(small(1, 2, 2), 3, 0..1, 1);
+    let first = jobs(&s.start());
+    assert_eq!(
+        first.iter().map(|j| j.kind).collect::<Vec<_>>(),
+        vec![
+            JobKind::Position,
+            JobKind::PersonalBest,
+            JobKind::PersonalBest
+        ]
+    );
+    let mut out = Vec::new();
+    for (j, f) in first.iter().zip([0.3, 0.6, 0.9]) {
+        out = s
+            .handle(Input::EvaluationDone {
+                iteration: 1,
+                slot: j.slot,
+                fitness: f,
+            })
+            .unwrap();
+    }
+    let p = s.particles().next().unwrap().clone();
+    assert_eq!(p.best_evaluations, 3);
+    assert!((p.best_fitness - 0.6).abs() < 1e-12);
+    // Iteration 2: two re-evaluations then the new position.
+    let second = jobs(&out);
+    assert_eq!(
+        second.iter().map(|j| j.kind).collect::<Vec<_>>(),
+        vec![
+            JobKind::PersonalBest,
+            JobKind::PersonalBest,
+            JobKind::Position
+        ]
+    );
+    assert_eq!(second[0].weights, p.best_position);
+    // Re-evaluations 0.0 and 0.0 bring the mean to 1.8 / 5 = 0.36; the new
+    // position's 0.4 beats that mean (not the old 0.6) and replaces the best.
+    for (j, f) in second.iter().zip([0.0, 0.0, 0.4]) {
+        s.handle(Input::EvaluationDone {
+            iteration: 2,
+            slot: j.slot,
+            fitness: f,
+        })
+        .unwrap();
+    }
+    let q = s.particles().next().unwrap();
+    assert_eq!(q.best_evaluations, 1);
+    assert_eq!(q.best_fitness, 0.4);
+    assert_eq!(q.best_position, second[2].weights);
+    assert!(s.is_finished());
+}
+
+#[test]
+fn a_worse_new_position_keeps_the_personal_best() {
+    let mut s = Swarm::new(small(1, 2, 1), 3, 0..1, 1);
+    let mut out = s.start();
+    for f in [[0.5, 0.7], [0.9, 0.1]] {
+        let js = jobs(&out);
+        for (j, f) in js.iter().zip(f) {
+            out = s
+                .handle(Input::EvaluationDone {
+                    iteration: j.iteration,
+                    slot: j.slot,
+                    fitness: f,
+                })
+                .unwrap();
+        }
+    }
+    let p = s.particles().next().unwrap();
+    // Mean of 0.5, 0.7 and 0.9 = 0.7 beats the new position's 0.1.
+    assert_eq!(p.best_evaluations, 3);
+    assert!((p.best_fitness - 0.7).abs() < 1e-12);
+}
+
+#[test]
+fn a_swarm_without_adoption_moves_the_same_publishes_no_states_and_refuses_to_adopt() {
+    let params = small(4, 5, 1);
+    let mut with = Swarm::new(params.clone(), 9, 0..4, 4);
+    let mut without = Swarm::new(params, 9, 0..4, 4).without_adoption();
+    let (mut a, mut b) = (with.start(), without.start());
+    let (mut states, mut bests_out) = (0, 0);
+    while !with.is_finished() {
+        assert_eq!(jobs(&a), jobs(&b));
+        states += a
+            .iter()
+            .filter(|o| matches!(o, Output::PublishState(_)))
+            .count();
+        assert!(!b.iter().any(|o| matches!(o, Output::PublishState(_))));
+        bests_out += a
+            .iter()
+            .filter(|o| matches!(o, Output::PublishBest(_)))
+            .count();
+        // It holds the whole ring: nobody else reads its bests.
+        assert!(!b.iter().any(|o| matches!(o, Output::PublishBest(_))));
+        let js = jobs(&a);
+        let (mut next_a, mut next_b) = (Vec::new(), Vec::new());
+        for j in &js {
+            let done = Input::EvaluationDone {
+                iteration: j.iteration,
+                slot: j.slot,
+                fitness: j.weights.iter().sum::<f64>().sin(),
+            };
+            next_a.extend(with.handle(done.clone()).unwrap());
+            next_b.extend(without.handle(done).unwrap());
+        }
+        (a, b) = (next_a, next_b);
+    }
+    assert!(without.is_finished());
+    assert!(states > 0, "the ordinary swarm publishes states");
+    assert!(bests_out > 0, "the ordinary swarm publishes its bests");
+    let bests = |s: &Swarm| -> Vec<(Vec<f64>, u64)> {
+        s.particles()
+            .map(|p| (p.best_position.clone(), p.best_fitness.to_bits()))
+            .collect()
+    };
+    assert_eq!(bests(&with), bests(&without));
+    assert!(matches!(
+        without.handle(Input::Adopt(vec![(2, None)])),
+        Err(Rejected::Unadoptable { .. })
+    ));
+}
+
+#[test]
+fn without_adoption_only_the_bests_a_neighbour_elsewhere_reads_are_published() {
+    // Particles 0..5 of a ring of 10: 0 borders 9 and 4 borders 5.
+    let params = small(10, 3, 0);
+    let published = |mut s: Swarm| -> (Vec<u32>, Vec<u32>) {
+        let jobs = jobs(&s.start());
+        let mut out = Vec::new();
+        for j in &jobs {
+            out.extend(
+                s.handle(Input::EvaluationDone {
+                    iteration: j.iteration,
+                    slot: j.slot,
+                    fitness: j.particle as f64,
+                })
+                .unwrap(),
+            );
+        }
+        let bests = out
+            .iter()
+            .filter_map(|o| match o {
+                Output::PublishBest(b) => Some(b.particle),
+                _ => None,
+            })
+            .collect();
+        (bests, s.remote_neighbours())
+    };
+    let (all, _) = published(Swarm::new(params.clone(), 4, 0..5, 5));
+    assert_eq!(all, vec![0, 1, 2, 3, 4]);
+    let (read, remote) = published(Swarm::new(params, 4, 0..5, 5).without_adoption());
+    assert_eq!(read, vec![0, 4]);
+    assert_eq!(remote, vec![5, 9]);
+}
+
+#[test]
+fn duplicate_late_and_non_finite_results_are_rejected() {
+    let mut s = Swarm::new(small(2, 2, 0), 3, 0..2, 2);
+    s.start();
+    s.handle(Input::EvaluationDone {
+        iteration: 1,
+        slot: 0,
+        fitness: 0.5,
+    })
+    .unwrap();
+    assert!(s
+        .handle(Input::EvaluationDone {
+            iteration: 1,
+            slot: 0,
+            fitness: 0.5
+        })
+        .is_err());
+    assert!(s
+        .handle(Input::EvaluationDone {
+            iteration: 1,
+            slot: 7,
+            fitness: 0.5
+        })
+        .is_err());
+    assert!(s
+        .handle(Input::EvaluationDone {
+            iteration: 2,
+            slot: 1,
+            fitness: 0.5
+        })
+        .is_err());
+    assert_eq!(
+        s.handle(Input::EvaluationDone {
+            iteration: 1,
+            slot: 1,
+            fitness: f64::NAN
+        }),
+        Err(Rejected::NotFinite)
+    );
+    assert_eq!(s.evaluations(), 0);
+}
+
+/// Drives several swarms on the sphere, passing every best to every agent;
+/// `kill` = (agent, iteration, results it applies before dying).
+fn run_split(agents: u32, kill: Option<(usize, u32, usize)>) -> Vec<Particle> {
+    let params = small(10, 6, 1);
+    let k = slots_per_phase(10, agents);
+    let mut swarms: Vec<Swarm> = (0..agents)
+        .map(|a| Swarm::new(params.clone(), 5, block(10, agents, a), k))
+        .collect();
+    let mut alive = vec![true; agents as usize];
+    let mut jobs: Vec<Vec<Job>> = swarms.iter_mut().map(|s| jobs(&s.start())).collect();
+    let mut states: BTreeMap<u32, ParticleState> = BTreeMap::new();
+    let f = |w: &[f64]| -w.iter().map(|v| v * v).sum::<f64>();
+    let mut guard = 0;
+    while swarms
+        .iter()
+        .zip(&alive)
+        .any(|(s, a)| *a && !s.is_finished())
+    {
+        guard += 1;
+        assert!(guard < 1000, "stuck");
+        let mut outs: Vec<(usize, Vec<Output>)> = Vec::new();
+        for a in 0..agents as usize {
+            if !alive[a] {
+                continue;
+            }
+            let mine = std::mem::take(&mut jobs[a]);
+            for (n, j) in mine.iter().enumerate() {
+                if kill.is_some_and(|(ka, it, done)| ka == a && it == j.iteration && n == done) {
+                    alive[a] = false;
+                    break;
+                }
+                let out = swarms[a]
+                    .handle(Input::EvaluationDone {
+                        iteration: j.iteration,
+                        slot: j.slot,
+                        fitness: f(&j.weights),
+                    })
+                    .unwrap();
+                outs.push((a, out));
+            }
+            if !alive[a] {
+                // Its ring successor adopts its particles from their last states.
+                let held: Vec<u32> = swarms[a].particles().map(|p| p.id).collect();
+                let next = (a + 1..a + agents as usize)
+                    .map(|b| b % agents as usize)
+                    .find(|b| alive[*b])
+                    .unwrap();
+                let adopt = held
+                    .iter()
+                    .map(|id| (*id, states.get(id).cloned()))
+                    .collect();
+                outs.push((next, swarms[next].handle(Input::Adopt(adopt)).unwrap()));
+            }
+        }
+        let mut queue = outs;
+        while let Some((from, out)) = queue.pop() {
+            for o in out {
+                match o {
+                    Output::StartEvaluation(j) => jobs[from].push(j),
+                    Output::PublishState(s) => {
+                        states.insert(s.particle, s);
+                    }
+                    Output::PublishBest(b) => {
+                        for to in 0..agents as usize {
+                            if to != from && alive[to] {
+                                if let Ok(o) = swarms[to].handle(Input::PeerBest(b.clone())) {
+                                    queue.push((to, o));
+                                }
+                            }
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        for j in &mut jobs {
+            j.sort_by_key(|j| j.slot);
+        }
+    }
+    let mut all: Vec<Particle> = swarms
+        .iter()
+        .zip(&alive)
+        .filter(|(_, a)| **a)
+        .flat_map(|(s, _)| s.particles().cloned())
+        .collect();
+    all.sort_by_key(|p| p.id);
+    all
+}
+
+#[test]
+fn an_adoption_takes_every_particle_and_says_which_state_did_not_fit() {
+    let params = small(10, 6, 1);
+    let mut s = Swarm::new(params.clone(), 5, block(10, 2, 0), slots_per_phase(10, 2));
+    s.start();
+    let other = Swarm::new(params, 5, block(10, 2, 1), slots_per_phase(10, 2));
+    let state = |id: u32, iteration: u32| {
+        let p = other.particles().find(|p| p.id == id).unwrap();
+        ParticleState {
+            iteration,
+            particle: id,
+            position: p.position.clone(),
+            velocity: p.velocity.clone(),
+            best_position: p.best_position.clone(),
+            best_fitness: 0.5,
+            best_evaluations: 2,
+        }
+    };
+    // An id outside the population refuses the whole adoption.
+    let before: Vec<Particle> = s.particles().cloned().collect();
+    assert!(s.handle(Input::Adopt(vec![(5, None), (10, None)])).is_err());
+    assert_eq!(s.particles().cloned().collect::<Vec<_>>(), before);
+    // Particle 6's state is from iteration 4 while this swarm is in iteration 1:
+    // it is carried on from there, and said so; 5 and 7 redo iteration 1.
+    let adopt = vec![(5, None), (6, Some(state(6, 4))), (7, None)];
+    let out = s.handle(Input::Adopt(adopt)).unwrap();
+    assert!(out.contains(&Output::AdoptedStale {
+        particle: 6,
+        iteration: 4,
+        now: 1
+    }));
+    assert_eq!(jobs(&out).len(), 2 * 2);
+    assert_eq!(s.particles().count(), 8, "no particle is lost");
+    // A particle adopted twice is taken once.
+    assert!(s.handle(Input::Adopt(vec![(5, None)])).unwrap().is_empty());
+    assert_eq!(s.particles().count(), 8);
+}
+
+#[test]
+fn an_adopter_redoes_the_dead_agents_iteration_and_the_run_is_unchanged() {
+    let whole = run_split(3, None);
+    assert_eq!(whole.len(), 10);
+    // Agent 1 dies in iteration 3 after 2 of its evaluations, and in iteration 1
+    // before it ever published a state.
+    for kill in [(1, 3, 2), (1, 1, 1), (2, 6, 3)] {
+        let healed = run_split(3, Some(kill));
+        for (a, b) in healed.iter().zip(&whole) {
+            assert_eq!(a.id, b.id);
+            assert!(
+                a == b,
+                "kill {kill:?}: particle {} differs: best {} ({} evals) vs {} ({})",
+                a.id,
+                a.best_fitness,
+                a.best_evaluations,
+                b.best_fitness,
+                b.best_evaluations
+            );
+        }
+    }
+}
+
+/// Runs a whole swarm held by one agent with fitness from `f`.
+fn run_alone(params: PsoParams, seed: u64, f: impl Fn(&[f64]) -> f64) -> (Swarm, u64, f64) {
+    let n = params.population;
+    let mut s = Swarm::new(params, seed, 0..n, n);
+    let mut out = s.start();
+    let mut count = 0;
+    let mut max_speed: f64 = 0.0;
+    while !s.is_finished() {
+        for j in jobs(&out) {
+            count += 1;
+            out = s
+                .handle(Input::EvaluationDone {
+                    iteration: j.iteration,
+                    slot: j.slot,
+                    fitness: f(&j.weights),
+                })
+                .unwrap();
+        }
+        for p in s.particles() {
+            for v in &p.velocity {
+                max_speed = max_speed.max(v.abs());
+            }
+        }
+    }
+    (s, count, max_speed)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn invariants_hold_for_any_small_run(np in 1u32..12, ni in 1u32..6, nre in 0u32..3, seed: u64) {
+        let params = small(np, ni, nre);
+        let vmax = params.vmax;
+        let sphere = |x: &[f64]| -x.iter().map(|v| v * v).sum::<f64>();
+        let (s, count, max_speed) = run_alone(params.clone(), seed, sphere);
+        // Exactly Np · Ni · (Nre + 1) evaluations.
+        prop_assert_eq!(count, params.evaluations());
+        prop_assert_eq!(s.evaluations(), params.evaluations());
+        prop_assert!(max_speed <= vmax);
+        for p in s.particles() {
+            // Noise-free: the best's fitness is exactly its own value.
+            prop_assert!((p.best_fitness - sphere(&p.best_position)).abs() < 1e-9);
+            prop_assert!(p.best_evaluations >= 1);
+        }
+    }
+
+    #[test]
+    fn a_personal_best_never_gets_worse_without_noise(seed: u64) {
+        let params = small(6, 8, 0);
+        let n = params.population;
+        let mut s = Swarm::new(params, seed, 0..n, n);
+        let mut out = s.start();
+        let mut last: BTreeMap<u32, f64> = BTreeMap::new();
+        while !s.is_finished() {
+            for j in jobs(&out) {
+                let f = -j.weights.iter().map(|v| v.abs()).sum::<f64>();
+                out = s.handle(Input::EvaluationDone { iteration: j.iteration, slot: j.slot, fitness: f }).unwrap();
+            }
+            for p in s.particles() {
+                if let Some(prev) = last.get(&p.id) {
+                    prop_assert!(p.best_fitness >= *prev);
+                }
+                last.insert(p.id, p.best_fitness);
+            }
+        }
+    }
+}
