@@ -100,38 +100,7 @@ impl ZenohArgs {
     }
 }
 
-/// Notices that this process was stopped (SIGSTOP, a frozen machine) for longer
-/// than twice the liveliness lease: by then the others have declared it dead
-/// and gone on without it, so it must not carry on as if nothing happened.
-/// (Twice, because a busy machine can hold a process's runtime for about one
-/// lease without anyone declaring it dead.) Pure: give it the time of each of a
-/// regular timer's ticks ([`PauseGuard`] is that timer).
-#[derive(Debug, Clone)]
-pub struct PauseDetector {
-    last: Option<std::time::Duration>,
-    limit: std::time::Duration,
-}
-
-impl PauseDetector {
-    /// A detector for a process announcing `lease_ms`.
-    pub fn new(lease_ms: u64) -> PauseDetector {
-        PauseDetector {
-            last: None,
-            limit: std::time::Duration::from_millis(2 * lease_ms.max(100)),
-        }
-    }
-
-    /// One tick at `now`: `Err(gap)` if the last tick was longer than the limit
-    /// ago. The first tick only starts the clock.
-    pub fn tick(&mut self, now: std::time::Duration) -> Result<(), std::time::Duration> {
-        let gap = self.last.map(|l| now.saturating_sub(l));
-        self.last = Some(now);
-        match gap {
-            Some(g) if g > self.limit => Err(g),
-            _ => Ok(()),
-        }
-    }
-}
+pub use protocol::lease::PauseDetector;
 
 /// A [`PauseDetector`] on a 100 ms timer. Poll [`PauseGuard::tick`] from the
 /// event loop it guards, first in a biased `select!`.
@@ -670,7 +639,6 @@ pub async fn fetch_experiment(
 mod tests {
     use super::*;
     use protocol::{encode, Command, Intent};
-    use std::time::Duration;
 
     const LIMITS: Limits = Limits {
         robots: 4,
@@ -679,18 +647,6 @@ mod tests {
         iterations: 5,
         max_wheel_speed: 0.25,
     };
-
-    #[test]
-    fn a_pause_longer_than_twice_the_lease_is_noticed_once() {
-        let mut p = PauseDetector::new(1000);
-        let ms = Duration::from_millis;
-        assert_eq!(p.tick(ms(0)), Ok(()));
-        assert_eq!(p.tick(ms(100)), Ok(()));
-        // A busy machine holding the runtime for a lease is no pause.
-        assert_eq!(p.tick(ms(1100)), Ok(()));
-        assert_eq!(p.tick(ms(3200)), Err(ms(2100)));
-        assert_eq!(p.tick(ms(3300)), Ok(()));
-    }
 
     #[test]
     fn the_inbox_takes_good_messages_and_counts_every_refusal_by_kind() {

@@ -6,6 +6,7 @@
 //!   [`coordinator_to_all`]:
 //!   the message types, grouped by direction.
 //! - [`keys`]: one documented function per zenoh key expression.
+//! - [`lease`]: the liveliness lease's rules (default lease, pause detector).
 //! - [`codec`]: the one `encode` / `decode` pair (versioned, rejects trailing bytes).
 //! - [`validate`]: checks every decoded message against the run's limits.
 //! - [`mod@receive`]: decode, validate and check the key, the one way in for every message.
@@ -23,6 +24,7 @@ pub mod codec;
 pub mod coordinator_to_all;
 pub mod ids;
 pub mod keys;
+pub mod lease;
 pub mod receive;
 pub mod seed;
 pub mod telemetry;

@@ -513,6 +513,7 @@ mod tests {
         let (mut n, _) = AgentNode::new(config(0, 1), cfg, s(0));
         let events = run_alone(&mut n, s(5));
         assert!(events.contains(&AgentEvent::RunOver));
+        assert_eq!(n.poll_timeout(), Some(s(35)), "the end of the linger time");
         assert!(n.history().final_report.is_some());
         // Our own reports are in the history, each iteration once.
         let its: Vec<u32> = n.history().reports.iter().map(|r| r.iteration).collect();
@@ -555,7 +556,10 @@ mod tests {
     fn a_live_world_that_sends_nothing_for_too_long_has_abandoned_the_agent() {
         let (mut n, _) = AgentNode::new(config(0, 1), NodeConfig::default(), s(0));
         n.on_world(true, s(0));
+        assert_eq!(n.poll_timeout(), None, "the run has not started");
         n.on_observation(&obs(0, None), s(1));
+        // Abandoned once the world has been silent for more than 10 s.
+        assert_eq!(n.poll_timeout(), Some(s(11) + Duration::from_nanos(1)));
         assert!(n.on_timer(s(11)).is_empty());
         assert_eq!(
             n.on_timer(s(12)),
@@ -563,6 +567,7 @@ mod tests {
         );
         // While the world is gone, silence is expected.
         n.on_world(false, s(12));
+        assert_eq!(n.poll_timeout(), None);
         assert!(n.on_timer(s(60)).is_empty());
     }
 

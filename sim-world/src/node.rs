@@ -266,6 +266,30 @@ impl WorldNode {
         }
     }
 
+    /// The next moment [`WorldNode::on_timer`] has something to do, if any:
+    /// the end of a restart's settle time or of a new run's grace, or the
+    /// resend of a late robot's observation. Nothing changes before it unless
+    /// a command or a liveliness change comes in.
+    pub fn poll_timeout(&self) -> Option<Duration> {
+        match self.phase {
+            Phase::Waiting {
+                last_arrival,
+                all_seen,
+            } => {
+                let live = self.lockstep.live_count();
+                if self.restart {
+                    (live > 0).then(|| last_arrival + self.config.settle)
+                } else {
+                    all_seen.map(|since| since + self.config.grace)
+                }
+            }
+            Phase::Running if !self.lockstep.missing().is_empty() => {
+                Some(self.last_publish + self.config.resend)
+            }
+            _ => None,
+        }
+    }
+
     fn try_start(&mut self, now: Duration) -> Vec<WorldEvent> {
         let Phase::Waiting {
             last_arrival,
@@ -432,6 +456,8 @@ mod tests {
         n.on_agent(0, true, ms(10));
         assert!(n.on_started_token(ms(15)).is_empty());
         n.on_agent(2, true, ms(500));
+        // The next deadline is the settle time from the last arrival.
+        assert_eq!(n.poll_timeout(), Some(ms(2500)));
         assert!(n.on_timer(ms(2400)).is_empty(), "settling from 500 ms");
         let out = n.on_timer(ms(2500));
         assert_eq!(
@@ -453,8 +479,12 @@ mod tests {
     ) {
         let mut n = running(2);
         assert!(answer(&mut n, 0, Intent::Place(S0), ms(410)).is_empty());
+        // Robot 1 is missing: its resend is due 200 ms after the last publish.
+        let due = n.poll_timeout().expect("a robot is missing");
+        assert!(n.on_timer(due - ms(1)).is_empty(), "not late yet");
         assert!(n.on_timer(ms(500)).is_empty(), "not late yet");
         assert_eq!(published(&n.on_timer(ms(610))), vec![1], "robot 1 is late");
+        assert_eq!(n.poll_timeout(), Some(ms(810)));
         let out = answer(&mut n, 1, Intent::Place(S0), ms(620));
         assert_eq!(published(&out), vec![0, 1]);
         assert_eq!(n.lockstep().tick(), 1);

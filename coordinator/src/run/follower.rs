@@ -67,6 +67,24 @@ pub struct Follower {
     rows_seen: usize,
     /// Agents declared dead: they are not waited for again, even if they reappear.
     dead: Vec<bool>,
+    /// How long to wait for the world and every agent to be there.
+    patience: Option<Duration>,
+}
+
+/// The world or some agents were not there in time.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "after {} s: world {}, agents missing {missing:?}",
+    .waited.as_secs(),
+    if *.world { "up" } else { "missing" }
+)]
+pub struct NotThere {
+    /// How long it waited.
+    pub waited: Duration,
+    /// Whether the world was up.
+    pub world: bool,
+    /// The robots whose agent had not appeared.
+    pub missing: Vec<usize>,
 }
 
 impl Follower {
@@ -92,6 +110,36 @@ impl Follower {
             faults: Vec::new(),
             rows_seen: 0,
             dead: vec![false; robots],
+            patience: None,
+        }
+    }
+
+    /// These books, waiting at most `patience` from their opening for the world
+    /// and every agent ([`Follower::poll_timeout`], [`Follower::on_timer`]).
+    pub fn patient(mut self, patience: Duration) -> Follower {
+        self.patience = Some(patience);
+        self
+    }
+
+    /// The next moment [`Follower::on_timer`] has something to decide: the end
+    /// of the patience while the world or an agent is still missing.
+    pub fn poll_timeout(&self) -> Option<Duration> {
+        let patience = self.patience?;
+        (!self.everyone_is_there()).then(|| self.started + patience)
+    }
+
+    /// The clock: an error once the patience is over with someone missing.
+    pub fn on_timer(&self, now: Duration) -> Result<(), NotThere> {
+        match self.poll_timeout() {
+            Some(deadline) if now >= deadline => {
+                let (world, missing) = self.missing();
+                Err(NotThere {
+                    waited: now.saturating_sub(self.started),
+                    world,
+                    missing,
+                })
+            }
+            _ => Ok(()),
         }
     }
 
@@ -131,6 +179,11 @@ impl Follower {
         if self.seen.insert(encode(&r)) {
             self.reports.push(r);
         }
+    }
+
+    /// The final reports taken so far, by robot.
+    pub fn finals(&self) -> &BTreeMap<RobotId, FinalReport> {
+        &self.finals
     }
 
     /// Takes an agent's final report.
@@ -478,6 +531,22 @@ mod tests {
         assert_eq!(o.dropped, 2);
         assert_eq!(o.result.wall_seconds, 10.0);
         assert_eq!(f.collected().robots, vec![0, 2]);
+    }
+
+    #[test]
+    fn waiting_for_the_world_and_the_agents_ends_with_who_was_missing() {
+        let mut f = Follower::new(&config(), s(10.0)).patient(s(60.0));
+        assert_eq!(f.poll_timeout(), Some(s(70.0)));
+        f.on_alive(Role::World, 0, true, s(11.0));
+        f.on_alive(Role::Agent, 1, true, s(12.0));
+        assert_eq!(f.on_timer(s(69.0)), Ok(()));
+        let e = f.on_timer(s(70.0)).unwrap_err();
+        assert_eq!((e.world, e.missing.clone()), (true, vec![0, 2]));
+        assert_eq!(e.to_string(), "after 60 s: world up, agents missing [0, 2]");
+        f.on_alive(Role::Agent, 0, true, s(13.0));
+        f.on_alive(Role::Agent, 2, true, s(14.0));
+        assert_eq!(f.poll_timeout(), None, "everyone is there");
+        assert_eq!(f.on_timer(s(100.0)), Ok(()));
     }
 
     #[test]

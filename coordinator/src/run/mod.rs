@@ -5,8 +5,8 @@
 //! - [`result`]: [`RunResult`](result::RunResult), what a run produced, and
 //!   [`Progress`](result::Progress), what it tells as it goes.
 //! - [`local`]: the local driver: every swarm and the world in one process.
-//! - [`lockstep`]: the distributed protocol (world lockstep and agent cores) in
-//!   one process, every message through the codec.
+//! - [`lockstep`]: the in-process test bed: the world, agent and coordinator
+//!   nodes on an in-memory bus under a virtual clock, with scripted faults.
 //! - [`zenoh`]: the zenoh transport of `coordinator run` and `attach` (the edge).
 //! - [`follower`]: the coordinator's books of a distributed run, sans-IO.
 //! - [`rows`]: the rows of `iterations.csv`, built one way for every driver.

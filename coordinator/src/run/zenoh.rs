@@ -75,22 +75,18 @@ pub async fn run_zenoh(
     let _queryable =
         bus::serve(session, keys::config(run), move || vec![experiment.clone()]).await?;
     let _token = coordinator_token(session, run).await?;
-    let mut follower = Follower::new(config, edge.now());
-    let mut tick = tokio::time::interval(Duration::from_millis(500));
+    let mut follower = Follower::new(config, edge.now()).patient(patience);
     // Wait for the world and every agent.
-    while !follower.everyone_is_there() {
+    while let Some(deadline) = follower.poll_timeout() {
+        let sleep = tokio::time::sleep_until(edge.clock + deadline);
         tokio::select! {
             Some((key, up)) = edge.alive.recv() => edge.alive_changed(&mut follower, &key, up),
-            _ = tick.tick() => {
-                if edge.now() > patience {
-                    let (world, missing) = follower.missing();
-                    bail!(
-                        "after {} s: world {}, agents missing {:?}; start `sim-world --run {run}` and \
-                         `robot-agent --run {run} --id K` for each robot (launch/spawn.sh does it)",
-                        patience.as_secs(), if world { "up" } else { "missing" }, missing
-                    );
-                }
-            }
+            _ = sleep => if let Err(e) = follower.on_timer(edge.now()) {
+                bail!(
+                    "{e}; start `sim-world --run {run}` and `robot-agent --run {run} --id K` for \
+                     each robot (launch/spawn.sh does it)"
+                );
+            },
         }
     }
     edge.follow(&mut follower, progress).await?;

@@ -145,9 +145,16 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let mut telemetry_at = tokio::time::Instant::now();
     tracing::info!(run = %run, robots, "world ready; waiting for the agents");
     let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
-    let mut timer = tokio::time::interval(Duration::from_millis(50));
-    timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
+        // The node's next deadline (a resend, the end of a settle time): sleep
+        // until then unless something comes in.
+        let deadline = node.poll_timeout();
+        let timer = async {
+            match deadline {
+                Some(d) => tokio::time::sleep_until(clock + d).await,
+                None => std::future::pending().await,
+            }
+        };
         let events = tokio::select! {
             // The pause check first: after a stop, nothing else may run before it.
             biased;
@@ -170,7 +177,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 Some(_) if up => node.on_started_token(clock.elapsed()),
                 _ => Vec::new(),
             },
-            _ = timer.tick() => node.on_timer(clock.elapsed()),
+            _ = timer => node.on_timer(clock.elapsed()),
             else => anyhow::bail!("the subscriptions closed"),
         };
         for event in events {
