@@ -6,7 +6,8 @@
 use protocol::RobotId;
 use serde::{Deserialize, Serialize};
 
-use crate::{FitnessConfig, PsoParams};
+use crate::fitness::FitnessConfig;
+use crate::swarm::PsoParams;
 
 /// What an agent needs to know of the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -2,7 +2,8 @@
 //! fitness accumulator, fed one observation per tick.
 
 use crate::fitness::{FitnessConfig, SpeedSource};
-use crate::{Controller, Fitness};
+use crate::controller::Controller;
+use crate::fitness::Fitness;
 
 /// A controller being evaluated.
 #[derive(Debug, Clone)]

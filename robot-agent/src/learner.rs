@@ -20,7 +20,8 @@ use protocol::{
 
 use crate::config::AgentConfig;
 use crate::swarm::{block, slots_per_phase, Input, Job, Output};
-use crate::{Evaluation, Swarm};
+use crate::evaluation::Evaluation;
+use crate::swarm::Swarm;
 
 /// What the agent sends.
 #[derive(Debug, Clone, PartialEq)]

@@ -13,7 +13,7 @@ use protocol::{Command, Intent, Observation, SlotId};
 
 use crate::config::AgentConfig;
 use crate::learner::{Assignment, Learner, Next, Outgoing};
-use crate::Evaluation;
+use crate::evaluation::Evaluation;
 
 #[derive(Debug, Clone)]
 struct Running {

@@ -5,7 +5,7 @@
 //!
 //! Evaluations run back to back where the robot stands: real robots are not
 //! placed. Before each one, an optional recovery phase of a fixed obstacle
-//! avoider ([`crate::braitenberg_for`] the body's sensors) drives the robot off
+//! avoider ([`crate::controller::braitenberg_for`] the body's sensors) drives the robot off
 //! whatever the last controller pressed it against. While the learner waits for
 //! its neighbours' bests the robot stands still.
 //!
@@ -22,7 +22,8 @@ use protocol::TickTiming;
 use crate::body::Reading;
 use crate::config::AgentConfig;
 use crate::learner::{Assignment, Learner, Next, Outgoing};
-use crate::{Controller, Evaluation};
+use crate::controller::Controller;
+use crate::evaluation::Evaluation;
 
 /// How a real-time agent handles its body.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -87,7 +88,7 @@ impl RealtimeAgent {
     /// The agent of `cfg.robot`, with what it publishes first.
     pub fn new(cfg: AgentConfig, config: RealtimeConfig) -> (RealtimeAgent, Vec<Outgoing>) {
         let sensors = cfg.sensors;
-        let avoider_weights = crate::braitenberg_for(sensors).unwrap_or_default();
+        let avoider_weights = crate::controller::braitenberg_for(sensors).unwrap_or_default();
         let avoider = Controller::for_sensors(sensors, &avoider_weights, cfg.max_wheel_speed);
         let period_s = cfg.control_period_s;
         let (learner, out) = Learner::new(cfg);

@@ -51,7 +51,7 @@ impl PsoParams {
             population: 100,
             iterations: 50,
             reevals: 1,
-            dim: crate::WEIGHTS,
+            dim: crate::controller::WEIGHTS,
             inertia: 0.8,
             personal_weight: 2.0,
             neighbour_weight: 2.0,
