@@ -657,6 +657,7 @@ mod tests {
             left: 0.0,
             right: 0.0,
             intent: Intent::Drive,
+            records: 0,
         };
         let sample = |key: &str, c: &Command| (key.to_string(), encode(c));
         let ok: Option<Command> = inbox.take(&sample("swarm/r/robot/2/cmd", &cmd(2)));

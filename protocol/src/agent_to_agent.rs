@@ -3,14 +3,20 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::ParticleId;
+use crate::{ParticleId, RobotId};
 
-/// The personal best of one particle after an iteration, sent to the agents holding
-/// its ring neighbours.
+/// The personal best of one particle after an iteration (its step, in the
+/// asynchronous schedule), sent to the agents holding its ring neighbours: a
+/// record of SPEC §9.1.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParticleBest {
-    /// Iteration after which this is the personal best (1-based).
+    /// Iteration (step) after which this is the personal best (1-based).
     pub iteration: u32,
+    /// The agent that published it.
+    pub from: RobotId,
+    /// Its number among that agent's records in the asynchronous schedule
+    /// (1, 2, …; 0 in the synchronous schedule).
+    pub seq: u32,
     /// Particle the best belongs to.
     pub particle: ParticleId,
     /// Position of the personal best.

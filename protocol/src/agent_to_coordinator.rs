@@ -55,6 +55,26 @@ pub struct FinalReport {
     /// How its control ticks kept time, for an agent that drove a body in real
     /// time (`None` in the lockstep with a simulated world).
     pub timing: Option<TickTiming>,
+    /// How its schedule went.
+    pub schedule: ScheduleStats,
+}
+
+/// How an agent's schedule went: when its learning ended, how much of it the
+/// robot stood still, and how stale the records its particles moved on were.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ScheduleStats {
+    /// Ticks from the start of the run to the end of this agent's last learning
+    /// evaluation.
+    pub learning_ticks: u64,
+    /// Of those, ticks its robot stood still with nothing to evaluate (waiting
+    /// for its neighbours' records or for its slot).
+    pub idle_ticks: u64,
+    /// Of those, ticks its robot paused before an evaluation (`pause_s`).
+    pub pause_ticks: u64,
+    /// `staleness[d]`: how many of its moves used a neighbour's record `d`
+    /// steps behind the moving particle (SPEC §9.1; always 0 in the
+    /// synchronous schedule).
+    pub staleness: Vec<u64>,
 }
 
 /// How an agent's control ticks kept time on the wall clock, and how its body

@@ -13,6 +13,10 @@ pub enum Intent {
     /// starts the lowest slot asked for once no agent is driving and no waiting
     /// agent could still ask for that slot or an earlier one.
     Place(SlotId),
+    /// Ready to start this evaluation on its own (the asynchronous schedule): the
+    /// world places this robot alone, from the evaluation's own stream, as soon
+    /// as its pause before an evaluation is over; the others carry on.
+    Start(SlotId),
     /// Waiting (for neighbours' bests); the first slot it will ask for next.
     Wait {
         /// That slot.
@@ -35,4 +39,10 @@ pub struct Command {
     pub right: f64,
     /// What the agent wants.
     pub intent: Intent,
+    /// Records (personal bests) this agent has published so far in the
+    /// asynchronous schedule, those sent with this command included: the world
+    /// hands the count on in the next tick's observations, so that every agent
+    /// takes a record from the next tick on, however the bus delivers it (SPEC
+    /// §9.1). 0 in the synchronous schedule.
+    pub records: u32,
 }

@@ -8,7 +8,7 @@
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the wire format; bump it on any change of a message type.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// Upper bound on a decoded message, so hostile input cannot make us allocate much.
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
@@ -97,22 +97,24 @@ mod tests {
         #[test]
         fn observations_round_trip(tick: u64, robot: u16, epoch: u64, r in prop::array::uniform9(finite()),
                                    w in prop::array::uniform2(finite()),
-                                   slot in prop::option::of((any::<u32>(), any::<u32>()))) {
+                                   slot in prop::option::of((any::<u32>(), any::<u32>())),
+                                   pausing: bool, records in prop::collection::vec(any::<u32>(), 0..9)) {
             round_trips(Observation { tick, robot, epoch, readings: r, wheel_speeds: w,
-                slot: slot.map(|(iteration, slot)| SlotId { iteration, slot }) });
+                slot: slot.map(|(iteration, slot)| SlotId { iteration, slot }), pausing, records });
         }
 
         #[test]
         fn commands_round_trip(tick: u64, robot: u16, left in finite(), right in finite(),
-                               which in 0u8..4, iteration: u32, slot: u32) {
+                               which in 0u8..5, iteration: u32, slot: u32, records: u32) {
             let s = SlotId { iteration, slot };
             let intent = match which {
                 0 => Intent::Drive,
                 1 => Intent::Place(s),
                 2 => Intent::Wait { next: s },
+                3 => Intent::Start(s),
                 _ => Intent::Done,
             };
-            round_trips(Command { tick, robot, left, right, intent });
+            round_trips(Command { tick, robot, left, right, intent, records });
         }
 
         #[test]
@@ -120,11 +122,14 @@ mod tests {
                                     best_evaluations: u32, best_weights in vec24(), final_fitness in vec24(),
                                     particles in prop::collection::vec(any::<u32>(), 0..10),
                                     evaluations: u64, bests_used: u64, dropped: u64, timed: bool,
-                                    late in finite(), ticks: u64) {
+                                    late in finite(), ticks: u64,
+                                    staleness in prop::collection::vec(any::<u64>(), 0..5)) {
             let timing = timed.then_some(crate::TickTiming { period_s: 0.032, ticks, mean_late_s: late,
                 max_late_s: late, over_period: ticks / 2, skipped: 1, bus_errors: 2, recovery_ticks: 3 });
+            let schedule = crate::ScheduleStats { learning_ticks: ticks, idle_ticks: ticks / 3,
+                pause_ticks: ticks / 5, staleness };
             round_trips(FinalReport { robot, best_particle, best_fitness, best_evaluations, best_weights,
-                final_fitness, particles, evaluations, bests_used, dropped, timing });
+                final_fitness, particles, evaluations, bests_used, dropped, timing, schedule });
         }
 
         #[test]
@@ -147,7 +152,8 @@ mod tests {
             }).collect();
             let final_report = with_final.then(|| FinalReport { robot, best_particle: 3, best_fitness: 0.7,
                 best_evaluations: 4, best_weights: best.clone(), final_fitness: best, particles: vec![1, 2],
-                evaluations: 9, bests_used: 4, dropped: 1, timing: None });
+                evaluations: 9, bests_used: 4, dropped: 1, timing: None,
+                schedule: Default::default() });
             let outages = outages.into_iter().map(|(iteration, seconds)| Outage { iteration, seconds }).collect();
             round_trips(History { robot, reports, final_report, outages });
         }
@@ -159,8 +165,8 @@ mod tests {
 
         #[test]
         fn bests_round_trip(iteration: u32, particle: u32, position in vec24(),
-                            fitness in finite(), evaluations: u32) {
-            round_trips(ParticleBest { iteration, particle, position, fitness, evaluations });
+                            fitness in finite(), evaluations: u32, from: u16, seq: u32) {
+            round_trips(ParticleBest { iteration, from, seq, particle, position, fitness, evaluations });
         }
 
         #[test]
@@ -195,6 +201,8 @@ mod tests {
             slot: None,
             readings: [0.0; 9],
             wheel_speeds: [0.0; 2],
+            pausing: false,
+            records: Vec::new(),
         });
         bytes[0] ^= 0xff;
         assert!(matches!(
@@ -212,6 +220,8 @@ mod tests {
             slot: None,
             readings: [0.0; 9],
             wheel_speeds: [0.0; 2],
+            pausing: false,
+            records: Vec::new(),
         });
         bytes.push(0);
         assert_eq!(
@@ -229,6 +239,8 @@ mod tests {
             slot: None,
             readings: [1.0; 9],
             wheel_speeds: [0.1, -0.1],
+            pausing: false,
+            records: Vec::new(),
         });
         assert!(matches!(
             decode::<Observation>(&bytes[..bytes.len() - 3]),

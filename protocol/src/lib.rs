@@ -33,7 +33,7 @@ pub mod world_to_agent;
 
 pub use agent_to_agent::{ParticleBest, ParticleState};
 pub use agent_to_coordinator::{
-    FinalReport, History, IterationReport, Outage, ParticleSummary, TickTiming,
+    FinalReport, History, IterationReport, Outage, ParticleSummary, ScheduleStats, TickTiming,
 };
 pub use agent_to_world::{Command, Intent};
 pub use codec::{decode, encode, DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};

@@ -162,6 +162,7 @@ mod tests {
             left: 0.1,
             right: 0.2,
             intent: Intent::Done,
+            records: 0,
         }
     }
 
@@ -226,6 +227,8 @@ mod tests {
     fn every_id_carrying_kind_checks_its_key() {
         let best = ParticleBest {
             iteration: 1,
+            from: 0,
+            seq: 0,
             particle: 4,
             position: vec![0.0; 24],
             fitness: 0.5,

@@ -18,6 +18,8 @@ pub enum Stream {
     Placement = 3,
     /// Sensor noise of one robot during one slot: (iteration, slot, robot).
     SensorNoise = 4,
+    /// The pause of one robot before one evaluation: (robot, iteration, slot).
+    Pause = 5,
 }
 
 /// SplitMix64 finaliser: a fast bijective mix with good avalanche.

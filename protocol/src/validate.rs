@@ -136,6 +136,9 @@ impl Validate for Observation {
         if !self.wheel_speeds.iter().all(|v| v.abs() <= top) {
             return Err(Invalid::Range("wheel speeds"));
         }
+        if self.records.len() > limits.robots as usize {
+            return Err(Invalid::Range("record counts"));
+        }
         Ok(())
     }
 }
@@ -145,7 +148,7 @@ impl Validate for Command {
         robot(self.robot, limits)?;
         finite(&[self.left, self.right], "wheel speeds")?;
         match self.intent {
-            Intent::Place(slot) | Intent::Wait { next: slot } => {
+            Intent::Place(slot) | Intent::Start(slot) | Intent::Wait { next: slot } => {
                 iteration(slot.iteration, limits.iterations + 1)
             }
             Intent::Drive | Intent::Done => Ok(()),
@@ -156,6 +159,7 @@ impl Validate for Command {
 impl Validate for ParticleBest {
     fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
         particle(self.particle, limits)?;
+        robot(self.from, limits)?;
         iteration(self.iteration, limits.iterations)?;
         vector(&self.position, limits, "position")?;
         finite(&[self.fitness], "fitness")?;
@@ -299,6 +303,8 @@ mod tests {
     fn best() -> ParticleBest {
         ParticleBest {
             iteration: 2,
+            from: 0,
+            seq: 0,
             particle: 3,
             position: vec![0.5; 24],
             fitness: 0.3,
@@ -413,6 +419,8 @@ mod tests {
             slot: None,
             readings: [10.0; 9],
             wheel_speeds: [0.26, -0.26],
+            pausing: false,
+            records: Vec::new(),
         };
         // Within the encoders' tolerance of 5 %.
         assert_eq!(o.validate(&LIMITS), Ok(()));
@@ -433,6 +441,8 @@ mod tests {
             slot: None,
             readings: [10.0; 9],
             wheel_speeds: [0.25, -0.25],
+            pausing: false,
+            records: Vec::new(),
         };
         assert_eq!(o.validate(&LIMITS), Ok(()));
         o.readings[2] = 5000.0;

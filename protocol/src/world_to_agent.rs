@@ -23,4 +23,11 @@ pub struct Observation {
     /// a placement). The world's motor model gives them in simulation, the wheel
     /// encoders on a robot (SPEC §1, Motors and wheel encoders).
     pub wheel_speeds: [f64; 2],
+    /// The world holds this robot for its pause before the evaluation it asked
+    /// to start (`world.robot.pause_s`): it stands still, recovering.
+    pub pausing: bool,
+    /// Per robot, by id: the records it had published by the previous tick
+    /// ([`crate::Command::records`]); empty when no agent runs the asynchronous
+    /// schedule.
+    pub records: Vec<u32>,
 }

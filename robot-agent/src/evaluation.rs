@@ -1,9 +1,9 @@
 //! One evaluation in progress: a controller with the weights under test and the
 //! fitness accumulator, fed one observation per tick.
 
-use crate::fitness::{FitnessConfig, SpeedSource};
 use crate::controller::Controller;
 use crate::fitness::Fitness;
+use crate::fitness::{FitnessConfig, SpeedSource};
 
 /// A controller being evaluated.
 #[derive(Debug, Clone)]

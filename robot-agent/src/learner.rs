@@ -15,13 +15,14 @@
 use std::collections::BTreeMap;
 
 use protocol::{
-    Command, FinalReport, IterationReport, ParticleBest, ParticleId, ParticleState, RobotId, SlotId,
+    Command, FinalReport, IterationReport, ParticleBest, ParticleId, ParticleState, RobotId,
+    ScheduleStats, SlotId,
 };
 
 use crate::config::AgentConfig;
-use crate::swarm::{block, slots_per_phase, Input, Job, Output};
 use crate::evaluation::Evaluation;
 use crate::swarm::Swarm;
+use crate::swarm::{block, slots_per_phase, Input, Job, Output, Schedule};
 
 /// What the agent sends.
 #[derive(Debug, Clone, PartialEq)]
@@ -93,6 +94,8 @@ pub struct Learner {
     final_values: Vec<f64>,
     reported: bool,
     rejected: u64,
+    /// Records published in the asynchronous schedule, to number them.
+    published: u32,
 }
 
 impl Learner {
@@ -116,6 +119,7 @@ impl Learner {
             final_values: Vec::new(),
             reported: false,
             rejected: 0,
+            published: 0,
         };
         let start = learner.swarm.start();
         let out = learner.process(start);
@@ -179,6 +183,17 @@ impl Learner {
         self.rejected
     }
 
+    /// Records this agent has published in the asynchronous schedule (0 in the
+    /// synchronous one): the count its commands carry.
+    pub fn published(&self) -> u32 {
+        self.published
+    }
+
+    /// Whether this agent believes robot `r`'s agent alive.
+    pub fn is_live(&self, r: RobotId) -> bool {
+        self.live.get(r as usize).copied().unwrap_or(false)
+    }
+
     fn process(&mut self, outputs: Vec<Output>) -> Vec<Outgoing> {
         let mut out = Vec::new();
         for o in outputs {
@@ -186,7 +201,12 @@ impl Learner {
                 Output::StartEvaluation(job) => {
                     self.queue.insert((job.iteration, job.slot), job);
                 }
-                Output::PublishBest(b) => {
+                Output::PublishBest(mut b) => {
+                    b.from = self.cfg.robot;
+                    if self.cfg.pso.schedule == Schedule::Asynchronous {
+                        self.published += 1;
+                        b.seq = self.published;
+                    }
                     self.bests.insert(b.particle, b.clone());
                     out.push(Outgoing::Best(b));
                 }
@@ -398,8 +418,9 @@ impl Learner {
         }
     }
 
-    /// The final report, once, when [`Learner::what_next`] says [`Next::Done`].
-    pub fn report(&mut self) -> Option<Outgoing> {
+    /// The final report, once, when [`Learner::what_next`] says [`Next::Done`],
+    /// with how the schedule went as the body adapter counted it.
+    pub fn report(&mut self, schedule: ScheduleStats) -> Option<Outgoing> {
         if self.reported || self.what_next() != Next::Done {
             return None;
         }
@@ -417,6 +438,7 @@ impl Learner {
             bests_used: self.swarm.bests_used(),
             dropped: self.rejected,
             timing: None,
+            schedule,
         }))
     }
 }

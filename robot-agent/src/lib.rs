@@ -45,4 +45,4 @@ pub use controller::{
 };
 pub use evaluation::Evaluation;
 pub use fitness::{Fitness, FitnessConfig, FitnessVariant, SpeedSource};
-pub use swarm::{Input, Job, JobKind, Output, PsoParams, Swarm};
+pub use swarm::{Input, Job, JobKind, Output, PsoParams, Schedule, Swarm};

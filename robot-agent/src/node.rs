@@ -23,9 +23,9 @@ use crate::realtime::{RealtimeAgent, RealtimeConfig};
 #[derive(Debug, Clone)]
 pub enum Body {
     /// A robot of `sim-world` ([`LockstepAgent`]).
-    Lockstep(LockstepAgent),
+    Lockstep(Box<LockstepAgent>),
     /// A real body in real time ([`RealtimeAgent`]).
-    Realtime(RealtimeAgent),
+    Realtime(Box<RealtimeAgent>),
 }
 
 impl Body {
@@ -100,8 +100,10 @@ pub enum AgentFailure {
     Body(#[from] crate::realtime::BodyFailure),
 }
 
-/// What the node asks the edge to do or to tell.
+/// What the node asks the edge to do or to tell. (An event lives only until
+/// the edge has acted on it, so its size does not matter.)
 #[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)]
 pub enum AgentEvent {
     /// Publish this message.
     Send(Outgoing),
@@ -145,7 +147,7 @@ impl AgentNode {
         now: Duration,
     ) -> (AgentNode, Vec<AgentEvent>) {
         let (agent, first) = LockstepAgent::new(cfg);
-        AgentNode::around(Body::Lockstep(agent), first, config, now)
+        AgentNode::around(Body::Lockstep(Box::new(agent)), first, config, now)
     }
 
     /// The agent of `cfg.robot` on a real body at `now`, with what it
@@ -157,7 +159,7 @@ impl AgentNode {
         now: Duration,
     ) -> (AgentNode, Vec<AgentEvent>) {
         let (agent, first) = RealtimeAgent::new(cfg, rt);
-        AgentNode::around(Body::Realtime(agent), first, config, now)
+        AgentNode::around(Body::Realtime(Box::new(agent)), first, config, now)
     }
 
     fn around(
@@ -299,7 +301,12 @@ impl AgentNode {
 
     /// Another agent's personal best.
     pub fn on_best(&mut self, best: ParticleBest, now: Duration) -> Vec<AgentEvent> {
-        let out = self.body.learner_mut().on_best(best);
+        // In the lockstep a record waits until the world says it counts (and may
+        // let a waiting observation be answered); a real body takes it now.
+        let out = match &mut self.body {
+            Body::Lockstep(a) => a.on_best(best),
+            Body::Realtime(a) => a.learner_mut().on_best(best),
+        };
         self.emit(out, now)
     }
 
@@ -465,6 +472,8 @@ mod tests {
             slot,
             readings: [7.0; 9],
             wheel_speeds: [0.0; 2],
+            pausing: false,
+            records: Vec::new(),
         }
     }
 

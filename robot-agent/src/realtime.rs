@@ -17,13 +17,13 @@
 use std::time::Duration;
 
 use protocol::validate::WHEEL_SPEED_TOLERANCE;
-use protocol::TickTiming;
+use protocol::{ScheduleStats, TickTiming};
 
 use crate::body::Reading;
 use crate::config::AgentConfig;
-use crate::learner::{Assignment, Learner, Next, Outgoing};
 use crate::controller::Controller;
 use crate::evaluation::Evaluation;
+use crate::learner::{Assignment, Learner, Next, Outgoing};
 
 /// How a real-time agent handles its body.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -82,6 +82,9 @@ pub struct RealtimeAgent {
     failures: u32,
     timing: TickTiming,
     late_sum: f64,
+    /// How the schedule goes: ticks of learning, standing still with nothing
+    /// to evaluate (idle), and in the recovery before an evaluation (pause).
+    schedule: ScheduleStats,
 }
 
 impl RealtimeAgent {
@@ -105,6 +108,7 @@ impl RealtimeAgent {
                 ..TickTiming::default()
             },
             late_sum: 0.0,
+            schedule: ScheduleStats::default(),
         };
         (agent, out)
     }
@@ -222,7 +226,16 @@ impl RealtimeAgent {
             });
         };
         let mut out = Vec::new();
+        let learning = !self.learner.swarm().is_finished();
         let drive = self.step(&reading, &mut out);
+        if learning {
+            self.schedule.learning_ticks += 1;
+            match self.phase {
+                Phase::Idle => self.schedule.idle_ticks += 1,
+                Phase::Recovery { .. } => self.schedule.pause_ticks += 1,
+                _ => {}
+            }
+        }
         Ok(Tick { drive, out })
     }
 
@@ -266,7 +279,9 @@ impl RealtimeAgent {
                     }
                     Next::Wait { .. } => return (0.0, 0.0),
                     Next::Done => {
-                        if let Some(Outgoing::Final(mut f)) = self.learner.report() {
+                        let mut schedule = self.schedule.clone();
+                        schedule.staleness = self.learner.swarm().staleness().to_vec();
+                        if let Some(Outgoing::Final(mut f)) = self.learner.report(schedule) {
                             f.timing = Some(self.timing());
                             out.push(Outgoing::Final(f));
                         }

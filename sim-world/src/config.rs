@@ -74,6 +74,11 @@ pub struct KheperaConfig {
     /// the next step accelerates from there. `false` gives the model before it,
     /// whose encoders report the wheel state even against a wall.
     pub wheels_stall: bool,
+    /// A pause before each evaluation, s, drawn uniformly from `[lo, hi]` per
+    /// robot and evaluation (SPEC §9.1: a real robot's recovery between
+    /// evaluations, which makes robots differ in pace); `[0, 0]`: none. In the
+    /// synchronous schedule a slot starts once every robot's pause is over.
+    pub pause_s: [f64; 2],
 }
 
 /// The study's sensor positions and directions (SPEC §1 table).
@@ -150,6 +155,7 @@ impl Default for KheperaConfig {
             sensor_noise: true,
             ir_reflectance: 0.632,
             wheels_stall: true,
+            pause_s: [0.0, 0.0],
         }
     }
 }
@@ -264,6 +270,13 @@ impl WorldConfig {
         positive("robot.sensor_range", self.robot.sensor_range)?;
         reflectance("wall_ir_reflectance", self.wall_ir_reflectance)?;
         reflectance("robot.ir_reflectance", self.robot.ir_reflectance)?;
+        let [lo, hi] = self.robot.pause_s;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
+            return Err(ConfigError {
+                field: "robot.pause_s",
+                problem: format!("must be [lo, hi] seconds with 0 ≤ lo ≤ hi, got [{lo}, {hi}]"),
+            });
+        }
         if self.robots == 0 || self.robots > u16::MAX as usize {
             return Err(ConfigError {
                 field: "robots",
@@ -382,6 +395,27 @@ mod tests {
         let mut c = WorldConfig::default();
         c.robot.ir_reflectance = 1.0;
         c.wall_ir_reflectance = 0.2;
+        assert_eq!(c.validate(), Ok(()));
+    }
+
+    #[test]
+    fn a_pause_range_must_be_ordered_finite_and_not_negative() {
+        for pause in [
+            [1.0, 0.5],
+            [-1.0, 1.0],
+            [0.0, f64::NAN],
+            [0.0, f64::INFINITY],
+        ] {
+            let mut c = WorldConfig::default();
+            c.robot.pause_s = pause;
+            assert_eq!(
+                c.validate().unwrap_err().field,
+                "robot.pause_s",
+                "{pause:?}"
+            );
+        }
+        let mut c = WorldConfig::default();
+        c.robot.pause_s = [0.0, 6.0];
         assert_eq!(c.validate(), Ok(()));
     }
 

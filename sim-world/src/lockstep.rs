@@ -4,11 +4,20 @@
 //! each live robot's command for that tick. Commands carry an [`Intent`]:
 //! - if any agent is `Drive`-ing, the physics steps one period (the others' robots
 //!   stand still);
-//! - otherwise the lowest slot asked for with `Place` starts (every live robot is
-//!   placed at random for it, [`World::begin_slot`]) once no `Wait`-ing agent could
-//!   still ask for that slot or an earlier one;
+//! - a robot whose agent asks to `Start` an evaluation on its own (the
+//!   asynchronous schedule) is placed alone ([`World::start_alone`]) once its
+//!   pause before the evaluation is over, while the others carry on;
+//! - when nobody drives, the lowest slot asked for with `Place` starts (every
+//!   live robot is placed at random for it, [`World::begin_slot`]) once no
+//!   `Wait`-ing or `Start`-ing agent could still ask for that slot or an earlier
+//!   one, and every asking robot's pause before it is over;
 //! - otherwise nothing moves: the tick only passes, so agents can keep answering
 //!   while they wait for each other.
+//!
+//! Each command carries the records its agent has published so far
+//! ([`Command::records`]); the next tick's observations hand those counts on, so
+//! that in the asynchronous schedule every agent takes a record at the same
+//! tick whatever the bus does.
 //!
 //! Without faults every agent asks for the same slots at the same ticks, so the
 //! world runs exactly the steps of the local driver; after a fault, an agent that
@@ -45,6 +54,9 @@ pub enum Advance {
     Stepped,
     /// A slot started.
     Placed(SlotId),
+    /// Robots started an evaluation on their own (and the physics may have
+    /// stepped for the others).
+    Started,
     /// Nothing moved.
     Idle,
 }
@@ -56,7 +68,18 @@ pub struct Lockstep {
     tick: u64,
     live: Vec<bool>,
     commands: Vec<Option<Command>>,
-    slot: Option<SlotId>,
+    /// The slot each robot is in (placed at its start).
+    slot: Vec<Option<SlotId>>,
+    /// The last slot started for every robot at once.
+    shared: Option<SlotId>,
+    /// Per robot, the records its agent had published by its last command.
+    records: Vec<u32>,
+    /// Per robot, the evaluation it asked to start alone and the tick its pause
+    /// ends.
+    starting: Vec<Option<(SlotId, u64)>>,
+    /// The slot to start for every robot, the tick it starts, and the tick each
+    /// robot's pause before it ends.
+    opening: Option<(SlotId, u64, Vec<u64>)>,
     steps: u64,
     slots: u64,
 }
@@ -71,7 +94,11 @@ impl Lockstep {
             tick: 0,
             live: vec![false; n],
             commands: vec![None; n],
-            slot: None,
+            slot: vec![None; n],
+            shared: None,
+            records: vec![0; n],
+            starting: vec![None; n],
+            opening: None,
             steps: 0,
             slots: 0,
         }
@@ -87,12 +114,13 @@ impl Lockstep {
         self.tick
     }
 
-    /// The slot in progress.
+    /// The last slot started for every robot at once.
     pub fn slot(&self) -> Option<SlotId> {
-        self.slot
+        self.shared
     }
 
-    /// Physics steps and slots started so far.
+    /// Physics steps and slots started so far (an evaluation started alone
+    /// counts as a slot).
     pub fn counts(&self) -> (u64, u64) {
         (self.steps, self.slots)
     }
@@ -124,17 +152,36 @@ impl Lockstep {
     pub fn observations(&self) -> Vec<Observation> {
         let readings = self.world.readings();
         let wheels = self.world.wheel_speeds();
+        let records = if self.records.iter().any(|r| *r > 0) {
+            self.records.clone()
+        } else {
+            Vec::new()
+        };
         (0..self.live.len())
             .filter(|r| self.live[*r])
             .map(|r| Observation {
                 tick: self.tick,
                 robot: r as RobotId,
                 epoch: self.epoch,
-                slot: self.slot,
+                slot: self.slot[r],
                 readings: readings[r],
                 wheel_speeds: [wheels[r].left, wheels[r].right],
+                pausing: self.pausing(r),
+                records: records.clone(),
             })
             .collect()
+    }
+
+    /// Whether robot `r` is in its pause before an evaluation.
+    fn pausing(&self, r: usize) -> bool {
+        // A pause of p ticks decided at tick t covers the observations of
+        // ticks t + 1 ..= t + p; the robot is placed at the end of tick t + p.
+        let alone = self.starting[r].is_some_and(|(_, end)| self.tick <= end);
+        let shared = self
+            .opening
+            .as_ref()
+            .is_some_and(|(_, _, ends)| self.tick <= ends[r]);
+        alone || shared
     }
 
     /// The observation of one robot for the current tick (to send it again).
@@ -151,6 +198,7 @@ impl Lockstep {
         if cmd.tick != self.tick || !self.is_live(r) {
             return false;
         }
+        self.records[r] = self.records[r].max(cmd.records);
         self.commands[r] = Some(cmd);
         true
     }
@@ -170,9 +218,10 @@ impl Lockstep {
     /// Applies the tick's commands (call when [`Lockstep::ready`]) and moves to the
     /// next tick.
     pub fn advance(&mut self) -> Advance {
-        let cmds: Vec<&Command> = self.commands.iter().flatten().collect();
+        let cmds: Vec<Command> = self.commands.iter().flatten().cloned().collect();
         let driving = cmds.iter().any(|c| c.intent == Intent::Drive);
-        let result = if driving {
+        let mut result = Advance::Idle;
+        if driving {
             let wheels: Vec<Wheels> = self
                 .commands
                 .iter()
@@ -186,35 +235,93 @@ impl Lockstep {
                 .collect();
             self.world.step(&wheels);
             self.steps += 1;
-            Advance::Stepped
-        } else {
-            let asked = cmds
-                .iter()
-                .filter_map(|c| match c.intent {
-                    Intent::Place(s) => Some(s),
-                    _ => None,
-                })
-                .min();
-            let earliest_wait = cmds
-                .iter()
-                .filter_map(|c| match c.intent {
-                    Intent::Wait { next } => Some(next),
-                    _ => None,
-                })
-                .min();
-            match asked {
-                Some(s) if earliest_wait.is_none_or(|w| s < w) => {
-                    self.world.begin_slot(s);
-                    self.slot = Some(s);
-                    self.slots += 1;
-                    Advance::Placed(s)
-                }
-                _ => Advance::Idle,
+            result = Advance::Stepped;
+        }
+        // Robots starting an evaluation on their own: placed once their pause
+        // is over, after the others' step.
+        for c in &cmds {
+            let r = c.robot as usize;
+            let Intent::Start(s) = c.intent else {
+                self.starting[r] = None;
+                continue;
+            };
+            let end = match self.starting[r] {
+                Some((asked, end)) if asked == s => end,
+                _ => self.tick + self.world.pause_ticks(r, s),
+            };
+            self.starting[r] = Some((s, end));
+            if self.tick >= end {
+                self.world.start_alone(r, s);
+                self.slot[r] = Some(s);
+                self.starting[r] = None;
+                self.slots += 1;
+                result = Advance::Started;
             }
-        };
+        }
+        if !driving && result == Advance::Idle {
+            if let Some(placed) = self.open_shared_slot(&cmds) {
+                result = Advance::Placed(placed);
+            }
+        }
         self.tick += 1;
         self.commands.iter_mut().for_each(|c| *c = None);
         result
+    }
+
+    /// The synchronous schedule's slots: the lowest slot asked for with `Place`
+    /// is chosen once no waiting or starting agent could still ask for it or an
+    /// earlier one, and starts once every asking robot's pause before it is over.
+    fn open_shared_slot(&mut self, cmds: &[Command]) -> Option<SlotId> {
+        let asked = cmds
+            .iter()
+            .filter_map(|c| match c.intent {
+                Intent::Place(s) => Some(s),
+                _ => None,
+            })
+            .min();
+        let earliest_other = cmds
+            .iter()
+            .filter_map(|c| match c.intent {
+                Intent::Wait { next } | Intent::Start(next) => Some(next),
+                _ => None,
+            })
+            .min();
+        if self
+            .opening
+            .as_ref()
+            .is_none_or(|(s, _, _)| Some(*s) != asked)
+        {
+            self.opening = None;
+            match asked {
+                Some(s) if earliest_other.is_none_or(|w| s < w) => {
+                    let mut ends = vec![self.tick; self.live.len()];
+                    for c in cmds {
+                        if c.intent == Intent::Place(s) {
+                            let r = c.robot as usize;
+                            ends[r] = self.tick + self.world.pause_ticks(r, s);
+                        }
+                    }
+                    let start = ends.iter().copied().max().unwrap_or(self.tick);
+                    self.opening = Some((s, start, ends));
+                }
+                _ => return None,
+            }
+        }
+        let (s, start, _) = self.opening.as_ref().expect("set above");
+        if self.tick < *start {
+            return None;
+        }
+        let s = *s;
+        self.opening = None;
+        self.world.begin_slot(s);
+        for r in 0..self.live.len() {
+            if self.live[r] {
+                self.slot[r] = Some(s);
+            }
+        }
+        self.shared = Some(s);
+        self.slots += 1;
+        Some(s)
     }
 }
 
@@ -242,6 +349,7 @@ mod tests {
             left: 0.1,
             right: 0.1,
             intent,
+            records: 0,
         }
     }
 

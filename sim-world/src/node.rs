@@ -411,6 +411,7 @@ mod tests {
                 left: 0.1,
                 right: 0.1,
                 intent,
+                records: 0,
             },
             now,
         )

@@ -228,8 +228,9 @@ impl World {
         &self.readings
     }
 
-    /// Places one robot at random, away from the walls and the others, from a
-    /// stream named by the slot and the robot; the others stay where they are.
+    /// Places one robot at random, away from the walls and every other robot,
+    /// from a stream named by the slot and the robot; the others stay where they
+    /// are.
     pub fn place_randomly(&mut self, robot: usize, slot: SlotId) {
         if robot >= self.config.robots {
             return;
@@ -239,15 +240,34 @@ impl World {
             Stream::Placement,
             &[slot.iteration as u64, slot.slot as u64, 1 + robot as u64],
         );
-        // Others must not be compared with the robot's own old pose.
-        self.poses[robot] = Pose {
-            x: f64::INFINITY,
-            y: f64::INFINITY,
-            theta: 0.0,
-        };
-        let placed = self.placed_before(robot);
-        let pose = self.sample_free(&mut rng, &placed);
+        let others: Vec<[f64; 2]> = (0..self.config.robots)
+            .filter(|&j| j != robot)
+            .map(|j| [self.poses[j].x, self.poses[j].y])
+            .collect();
+        let pose = self.sample_free(&mut rng, &others);
         self.set_pose(robot, pose);
+    }
+
+    /// Starts an evaluation of robot `robot` alone (the asynchronous schedule):
+    /// placed at random away from the walls and every other robot, from the
+    /// stream of `slot` and the robot, at rest, with the sensor-noise stream of
+    /// `slot` and the robot; the others carry on where they are.
+    pub fn start_alone(&mut self, robot: usize, slot: SlotId) {
+        if robot >= self.config.robots {
+            return;
+        }
+        self.noise[robot] = seed::rng(
+            self.seed,
+            Stream::SensorNoise,
+            &[slot.iteration as u64, slot.slot as u64, robot as u64],
+        );
+        self.place_randomly(robot, slot);
+    }
+
+    /// The pause of robot `robot` before the evaluation of `slot`, in control
+    /// ticks ([`pause_ticks`]).
+    pub fn pause_ticks(&self, robot: usize, slot: SlotId) -> u64 {
+        pause_ticks(&self.config, self.seed, robot, slot)
     }
 
     /// Puts robot `r` at `pose` (for scenarios and tests), at rest with its wheels
@@ -632,6 +652,27 @@ impl World {
         self.physics = physics;
         self.physics_stale = false;
     }
+}
+
+/// The pause of robot `robot` before the evaluation of `slot` in a world of
+/// `config` and `seed`, in control ticks: `robot.pause_s` drawn uniformly from
+/// the robot's own stream for that evaluation (0 when the range is `[0, 0]`).
+pub fn pause_ticks(config: &WorldConfig, seed: u64, robot: usize, slot: SlotId) -> u64 {
+    let [lo, hi] = config.robot.pause_s;
+    if hi <= 0.0 {
+        return 0;
+    }
+    let mut rng = seed::rng(
+        seed,
+        Stream::Pause,
+        &[robot as u64, slot.iteration as u64, slot.slot as u64],
+    );
+    let s = if hi > lo {
+        rng.random_range(lo..=hi)
+    } else {
+        lo
+    };
+    (s / config.control_period).round() as u64
 }
 
 /// An angle brought back to [−π, π), as Rapier keeps its rotations.

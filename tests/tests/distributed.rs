@@ -293,6 +293,8 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
         let session = bus::open(&args, &[], &[]).await.unwrap();
         let best = |iteration, particle, dims, fitness| ParticleBest {
             iteration,
+            from: 0,
+            seq: 0,
             particle,
             position: vec![0.5; dims],
             fitness,
@@ -327,6 +329,8 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     slot: None,
                     readings: [f64::NAN; 9],
                     wheel_speeds: [0.0; 2],
+                    pausing: false,
+                    records: Vec::new(),
                 }),
             ),
             (
@@ -338,6 +342,8 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     slot: None,
                     readings: [7.0; 9],
                     wheel_speeds: [f64::NAN, 0.0],
+                    pausing: false,
+                    records: Vec::new(),
                 }),
             ),
             (
@@ -349,6 +355,8 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     slot: None,
                     readings: [7.0; 9],
                     wheel_speeds: [0.1, 9.0],
+                    pausing: false,
+                    records: Vec::new(),
                 }),
             ),
             (
@@ -360,6 +368,8 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     slot: None,
                     readings: [7.0; 9],
                     wheel_speeds: [0.0; 2],
+                    pausing: false,
+                    records: Vec::new(),
                 }),
             ),
             (
@@ -370,6 +380,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     left: f64::NAN,
                     right: 0.0,
                     intent: Intent::Drive,
+                    records: 0,
                 }),
             ),
             (
@@ -383,6 +394,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                         iteration: 1,
                         slot: 0,
                     }),
+                    records: 0,
                 }),
             ),
             (keys::command(run, 1), vec![]),
@@ -407,7 +419,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                 }
                 Some((_, bytes)) = seen.recv() => {
                     let Ok(obs) = decode::<Observation>(&bytes) else { continue };
-                    let forged = Command { tick: obs.tick, robot: 1, left: 0.25, right: -0.25, intent: Intent::Done };
+                    let forged = Command { tick: obs.tick, robot: 1, left: 0.25, right: -0.25, intent: Intent::Done , records: 0,};
                     let _ = session.put(keys::command(run, 0), encode(&forged)).await;
                     let blind = Observation { robot: 1, readings: [4000.0; 9], ..obs };
                     let _ = session.put(keys::observation(run, 0), encode(&blind)).await;

@@ -62,6 +62,8 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
         slot,
         readings: [0.0, 10.0, 4095.0, 1.5, 2.5, 3.5, 4.5, 5.5, 6.5],
         wheel_speeds: [0.1, -0.2],
+        pausing: false,
+        records: Vec::new(),
     };
     let cmd = Command {
         tick: 42,
@@ -69,9 +71,12 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
         left: 0.25,
         right: -0.25,
         intent: Intent::Drive,
+        records: 0,
     };
     let best = ParticleBest {
         iteration: 2,
+        from: 0,
+        seq: 0,
         particle: 5,
         position: vec![0.5; 24],
         fitness: 0.25,
@@ -112,6 +117,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
             ticks: 100,
             ..TickTiming::default()
         }),
+        schedule: Default::default(),
     };
     let history = History {
         robot: 1,

@@ -261,6 +261,8 @@ fn attack(
                 (0..POPULATION).map(move |particle| {
                     let best = ParticleBest {
                         iteration,
+                        from: 0,
+                        seq: 0,
                         particle,
                         position: vec![0.0; 24],
                         fitness: 0.9999,
@@ -277,6 +279,8 @@ fn attack(
                     slot: None,
                     readings: [4000.0; 9],
                     wheel_speeds: [0.0; 2],
+                    pausing: false,
+                    records: Vec::new(),
                 };
                 (keys::observation(run, robot), encode(&blind))
             }))
@@ -318,7 +322,7 @@ fn attack(
                         continue;
                     }
                     let Ok(obs) = decode::<Observation>(&bytes) else { continue };
-                    let done = Command { tick: obs.tick, robot: 3, left: 0.25, right: -0.25, intent: Intent::Done };
+                    let done = Command { tick: obs.tick, robot: 3, left: 0.25, right: -0.25, intent: Intent::Done , records: 0,};
                     let _ = impostor.put(keys::command(run, 3), encode(&done)).await;
                     let blind = Observation { readings: [4000.0; 9], ..obs };
                     let _ = impostor.put(keys::observation(run, 3), encode(&blind)).await;

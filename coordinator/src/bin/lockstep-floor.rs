@@ -122,6 +122,8 @@ async fn hub(
                 slot: None,
                 readings: [100.0; protocol::NUM_SENSORS],
                 wheel_speeds: [0.0; 2],
+                pausing: false,
+                records: Vec::new(),
             };
             let _ = p.put(encode(&obs)).await;
         }
@@ -169,7 +171,7 @@ async fn echo(id: u16, run: &str, zargs: &bus::ZenohArgs) -> anyhow::Result<()> 
         tokio::select! {
             Some(sample) = observations.recv() => {
                 if let Some(o) = inbox.take::<Observation>(&sample) {
-                    let c = Command { tick: o.tick, robot: id, left: 0.01, right: 0.01, intent: Intent::Drive };
+                    let c = Command { tick: o.tick, robot: id, left: 0.01, right: 0.01, intent: Intent::Drive , records: 0,};
                     let _ = publisher.put(encode(&c)).await;
                 }
             }

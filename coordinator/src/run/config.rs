@@ -2,7 +2,7 @@
 //! validated once. Every default is the study's baseline (SPEC §5 table).
 
 use robot_agent::config::LearningConfig;
-use robot_agent::{FitnessConfig, PsoParams};
+use robot_agent::{FitnessConfig, PsoParams, Schedule};
 use serde::{Deserialize, Serialize};
 use sim_world::WorldConfig;
 
@@ -96,6 +96,26 @@ pub struct Overrides {
         allow_negative_numbers = true
     )]
     pub final_span_s: Option<f64>,
+    /// When particles move: `synchronous` (every robot's slots at the same
+    /// ticks, the study's) or `asynchronous` (each particle on its own, SPEC §9.1).
+    #[arg(long, value_name = "SCHEDULE")]
+    pub schedule: Option<Schedule>,
+    /// The asynchronous schedule's staleness bound s [default: ∞, never wait].
+    #[arg(long, value_name = "S")]
+    pub max_lag: Option<u32>,
+    /// A pause before each evaluation, drawn per robot from [LO, HI] seconds
+    /// (`world.robot.pause_s`: robots that differ in pace).
+    #[arg(long = "pause", value_name = "LO,HI", value_parser = parse_pause, allow_negative_numbers = true)]
+    pub pause_s: Option<[f64; 2]>,
+}
+
+/// Parses `--pause LO,HI` (seconds).
+fn parse_pause(s: &str) -> Result<[f64; 2], String> {
+    let bad = || format!("`{s}`: give the range as LO,HI seconds, e.g. 0,6");
+    let (lo, hi) = s.split_once(',').ok_or_else(bad)?;
+    let lo: f64 = lo.trim().parse().map_err(|_| bad())?;
+    let hi: f64 = hi.trim().parse().map_err(|_| bad())?;
+    Ok([lo, hi])
 }
 
 impl Overrides {
@@ -110,6 +130,12 @@ impl Overrides {
         }
         if let Some(v) = self.reevals {
             pso.reevals = v;
+        }
+        if let Some(v) = self.schedule {
+            pso.schedule = v;
+        }
+        if let Some(v) = self.max_lag {
+            pso.max_lag = Some(v);
         }
     }
 
@@ -197,6 +223,9 @@ impl RunConfig {
         }
         if let Some(v) = o.final_span_s {
             self.final_span_s = v;
+        }
+        if let Some(v) = o.pause_s {
+            self.world.robot.pause_s = v;
         }
     }
 

@@ -408,6 +408,11 @@ impl Follower {
             wall_seconds: now.saturating_sub(self.started).as_secs_f64(),
             messages: self.finals.values().map(|f| f.bests_used).sum(),
             trajectories: Vec::new(),
+            schedule: self
+                .finals
+                .iter()
+                .map(|(r, f)| (*r, f.schedule.clone()))
+                .collect(),
         };
         let holders = self
             .finals
@@ -479,6 +484,7 @@ mod tests {
             bests_used: 3,
             dropped: 1,
             timing: None,
+            schedule: Default::default(),
         }
     }
 

@@ -303,6 +303,13 @@ pub fn run_learning(
     options: &LocalOptions,
     progress: &dyn Progress,
 ) -> RunResult {
+    if config.pso.schedule == robot_agent::Schedule::Asynchronous {
+        return crate::run::stepped::run_stepped(
+            config,
+            options.record_final_trajectories,
+            progress,
+        );
+    }
     learn(config, options, progress, None)
 }
 
@@ -330,6 +337,7 @@ fn learn(
     let total = slots as u64 * config.pso.iterations as u64 + config.final_evaluations as u64;
     progress.start(total, "slots");
     let mut world_ticks: u64 = 0;
+    let mut clock = SyncClock::new(robots);
     while !swarms.is_finished() {
         let jobs = swarms.jobs();
         let iteration = jobs
@@ -355,6 +363,9 @@ fn learn(
             })
             .collect();
         let ticks = config.eval_ticks();
+        for w in &work {
+            world_ticks += clock.slot(config, w, true);
+        }
         let keep = commands.is_some();
         let results = run_slots(config, &work, ticks, options.threads, false, keep, progress);
         world_ticks += ticks * work.len() as u64;
@@ -390,6 +401,9 @@ fn learn(
         })
         .collect();
     let ticks = config.final_ticks();
+    for w in &work {
+        world_ticks += clock.slot(config, w, false);
+    }
     let record = options.record_final_trajectories;
     let keep = commands.is_some();
     let results = run_slots(
@@ -430,5 +444,69 @@ fn learn(
         wall_seconds: started.elapsed().as_secs_f64(),
         messages: swarms.messages(),
         trajectories,
+        schedule: clock.stats(),
+    }
+}
+
+/// The ticks of the synchronous schedule as the world's lockstep runs them, so
+/// that this driver tells the same schedule as the distributed one: each slot
+/// a tick to place it, the pauses of the robots that evaluate in it (it starts
+/// once the longest is over), then the evaluation's ticks.
+struct SyncClock {
+    ticks: u64,
+    stats: Vec<protocol::ScheduleStats>,
+    driving: Vec<u64>,
+}
+
+impl SyncClock {
+    fn new(robots: usize) -> SyncClock {
+        SyncClock {
+            ticks: 0,
+            stats: vec![protocol::ScheduleStats::default(); robots],
+            driving: vec![0; robots],
+        }
+    }
+
+    /// Counts slot `w` (of learning, or of the final test); returns the pause
+    /// ticks by which it started late.
+    fn slot(&mut self, config: &RunConfig, w: &SlotWork, learning: bool) -> u64 {
+        let pauses: Vec<u64> = w
+            .jobs
+            .iter()
+            .enumerate()
+            .map(|(r, job)| match job {
+                Some(_) => sim_world::world::pause_ticks(&config.world, config.seed, r, w.id),
+                None => 0,
+            })
+            .collect();
+        let delay = pauses.iter().copied().max().unwrap_or(0);
+        let eval = if learning {
+            config.eval_ticks()
+        } else {
+            config.final_ticks()
+        };
+        self.ticks += 1 + delay + eval;
+        if learning {
+            for (r, job) in w.jobs.iter().enumerate() {
+                if job.is_some() {
+                    self.stats[r].pause_ticks += pauses[r];
+                    self.driving[r] += eval;
+                    self.stats[r].learning_ticks = self.ticks;
+                }
+            }
+        }
+        delay
+    }
+
+    /// Every robot's schedule, by robot.
+    fn stats(mut self) -> BTreeMap<protocol::RobotId, protocol::ScheduleStats> {
+        for (s, driving) in self.stats.iter_mut().zip(&self.driving) {
+            s.idle_ticks = s.learning_ticks - driving - s.pause_ticks;
+        }
+        self.stats
+            .into_iter()
+            .enumerate()
+            .map(|(r, s)| (r as protocol::RobotId, s))
+            .collect()
     }
 }

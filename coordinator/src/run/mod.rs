@@ -5,6 +5,7 @@
 //! - [`result`]: [`RunResult`](result::RunResult), what a run produced, and
 //!   [`Progress`](result::Progress), what it tells as it goes.
 //! - [`local`]: the local driver: every swarm and the world in one process.
+//! - [`stepped`]: the local driver of the asynchronous schedule, tick by tick.
 //! - [`lockstep`]: the in-process test bed: the world, agent and coordinator
 //!   nodes on an in-memory bus under a virtual clock, with scripted faults.
 //! - [`zenoh`]: the zenoh transport of `coordinator run` and `attach` (the edge).
@@ -24,4 +25,5 @@ pub mod output;
 pub mod record;
 pub mod result;
 pub mod rows;
+pub mod stepped;
 pub mod zenoh;

@@ -196,8 +196,76 @@ pub struct Summary {
     /// body ticks and recovery ticks.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub tick_timing: std::collections::BTreeMap<String, protocol::TickTiming>,
+    /// How the schedule went (SPEC §9.1): its length as run, each robot's idle
+    /// and pause shares, the staleness of the moves.
+    pub schedule: ScheduleSummary,
     /// The whole configuration, to rerun it.
     pub config: RunConfig,
+}
+
+/// How a run's schedule went, over the robots whose agent finished it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ScheduleSummary {
+    /// `synchronous` or `asynchronous`.
+    pub kind: String,
+    /// The staleness bound s: 0 in the synchronous schedule, `null` for ∞.
+    pub max_lag: Option<u32>,
+    /// Simulated seconds until the last learning evaluation ended (t_wc as the
+    /// run went, pauses and waits included; SPEC §7's formula is
+    /// `wall_clock_evaluation_time_s`).
+    pub learning_s: f64,
+    /// Per robot, the share of its learning its robot stood still with nothing
+    /// to evaluate (waiting for its neighbours' records or for its slot).
+    pub idle_share: std::collections::BTreeMap<String, f64>,
+    /// Per robot, the share of its learning it paused before evaluations.
+    pub pause_share: std::collections::BTreeMap<String, f64>,
+    /// `staleness[d]`: moves that used a neighbour's record `d` steps behind
+    /// the moving particle, over every robot (0: of its own step or newer).
+    pub staleness: Vec<u64>,
+}
+
+impl ScheduleSummary {
+    /// The summary of `result`'s schedule.
+    pub fn of(result: &RunResult) -> ScheduleSummary {
+        let c = &result.config;
+        let share = |part: fn(&protocol::ScheduleStats) -> u64| {
+            result
+                .schedule
+                .iter()
+                .filter(|(_, s)| s.learning_ticks > 0)
+                .map(|(r, s)| (r.to_string(), part(s) as f64 / s.learning_ticks as f64))
+                .collect()
+        };
+        let mut staleness: Vec<u64> = Vec::new();
+        for s in result.schedule.values() {
+            if staleness.len() < s.staleness.len() {
+                staleness.resize(s.staleness.len(), 0);
+            }
+            for (d, n) in s.staleness.iter().enumerate() {
+                staleness[d] += n;
+            }
+        }
+        let ticks = result
+            .schedule
+            .values()
+            .map(|s| s.learning_ticks)
+            .max()
+            .unwrap_or(0);
+        ScheduleSummary {
+            kind: c.pso.schedule.to_string(),
+            max_lag: c.pso.staleness_bound(),
+            learning_s: ticks as f64 * c.world.control_period,
+            idle_share: share(|s| s.idle_ticks),
+            pause_share: share(|s| s.pause_ticks),
+            staleness,
+        }
+    }
+
+    /// The mean idle share over the robots.
+    pub fn mean_idle_share(&self) -> f64 {
+        let n = self.idle_share.len().max(1) as f64;
+        self.idle_share.values().sum::<f64>() / n
+    }
 }
 
 impl Summary {
@@ -236,6 +304,7 @@ impl Summary {
             dropped_messages: 0,
             holders: Default::default(),
             tick_timing: Default::default(),
+            schedule: ScheduleSummary::of(result),
             config: c.clone(),
         }
     }

@@ -63,4 +63,8 @@ pub struct RunResult {
     pub messages: u64,
     /// Final-test trajectories, if asked for.
     pub trajectories: Vec<Trajectory>,
+    /// How each robot's schedule went, by robot (its learning's length, its
+    /// idle and pause ticks, the staleness of its moves); robots whose agent
+    /// died before the end are missing.
+    pub schedule: std::collections::BTreeMap<protocol::RobotId, protocol::ScheduleStats>,
 }

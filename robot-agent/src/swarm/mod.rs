@@ -11,6 +11,9 @@
 //! - [`params`]: [`PsoParams`], the SPEC §5 table, validated.
 //! - [`pso`]: SPEC §5 itself: neighbourhood, initial particle, move, personal best.
 //! - [`schedule`]: blocks, slots and jobs of the synchronous schedule.
+//! - `steps`: the asynchronous schedule of SPEC §9.1, each particle on its own
+//!   loop of steps with a staleness bound (the synchronous schedule is its
+//!   s = 0 with an iteration barrier per agent).
 //! - `held`: the particles held ([`Particle`]).
 //! - `adopt`: carrying on a dead agent's particles.
 //! - this file: the state machine that ties them together.
@@ -25,12 +28,13 @@ mod held;
 pub mod params;
 pub mod pso;
 pub mod schedule;
+mod steps;
 #[cfg(test)]
 mod tests;
 
 use held::Held;
 pub use held::Particle;
-pub use params::{ParamError, PsoParams};
+pub use params::{ParamError, PsoParams, Schedule};
 pub use pso::neighbourhood;
 use pso::{best_ref, initial, personal_best};
 use schedule::BySlot;
@@ -159,6 +163,8 @@ pub struct Swarm {
     /// Whether an agent may die and its particles be adopted: only then are
     /// particle states published and our own bests kept for the adopter.
     adoption: bool,
+    /// The asynchronous schedule's state; `None` in the synchronous one.
+    steps: Option<steps::Steps>,
 }
 
 impl Swarm {
@@ -167,6 +173,7 @@ impl Swarm {
     pub fn new(params: PsoParams, seed: u64, particles: Range<u32>, slots_per_phase: u32) -> Swarm {
         let held = particles.len() as u32;
         let particles = Held(particles.map(|id| initial(&params, seed, id)).collect());
+        let params_schedule = params.schedule;
         Swarm {
             params,
             seed,
@@ -180,6 +187,7 @@ impl Swarm {
             evaluations: 0,
             bests_used: 0,
             adoption: true,
+            steps: (params_schedule == Schedule::Asynchronous).then(steps::Steps::default),
         }
     }
 
@@ -204,18 +212,37 @@ impl Swarm {
         self.particles.values()
     }
 
-    /// The iteration under way (or last finished).
+    /// The iteration under way (or last finished); in the asynchronous
+    /// schedule, the lowest step of its particles.
     pub fn iteration(&self) -> u32 {
-        self.iteration
+        match &self.steps {
+            Some(steps) => steps.lowest_step(),
+            None => self.iteration,
+        }
     }
 
-    /// The iteration whose evaluations are under way or next: after the last,
+    /// The iteration whose evaluations are under way or next (in the
+    /// asynchronous schedule, the lowest step under way): after the last,
     /// Ni + 1 (the final test).
     pub fn iteration_under_way(&self) -> u32 {
+        if let Some(steps) = &self.steps {
+            return if steps.is_finished() {
+                self.params.iterations + 1
+            } else {
+                steps.lowest_step().max(1)
+            };
+        }
         match self.phase {
             Phase::Evaluating { .. } => self.iteration.max(1),
             _ => self.iteration + 1,
         }
+    }
+
+    /// `staleness[d]`: how many moves used a neighbour's record `d` steps
+    /// behind the moving particle (the asynchronous schedule; empty in the
+    /// synchronous one, where every record used is of the same iteration).
+    pub fn staleness(&self) -> &[u64] {
+        self.steps.as_ref().map_or(&[], |s| s.staleness())
     }
 
     /// Peer bests this swarm took that one of its particles needed, each
@@ -231,7 +258,10 @@ impl Swarm {
 
     /// Whether the last iteration is done.
     pub fn is_finished(&self) -> bool {
-        self.phase == Phase::Finished && self.orphans.is_empty()
+        match &self.steps {
+            Some(steps) => self.iteration != 0 && steps.is_finished(),
+            None => self.phase == Phase::Finished && self.orphans.is_empty(),
+        }
     }
 
     /// Particles this swarm needs bests of from other agents each iteration.
@@ -253,11 +283,25 @@ impl Swarm {
             return Vec::new();
         }
         self.iteration = 1;
+        if self.steps.is_some() {
+            return self.steps_start();
+        }
         self.begin_evaluations()
     }
 
     /// Handles one input; returns what to do next, or why the input was dropped.
     pub fn handle(&mut self, input: Input) -> Result<Vec<Output>, Rejected> {
+        if self.steps.is_some() {
+            return match input {
+                Input::EvaluationDone {
+                    iteration,
+                    slot,
+                    fitness,
+                } => self.steps_evaluation_done(iteration, slot, fitness),
+                Input::PeerBest(best) => self.steps_peer_best(best),
+                Input::Adopt(states) => self.steps_adopt(states),
+            };
+        }
         match input {
             Input::EvaluationDone {
                 iteration,
@@ -366,6 +410,8 @@ impl Swarm {
             }
             let best = ParticleBest {
                 iteration: self.iteration,
+                from: 0,
+                seq: 0,
                 particle: p.id,
                 position: p.best_position.clone(),
                 fitness: p.best_fitness,

@@ -26,6 +26,50 @@ pub struct PsoParams {
     pub init_lo: f64,
     /// Upper end of the initial position range.
     pub init_hi: f64,
+    /// When particles move (SPEC §9.1): all of an agent's together at each
+    /// iteration, once their neighbours' bests of it are in (`synchronous`,
+    /// the study's), or each on its own once its neighbours' records are no more
+    /// than `max_lag` steps behind (`asynchronous`).
+    pub schedule: Schedule,
+    /// The staleness bound s of the asynchronous schedule: a particle at step k
+    /// moves on once it holds a record of step ≥ k − s from each neighbour, and
+    /// uses the newest of step ≤ k + s. Unset: ∞, it never waits. The
+    /// synchronous schedule is s = 0 (leave it unset or 0 there).
+    pub max_lag: Option<u32>,
+}
+
+/// When the particles of a swarm move (SPEC §9.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    /// All of an agent's particles at each iteration, every robot starting its
+    /// evaluation slots at the same ticks (SPEC §5, §7).
+    #[default]
+    Synchronous,
+    /// Each particle on its own loop, every robot evaluating at its own pace.
+    Asynchronous,
+}
+
+impl std::str::FromStr for Schedule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Schedule, String> {
+        match s {
+            "synchronous" => Ok(Schedule::Synchronous),
+            "asynchronous" => Ok(Schedule::Asynchronous),
+            _ => Err(format!(
+                "`{s}`: the schedule is `synchronous` or `asynchronous`"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Schedule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Schedule::Synchronous => "synchronous",
+            Schedule::Asynchronous => "asynchronous",
+        })
+    }
 }
 
 impl Default for PsoParams {
@@ -58,6 +102,8 @@ impl PsoParams {
             vmax: 20.0,
             init_lo: -20.0,
             init_hi: 20.0,
+            schedule: Schedule::Synchronous,
+            max_lag: None,
         }
     }
 
@@ -74,6 +120,8 @@ impl PsoParams {
             vmax: 5.12,
             init_lo: -5.12,
             init_hi: 5.12,
+            schedule: Schedule::Synchronous,
+            max_lag: None,
         }
     }
 
@@ -106,6 +154,16 @@ impl PsoParams {
                 format!("must be a positive number, got {}", self.vmax),
             );
         }
+        if self.schedule == Schedule::Synchronous && self.max_lag.is_some_and(|s| s != 0) {
+            return err(
+                "max_lag",
+                format!(
+                    "is {} but the synchronous schedule is s = 0: set `schedule = \"asynchronous\"` \
+                     to bound the staleness, or leave `max_lag` out",
+                    self.max_lag.unwrap_or(0)
+                ),
+            );
+        }
         if self.init_lo >= self.init_hi {
             return err(
                 "init_lo",
@@ -116,6 +174,15 @@ impl PsoParams {
             );
         }
         Ok(())
+    }
+
+    /// The staleness bound s in force: 0 in the synchronous schedule, `max_lag`
+    /// (`None`: ∞) in the asynchronous one.
+    pub fn staleness_bound(&self) -> Option<u32> {
+        match self.schedule {
+            Schedule::Synchronous => Some(0),
+            Schedule::Asynchronous => self.max_lag,
+        }
     }
 
     /// Evaluations in a whole run: Np · Ni · (Nre + 1).

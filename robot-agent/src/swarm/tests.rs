@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::swarm::schedule::*;
+use crate::swarm::Schedule;
 use proptest::prelude::*;
 
 fn small(population: u32, iterations: u32, reevals: u32) -> PsoParams {
@@ -61,6 +62,8 @@ fn an_agent_waits_for_its_neighbours_bests_before_moving() {
     assert!(jobs(&out).is_empty(), "moved without the neighbours' bests");
     let best = |particle| ParticleBest {
         iteration: 1,
+        from: 0,
+        seq: 0,
         particle,
         position: vec![0.0; 24],
         fitness: 0.1,
@@ -507,4 +510,221 @@ proptest! {
             }
         }
     }
+}
+
+/// Agents of one swarm on a round clock, as the asynchronous schedule runs
+/// them: in each round every agent not resting evaluates its next job (lowest
+/// (iteration, slot)), and a record published in round r reaches the others
+/// from round r + 1. Agent `a` works only in rounds that are multiples of
+/// `pace[a]` (1: every round). Returns the swarms, the rounds taken, and each
+/// agent's count of rounds it had nothing to do.
+fn run_rounds(
+    params: &PsoParams,
+    seed: u64,
+    agents: u32,
+    pace: &[u64],
+    f: impl Fn(&[f64]) -> f64,
+) -> (Vec<Swarm>, u64, Vec<u64>) {
+    let n = params.population;
+    let k = slots_per_phase(n, agents);
+    let mut swarms: Vec<Swarm> = (0..agents)
+        .map(|a| Swarm::new(params.clone(), seed, block(n, agents, a), k))
+        .collect();
+    let mut queues: Vec<BTreeMap<(u32, u32), Job>> = vec![BTreeMap::new(); agents as usize];
+    let mut mail: Vec<ParticleBest> = Vec::new();
+    let route = |a: usize,
+                 out: Vec<Output>,
+                 queues: &mut Vec<BTreeMap<(u32, u32), Job>>,
+                 mail: &mut Vec<ParticleBest>| {
+        for o in out {
+            match o {
+                Output::StartEvaluation(j) => {
+                    queues[a].insert((j.iteration, j.slot), j);
+                }
+                Output::PublishBest(b) => mail.push(b),
+                _ => {}
+            }
+        }
+    };
+    for a in 0..agents as usize {
+        let out = swarms[a].start();
+        route(a, out, &mut queues, &mut mail);
+    }
+    let mut idle = vec![0u64; agents as usize];
+    let mut round = 0u64;
+    while !swarms.iter().all(Swarm::is_finished) {
+        round += 1;
+        assert!(round < 100_000, "no end");
+        // What was published last round is held from now on, by every agent.
+        let held = std::mem::take(&mut mail);
+        for b in held {
+            for (a, s) in swarms.iter_mut().enumerate() {
+                let out = s.handle(Input::PeerBest(b.clone())).unwrap();
+                route(a, out, &mut queues, &mut mail);
+            }
+        }
+        for a in 0..agents as usize {
+            if !round.is_multiple_of(pace[a]) {
+                continue;
+            }
+            let Some((_, job)) = queues[a].pop_first() else {
+                if !swarms[a].is_finished() {
+                    idle[a] += 1;
+                }
+                continue;
+            };
+            let out = swarms[a]
+                .handle(Input::EvaluationDone {
+                    iteration: job.iteration,
+                    slot: job.slot,
+                    fitness: f(&job.weights),
+                })
+                .unwrap();
+            route(a, out, &mut queues, &mut mail);
+        }
+    }
+    (swarms, round, idle)
+}
+
+fn asynchronous(params: PsoParams, max_lag: Option<u32>) -> PsoParams {
+    PsoParams {
+        schedule: Schedule::Asynchronous,
+        max_lag,
+        ..params
+    }
+}
+
+fn held_particles(swarms: &[Swarm]) -> Vec<Particle> {
+    let mut all: Vec<Particle> = swarms.iter().flat_map(|s| s.particles().cloned()).collect();
+    all.sort_by_key(|p| p.id);
+    all
+}
+
+#[test]
+fn the_asynchronous_schedule_with_a_staleness_bound_of_0_is_the_synchronous_algorithm_bit_for_bit()
+{
+    let rastrigin = |x: &[f64]| {
+        -x.iter()
+            .map(|v| v * v - 10.0 * (2.0 * std::f64::consts::PI * v).cos() + 10.0)
+            .sum::<f64>()
+    };
+    // Uneven loads (7 particles on 3 agents) and a slow agent: the timing
+    // differs, every move and every personal best must not.
+    for (nre, pace) in [(0, [1, 1, 1]), (1, [1, 3, 1]), (2, [2, 1, 5])] {
+        let params = small(7, 6, nre);
+        let sync = run_split_sync(&params, 11, 3, rastrigin);
+        let (swarms, _, _) = run_rounds(
+            &asynchronous(params.clone(), Some(0)),
+            11,
+            3,
+            &pace,
+            rastrigin,
+        );
+        assert_eq!(held_particles(&swarms), sync, "Nre {nre}, pace {pace:?}");
+        let evaluations: u64 = swarms.iter().map(Swarm::evaluations).sum();
+        assert_eq!(evaluations, params.evaluations());
+        // Every move used records of its own step.
+        for s in &swarms {
+            assert!(
+                s.staleness().iter().skip(1).all(|c| *c == 0),
+                "{:?}",
+                s.staleness()
+            );
+        }
+    }
+}
+
+/// The synchronous swarms of `params` split among `agents`, run to the end.
+fn run_split_sync(
+    params: &PsoParams,
+    seed: u64,
+    agents: u32,
+    f: impl Fn(&[f64]) -> f64,
+) -> Vec<Particle> {
+    let (swarms, _, _) = run_rounds(params, seed, agents, &vec![1; agents as usize], f);
+    held_particles(&swarms)
+}
+
+#[test]
+fn without_a_staleness_bound_a_slow_robot_holds_nobody_back() {
+    let sphere = |x: &[f64]| -x.iter().map(|v| v * v).sum::<f64>();
+    let params = small(8, 10, 1);
+    // Agent 0 evaluates one job in four rounds.
+    let pace = [4, 1, 1, 1];
+    let (bounded, rounds_bounded, idle_bounded) =
+        run_rounds(&asynchronous(params.clone(), Some(0)), 5, 4, &pace, sphere);
+    let (free, rounds_free, idle_free) =
+        run_rounds(&asynchronous(params.clone(), None), 5, 4, &pace, sphere);
+    for swarms in [&bounded, &free] {
+        let evaluations: u64 = swarms.iter().map(Swarm::evaluations).sum();
+        assert_eq!(evaluations, params.evaluations(), "every evaluation, once");
+    }
+    // Everyone waits for the slow one with s = 0, nobody with s = ∞; the slow
+    // agent's own work sets the end in both.
+    assert!(idle_free[1..].iter().all(|i| *i == 0), "{idle_free:?}");
+    assert!(idle_bounded[1..].iter().all(|i| *i > 0), "{idle_bounded:?}");
+    assert!(
+        rounds_free <= rounds_bounded,
+        "{rounds_free} > {rounds_bounded}"
+    );
+    // With s = ∞ the fast agents' particles moved on records many steps old.
+    let stale: Vec<u64> = free
+        .iter()
+        .flat_map(|s| s.staleness().iter().copied())
+        .collect();
+    assert!(free.iter().any(|s| s.staleness().len() > 2), "{stale:?}");
+}
+
+#[test]
+fn a_staleness_bound_of_s_keeps_every_record_used_within_s_steps() {
+    let sphere = |x: &[f64]| -x.iter().map(|v| v * v).sum::<f64>();
+    let params = small(9, 12, 0);
+    for s in [1u32, 2] {
+        let (swarms, _, _) = run_rounds(
+            &asynchronous(params.clone(), Some(s)),
+            2,
+            3,
+            &[3, 1, 2],
+            sphere,
+        );
+        for sw in &swarms {
+            assert!(
+                sw.staleness().len() <= s as usize + 1,
+                "s = {s}: {:?}",
+                sw.staleness()
+            );
+            assert!(sw.is_finished());
+        }
+    }
+}
+
+#[test]
+fn an_asynchronous_job_names_its_step_phase_and_particle() {
+    let params = asynchronous(small(5, 3, 1), None);
+    let mut s = Swarm::new(params, 1, 2..4, 2);
+    let first = jobs(&s.start());
+    // Step 1 of particles 2 and 3: phase 0 (the position), phase 1 (its re-evaluation).
+    let keys: Vec<(u32, u32, u32, JobKind)> = first
+        .iter()
+        .map(|j| (j.iteration, j.slot, j.particle, j.kind))
+        .collect();
+    assert_eq!(
+        keys,
+        [
+            (1, 2, 2, JobKind::Position),
+            (1, 5 + 2, 2, JobKind::PersonalBest),
+            (1, 3, 3, JobKind::Position),
+            (1, 5 + 3, 3, JobKind::PersonalBest),
+        ]
+    );
+    // A result for a phase not asked for, twice, or not finite is refused.
+    let done = |slot, fitness| Input::EvaluationDone {
+        iteration: 1,
+        slot,
+        fitness,
+    };
+    assert!(s.handle(done(4, 0.1)).is_err());
+    assert!(s.handle(done(2, f64::NAN)).is_err());
+    assert!(s.handle(done(2, 0.1)).unwrap().is_empty());
+    assert!(s.handle(done(2, 0.1)).is_err());
 }
