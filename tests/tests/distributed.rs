@@ -35,6 +35,45 @@ fn zenoh_and_the_local_driver_give_bit_identical_results() {
 }
 
 #[test]
+fn an_asynchronous_run_over_zenoh_is_the_local_drivers_bit_for_bit() {
+    // Robots that pause 0-1 s before each evaluation evaluate at their own pace,
+    // each particle moving on its own: records count from the world tick after
+    // they were published, whatever the bus's timing, so the run is the same.
+    let dir = temp("async");
+    let extra = strings(&["--schedule", "asynchronous", "--max-lag", "1", "--pause", "0,1"]);
+    let (mut procs, endpoint) = swarm("async", 4, &dir);
+    let mut args = run_args(4, 8, 5, 2.0, &dir.join("out"));
+    args.extend(extra.iter().cloned());
+    args.extend(zenoh_args("async", &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    procs.finish(Duration::from_secs(240));
+    let z = summary(&dir.join("out"));
+    let mut args = run_args(4, 8, 5, 2.0, &dir.join("local"));
+    args.extend(extra);
+    let status = Command::new(bin("coordinator"))
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let l = summary(&dir.join("local"));
+    assert_eq!(z["config"]["pso"]["schedule"], "asynchronous");
+    for key in ["best_weights", "best_fitness", "final_fitness_mean", "evaluations", "messages"] {
+        assert_eq!(z[key], l[key], "{key}");
+    }
+    // The schedule itself: when learning ended, every robot's idle and pause
+    // time, the staleness of every move.
+    assert_eq!(z["schedule"], l["schedule"]);
+    assert!(z["schedule"]["learning_s"].as_f64().unwrap() > 0.0);
+    let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
+    let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
+    assert_eq!(zi, li);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
     let dir = temp("kill");
     let z = distributed("kill", 8, 16, 10, 4.0, &dir, |procs, _| {
