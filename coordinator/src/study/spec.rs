@@ -166,6 +166,10 @@ pub struct SweepSpec {
     /// Record the final test's trajectories and analyse step lengths and turns.
     #[serde(default)]
     pub behaviour: bool,
+    /// Report how the schedule went at every point: t_wc as run, the robots'
+    /// idle shares, the staleness of the moves (SPEC §9.1).
+    #[serde(default)]
+    pub schedule: bool,
     /// Behaviour sampling interval, s.
     #[serde(default = "default_interval")]
     pub behaviour_interval_s: f64,

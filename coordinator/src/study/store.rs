@@ -69,6 +69,14 @@ pub struct Row {
     /// Final test: share of the arena's 10 × 10 cells visited per evaluation.
     #[serde(default)]
     pub grid_coverage: Option<f64>,
+    /// Simulated seconds until the last learning evaluation ended (t_wc as the
+    /// run went: pauses and waits included).
+    #[serde(default)]
+    pub learning_s: Option<f64>,
+    /// The mean over the robots of the share of learning they stood still
+    /// with nothing to evaluate.
+    #[serde(default)]
+    pub idle_share: Option<f64>,
     /// Wall time of the run, s.
     pub wall_seconds: f64,
 }
@@ -102,6 +110,8 @@ impl Row {
             displacement_1s_m: Some(m.displacement_1s_m),
             reversals_per_30s: Some(m.reversals_per_30s),
             grid_coverage: Some(m.grid_coverage),
+            learning_s: Some(summary.schedule.learning_s),
+            idle_share: Some(summary.schedule.mean_idle_share()),
             wall_seconds: summary.wall_seconds,
         }
     }
@@ -144,6 +154,8 @@ impl Row {
             displacement_1s_m: None,
             reversals_per_30s: None,
             grid_coverage: None,
+            learning_s: None,
+            idle_share: None,
             wall_seconds,
         }
     }

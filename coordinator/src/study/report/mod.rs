@@ -167,6 +167,9 @@ pub fn report(dir: &Path, format: Format) -> anyhow::Result<PathBuf> {
         }
     }
 
+    if spec.schedule {
+        schedule_section(dir, &spec, &stats, &rows, &mut md);
+    }
     if spec.behaviour {
         behaviour_section(dir, &spec, &rows, &out, format, &mut md, &mut images)?;
     }
@@ -185,6 +188,143 @@ pub fn report(dir: &Path, format: Format) -> anyhow::Result<PathBuf> {
 
 /// What the robots did at every point, with a warning for points whose learned
 /// controllers do not move (SPEC §4: such a score is a bug in the model).
+/// How the schedule went at every point (SPEC §9.1): the learning's length as
+/// run (t_wc with pauses and waits), each robot's idle share, the staleness of
+/// the moves pooled over the runs (from each run's `summary.json`), and the
+/// Mann-Whitney tests of the learning's length between the compared series.
+fn schedule_section(
+    dir: &Path,
+    spec: &SweepSpec,
+    stats: &[PointStats],
+    rows: &[Row],
+    md: &mut String,
+) {
+    let _ = writeln!(md, "\n## How the schedule went\n");
+    let _ = writeln!(
+        md,
+        "Per point, over its runs: the simulated time until the last learning evaluation \
+         ended (t_wc as the run went, pauses and waits included; SPEC §7's formula is the \
+         t_wc column above), the share of its learning each robot stood still with nothing \
+         to evaluate (waiting for its neighbours' records or for its slot; mean over the \
+         robots, and the robot that idled most), the share it paused before evaluations, \
+         and how many steps behind the moving particle the neighbours' records it moved \
+         on were (0: of its own step or newer), pooled over every move of every run.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| series | group | learning (min) | std | idle share | most idle robot | pause share | staleness 0 / 1 / 2 / ≥3 |"
+    );
+    let _ = writeln!(md, "|---|---|---:|---:|---:|---:|---:|---|");
+    for p in stats {
+        let runs: Vec<&Row> = rows.iter().filter(|r| r.point == p.point).collect();
+        let learning: Vec<f64> = runs.iter().filter_map(|r| r.learning_s).collect();
+        let (mean, std) = crate::stats::mean_std(&learning);
+        let mut idle = Vec::new();
+        let mut worst = Vec::new();
+        let mut pause = Vec::new();
+        let mut stale = [0u64; 4];
+        for r in &runs {
+            let Some(s) = read_summary(dir, r) else {
+                continue;
+            };
+            let shares = |key: &str| -> Vec<f64> {
+                s["schedule"][key]
+                    .as_object()
+                    .map(|m| m.values().filter_map(|v| v.as_f64()).collect())
+                    .unwrap_or_default()
+            };
+            let i = shares("idle_share");
+            if !i.is_empty() {
+                idle.push(i.iter().sum::<f64>() / i.len() as f64);
+                worst.push(i.iter().copied().fold(0.0, f64::max));
+            }
+            let ps = shares("pause_share");
+            if !ps.is_empty() {
+                pause.push(ps.iter().sum::<f64>() / ps.len() as f64);
+            }
+            if let Some(h) = s["schedule"]["staleness"].as_array() {
+                for (d, n) in h.iter().enumerate() {
+                    stale[d.min(3)] += n.as_u64().unwrap_or(0);
+                }
+            }
+        }
+        let pct = |v: &[f64]| {
+            if v.is_empty() {
+                "–".to_string()
+            } else {
+                format!("{:.1} %", 100.0 * v.iter().sum::<f64>() / v.len() as f64)
+            }
+        };
+        let moves: u64 = stale.iter().sum();
+        let staleness = if moves == 0 {
+            "–".to_string()
+        } else {
+            stale
+                .iter()
+                .map(|n| format!("{:.1} %", 100.0 * *n as f64 / moves as f64))
+                .collect::<Vec<_>>()
+                .join(" / ")
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.1} | {:.1} | {} | {} | {} | {} |",
+            p.series,
+            p.group,
+            mean / 60.0,
+            std / 60.0,
+            pct(&idle),
+            pct(&worst),
+            pct(&pause),
+            staleness
+        );
+    }
+    // The learning's length, between the series the experiment compares.
+    let mut lines = Vec::new();
+    for c in &spec.compare {
+        for a in stats.iter().filter(|p| p.series == c.a) {
+            for b in stats
+                .iter()
+                .filter(|p| p.series == c.b && p.group_key == a.group_key)
+            {
+                let of = |p: &PointStats| -> Vec<f64> {
+                    rows.iter()
+                        .filter(|r| r.point == p.point)
+                        .filter_map(|r| r.learning_s)
+                        .collect()
+                };
+                if let Some(t) = crate::stats::mann_whitney_u(&of(a), &of(b)) {
+                    lines.push(format!(
+                        "| {} | {} | {} | {:.1} | {:.4} | {} |",
+                        a.group,
+                        a.series,
+                        b.series,
+                        t.u,
+                        t.p,
+                        if t.p < 0.05 { "yes" } else { "no" }
+                    ));
+                }
+            }
+        }
+    }
+    if !lines.is_empty() {
+        let _ = writeln!(
+            md,
+            "\nMann-Whitney U tests of the learning's length (two-sided, 5 %):\n"
+        );
+        let _ = writeln!(md, "| group | a | b | U | p | different |");
+        let _ = writeln!(md, "|---|---|---|---:|---:|---|");
+        for l in lines {
+            let _ = writeln!(md, "{l}");
+        }
+    }
+}
+
+/// The `summary.json` of a run of a sweep, if it can be read.
+fn read_summary(dir: &Path, row: &Row) -> Option<serde_json::Value> {
+    let text = fs::read_to_string(run_dir(dir, &row.point, row.run).join("summary.json")).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
 fn behaviour_table(stats: &[PointStats], md: &mut String) {
     if stats.iter().all(|s| s.behaviour.is_none()) {
         return;
