@@ -13,7 +13,7 @@
 //! | from | may put | liveliness tokens | queryables and replies |
 //! |---|---|---|---|
 //! | `world` | every robot's observations, arena telemetry, faults | `alive/world/0` | none |
-//! | `agent-k` | robot k's commands, reports, final report, status; any best or state; faults | `alive/agent/k`, `started/k` | the experiment, `history/k` |
+//! | `agent-k` | robot k's commands, reports, final report, leave and join notices, status; any best or state; faults | `alive/agent/k`, `started/k` | the experiment, `history/k` |
 //! | `coordinator` | collected, curve rows, faults | `alive/coordinator/0` | the experiment |
 //! | `viewer` | nothing | none | none |
 //!
@@ -329,6 +329,8 @@ fn grants(run: &str, robots: u16) -> Vec<Grant> {
                 keys::command(run, k),
                 keys::report(run, k),
                 keys::final_report(run, k),
+                keys::leave(run, k),
+                keys::join(run, k),
                 pattern::bests(run),
                 pattern::states(run),
                 keys::telemetry::agent(run, k),
@@ -447,6 +449,8 @@ mod tests {
             "swarm/r/robot/3/cmd",
             "swarm/r/report/3",
             "swarm/r/final/3",
+            "swarm/r/leave/3",
+            "swarm/r/join/3",
             "swarm/r/telemetry/agent/3",
             "swarm/r/pso/best/*",
             "swarm/r/pso/state/*",

@@ -22,8 +22,12 @@ pub struct IterationReport {
     pub robot: RobotId,
     /// Iteration just finished (1-based).
     pub iteration: u32,
-    /// Evaluations this agent has performed in the run so far.
+    /// Evaluations this agent process has performed in the run so far.
     pub evaluations: u64,
+    /// The world tick this agent process came into the run at: 0 from the
+    /// start; a process that brought its robot back (SPEC §9.3) counts its
+    /// evaluations apart from the one before it.
+    pub since: u64,
     /// The personal bests of the particles it holds.
     pub particles: Vec<ParticleSummary>,
 }
@@ -57,6 +61,9 @@ pub struct FinalReport {
     pub timing: Option<TickTiming>,
     /// How its schedule went.
     pub schedule: ScheduleStats,
+    /// The world tick at which this agent's robot came back into the run (a
+    /// rejoin), if it did; and the particles it took back.
+    pub rejoined: Option<(u64, Vec<ParticleId>)>,
 }
 
 /// How an agent's schedule went: when its learning ended, how much of it the

@@ -24,6 +24,9 @@ pub enum Intent {
     },
     /// Finished the run: the robot stands still from now on.
     Done,
+    /// Leaves the run (a planned leave, SPEC §9.3): the world takes the robot
+    /// out of the arena; it is no obstacle any more.
+    Leave,
 }
 
 /// The command of one robot for one control tick.

@@ -100,7 +100,7 @@ mod tests {
                                    slot in prop::option::of((any::<u32>(), any::<u32>())),
                                    pausing: bool, records in prop::collection::vec(any::<u32>(), 0..9)) {
             round_trips(Observation { tick, robot, epoch, readings: r, wheel_speeds: w,
-                slot: slot.map(|(iteration, slot)| SlotId { iteration, slot }), pausing, records });
+                slot: slot.map(|(iteration, slot)| SlotId { iteration, slot }), pausing, records , joined: Vec::new()});
         }
 
         #[test]
@@ -129,7 +129,7 @@ mod tests {
             let schedule = crate::ScheduleStats { learning_ticks: ticks, idle_ticks: ticks / 3,
                 pause_ticks: ticks / 5, staleness };
             round_trips(FinalReport { robot, best_particle, best_fitness, best_evaluations, best_weights,
-                final_fitness, particles, evaluations, bests_used, dropped, timing, schedule });
+                final_fitness, particles, evaluations, bests_used, dropped, timing, schedule , rejoined: None});
         }
 
         #[test]
@@ -147,13 +147,14 @@ mod tests {
                                 outages in prop::collection::vec((any::<u32>(), finite()), 0..4),
                                 with_final: bool, best in vec24()) {
             let reports = its.into_iter().map(|(robot, iteration, evaluations)| IterationReport {
-                robot, iteration, evaluations,
+                robot, iteration, evaluations, since: 0,
                 particles: vec![ParticleSummary { particle: iteration, best_fitness: 0.5, best_evaluations: 2 }],
             }).collect();
             let final_report = with_final.then(|| FinalReport { robot, best_particle: 3, best_fitness: 0.7,
                 best_evaluations: 4, best_weights: best.clone(), final_fitness: best, particles: vec![1, 2],
                 evaluations: 9, bests_used: 4, dropped: 1, timing: None,
-                schedule: Default::default() });
+                schedule: Default::default() ,
+                rejoined: None});
             let outages = outages.into_iter().map(|(iteration, seconds)| Outage { iteration, seconds }).collect();
             round_trips(History { robot, reports, final_report, outages });
         }
@@ -166,20 +167,20 @@ mod tests {
         #[test]
         fn bests_round_trip(iteration: u32, particle: u32, position in vec24(),
                             fitness in finite(), evaluations: u32, from: u16, seq: u32) {
-            round_trips(ParticleBest { iteration, from, seq, particle, position, fitness, evaluations });
+            round_trips(ParticleBest { iteration, from, seq, epoch: 0, particle, position, fitness, evaluations });
         }
 
         #[test]
         fn states_round_trip(iteration: u32, particle: u32, position in vec24(), velocity in vec24(),
                              best_position in vec24(), best_fitness in finite(), best_evaluations: u32) {
-            round_trips(ParticleState { iteration, particle, position, velocity, best_position,
+            round_trips(ParticleState { iteration, from: 0, seq: 0, holder: 0, epoch: 0, particle, position, velocity, best_position,
                                         best_fitness, best_evaluations });
         }
 
         #[test]
         fn reports_round_trip(robot: u16, iteration: u32, evaluations: u64,
                               ps in prop::collection::vec((any::<u32>(), finite(), any::<u32>()), 0..10)) {
-            round_trips(IterationReport { robot, iteration, evaluations,
+            round_trips(IterationReport { robot, iteration, evaluations, since: 0,
                 particles: ps.into_iter().map(|(particle, best_fitness, best_evaluations)|
                     ParticleSummary { particle, best_fitness, best_evaluations }).collect() });
         }
@@ -203,6 +204,7 @@ mod tests {
             wheel_speeds: [0.0; 2],
             pausing: false,
             records: Vec::new(),
+            joined: Vec::new(),
         });
         bytes[0] ^= 0xff;
         assert!(matches!(
@@ -222,6 +224,7 @@ mod tests {
             wheel_speeds: [0.0; 2],
             pausing: false,
             records: Vec::new(),
+            joined: Vec::new(),
         });
         bytes.push(0);
         assert_eq!(
@@ -241,6 +244,7 @@ mod tests {
             wheel_speeds: [0.1, -0.1],
             pausing: false,
             records: Vec::new(),
+            joined: Vec::new(),
         });
         assert!(matches!(
             decode::<Observation>(&bytes[..bytes.len() - 3]),

@@ -98,6 +98,10 @@ pub enum Key {
     History(RobotId),
     /// `swarm/<run>/started/<id>`.
     Started(RobotId),
+    /// `swarm/<run>/leave/<id>`.
+    Leave(RobotId),
+    /// `swarm/<run>/join/<id>`.
+    Join(RobotId),
     /// `swarm/<run>/alive/<role>/<id>`.
     Alive(Role, u32),
     /// `swarm/<run>/config`.
@@ -126,6 +130,8 @@ impl Key {
             Key::Final(r) => final_report(run, r),
             Key::History(r) => history(run, r),
             Key::Started(r) => started(run, r),
+            Key::Leave(r) => leave(run, r),
+            Key::Join(r) => join(run, r),
             Key::Alive(role, id) => alive(run, role, id),
             Key::Config => config(run),
             Key::Collected => collected(run),
@@ -156,6 +162,8 @@ pub fn parse(run: &str, key: &str) -> Option<Key> {
         ["final", id] => robot(id).map(Key::Final),
         ["history", id] => robot(id).map(Key::History),
         ["started", id] => robot(id).map(Key::Started),
+        ["leave", id] => robot(id).map(Key::Leave),
+        ["join", id] => robot(id).map(Key::Join),
         ["alive", role, id] => Some(Key::Alive(Role::from_name(role)?, id.parse().ok()?)),
         ["config"] => Some(Key::Config),
         ["collected"] => Some(Key::Collected),
@@ -175,6 +183,16 @@ pub fn observation(run: &str, robot: RobotId) -> String {
 /// `swarm/<run>/robot/<id>/cmd`: agent → world, wheel speeds and intent.
 pub fn command(run: &str, robot: RobotId) -> String {
     format!("swarm/{run}/robot/{robot}/cmd")
+}
+
+/// Robot `robot`'s notice of a planned leave: `swarm/<run>/leave/<id>`.
+pub fn leave(run: &str, robot: RobotId) -> String {
+    format!("swarm/{run}/leave/{robot}")
+}
+
+/// A new process of robot `robot` coming back into the run: `swarm/<run>/join/<id>`.
+pub fn join(run: &str, robot: RobotId) -> String {
+    format!("swarm/{run}/join/{robot}")
 }
 
 /// `swarm/<run>/pso/best/<particle>`: agent → ring neighbours, a personal best.
@@ -279,6 +297,16 @@ pub mod pattern {
     /// `swarm/<run>/robot/*/cmd`: every robot's commands (the world).
     pub fn commands(run: &str) -> String {
         format!("swarm/{run}/robot/*/cmd")
+    }
+
+    /// Every robot's notice of a planned leave.
+    pub fn leaves(run: &str) -> String {
+        format!("swarm/{run}/leave/*")
+    }
+
+    /// Every robot's coming back.
+    pub fn joins(run: &str) -> String {
+        format!("swarm/{run}/join/*")
     }
 
     /// `swarm/<run>/pso/best/*`: every personal best.

@@ -8,7 +8,7 @@ use serde::de::DeserializeOwned;
 use crate::keys::{self, Key};
 use crate::{
     decode, Collected, Command, DecodeError, Experiment, FinalReport, History, Invalid,
-    IterationReport, Limits, Observation, ParticleBest, ParticleState, Validate,
+    IterationReport, Joining, Leaving, Limits, Observation, ParticleBest, ParticleState, Validate,
 };
 
 /// A message kind of the protocol: what it is decoded as and which key carries it.
@@ -38,6 +38,18 @@ impl Message for ParticleBest {
 impl Message for ParticleState {
     fn key(&self) -> Key {
         Key::State(self.particle)
+    }
+}
+
+impl Message for Leaving {
+    fn key(&self) -> Key {
+        Key::Leave(self.robot)
+    }
+}
+
+impl Message for Joining {
+    fn key(&self) -> Key {
+        Key::Join(self.robot)
     }
 }
 
@@ -229,6 +241,7 @@ mod tests {
             iteration: 1,
             from: 0,
             seq: 0,
+            epoch: 0,
             particle: 4,
             position: vec![0.0; 24],
             fitness: 0.5,
@@ -246,6 +259,7 @@ mod tests {
             robot: 2,
             iteration: 1,
             evaluations: 3,
+            since: 0,
             particles: vec![],
         };
         let bytes = encode(&report);

@@ -70,6 +70,10 @@ pub struct RobotView {
     pub ir: Vec<f64>,
     /// Whether its agent is alive (a dead one's body stays as an obstacle).
     pub alive: bool,
+    /// Whether its robot is away, out of the arena (it left, and may come
+    /// back; SPEC §9.3): not drawn, no obstacle.
+    #[serde(default)]
+    pub away: bool,
 }
 
 /// What an agent is doing.
@@ -247,6 +251,7 @@ mod tests {
                 wheels: [0.1, -0.05],
                 ir: vec![0.0, 512.5, 4095.0],
                 alive: true,
+                away: false,
             }],
         }
     }

@@ -5,8 +5,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    Collected, Command, Experiment, FinalReport, History, Intent, IterationReport, Observation,
-    ParticleBest, ParticleState,
+    Collected, Command, Experiment, FinalReport, History, Intent, IterationReport, Joining,
+    Leaving, Observation, ParticleBest, ParticleState,
 };
 
 /// How far above the top wheel speed a measured wheel speed may be, relative to
@@ -139,6 +139,9 @@ impl Validate for Observation {
         if self.records.len() > limits.robots as usize {
             return Err(Invalid::Range("record counts"));
         }
+        for r in &self.joined {
+            robot(*r, limits)?;
+        }
         Ok(())
     }
 }
@@ -151,7 +154,7 @@ impl Validate for Command {
             Intent::Place(slot) | Intent::Start(slot) | Intent::Wait { next: slot } => {
                 iteration(slot.iteration, limits.iterations + 1)
             }
-            Intent::Drive | Intent::Done => Ok(()),
+            Intent::Drive | Intent::Done | Intent::Leave => Ok(()),
         }
     }
 }
@@ -173,6 +176,8 @@ impl Validate for ParticleBest {
 impl Validate for ParticleState {
     fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
         particle(self.particle, limits)?;
+        robot(self.from, limits)?;
+        robot(self.holder, limits)?;
         iteration(self.iteration, limits.iterations)?;
         vector(&self.position, limits, "position")?;
         vector(&self.velocity, limits, "velocity")?;
@@ -180,6 +185,27 @@ impl Validate for ParticleState {
         finite(&[self.best_fitness], "fitness")?;
         if self.best_evaluations == 0 {
             return Err(Invalid::Range("evaluation count"));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for Leaving {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        robot(self.robot, limits)?;
+        for p in &self.particles {
+            particle(*p, limits)?;
+        }
+        Ok(())
+    }
+}
+
+impl Validate for Joining {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        robot(self.robot, limits)?;
+        // A body kind's name, not a payload.
+        if self.body.len() > 32 {
+            return Err(Invalid::Range("body kind"));
         }
         Ok(())
     }
@@ -206,6 +232,11 @@ impl Validate for FinalReport {
         finite(&self.final_fitness, "final fitness")?;
         for p in &self.particles {
             particle(*p, limits)?;
+        }
+        if let Some((_, ps)) = &self.rejoined {
+            for p in ps {
+                particle(*p, limits)?;
+            }
         }
         if let Some(t) = &self.timing {
             finite(&[t.period_s, t.mean_late_s, t.max_late_s], "tick timing")?;
@@ -305,6 +336,7 @@ mod tests {
             iteration: 2,
             from: 0,
             seq: 0,
+            epoch: 0,
             particle: 3,
             position: vec![0.5; 24],
             fitness: 0.3,
@@ -342,6 +374,7 @@ mod tests {
             robot: 2,
             iteration: 3,
             evaluations: 6,
+            since: 0,
             particles: vec![crate::ParticleSummary {
                 particle: 4,
                 best_fitness: 0.5,
@@ -421,6 +454,7 @@ mod tests {
             wheel_speeds: [0.26, -0.26],
             pausing: false,
             records: Vec::new(),
+            joined: Vec::new(),
         };
         // Within the encoders' tolerance of 5 %.
         assert_eq!(o.validate(&LIMITS), Ok(()));
@@ -443,6 +477,7 @@ mod tests {
             wheel_speeds: [0.25, -0.25],
             pausing: false,
             records: Vec::new(),
+            joined: Vec::new(),
         };
         assert_eq!(o.validate(&LIMITS), Ok(()));
         o.readings[2] = 5000.0;

@@ -30,4 +30,7 @@ pub struct Observation {
     /// ([`crate::Command::records`]); empty when no agent runs the asynchronous
     /// schedule.
     pub records: Vec<u32>,
+    /// Robots the world took back into the arena at this tick (a robot that
+    /// came back, SPEC §9.3): their particles go back to them now.
+    pub joined: Vec<RobotId>,
 }

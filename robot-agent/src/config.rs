@@ -37,6 +37,10 @@ pub struct AgentConfig {
     pub control_period_s: f64,
     /// The run's bodies.
     pub body: crate::body::BodyConfig,
+    /// This robot's scripted leaves, as world ticks: it leaves at the first and
+    /// is back at the second (the experiment's `[[leave]]`).
+    #[serde(default)]
+    pub leaves: Vec<(u64, u64)>,
 }
 
 /// The agents' section of an experiment ([`protocol::Experiment::agent`]): what
@@ -56,6 +60,10 @@ pub struct LearningConfig {
     /// The run's bodies.
     #[serde(default)]
     pub body: crate::body::BodyConfig,
+    /// Scripted leaves (the experiment's `[[leave]]`; the asynchronous
+    /// schedule only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub leaves: Vec<protocol::ScriptedLeave>,
 }
 
 impl LearningConfig {
@@ -111,6 +119,14 @@ impl LearningConfig {
                     "must be a positive number of seconds, got {}",
                     self.control_period_s
                 ),
+            );
+        }
+        if !self.leaves.is_empty() && self.pso.schedule != crate::swarm::Schedule::Asynchronous {
+            return bad(
+                "leaves",
+                "need `pso.schedule = \"asynchronous\"`: the synchronous schedule lays out every \
+                 robot's evaluations per iteration and cannot take a robot back"
+                    .into(),
             );
         }
         if !(self.body.recovery_s.is_finite() && self.body.recovery_s >= 0.0) {
@@ -198,6 +214,9 @@ impl AgentConfig {
                 ),
             );
         }
+        if let Err(problem) = protocol::ScriptedLeave::check(&v.leaves, e.robots as usize) {
+            return bad("agent.leaves", problem);
+        }
         if v.max_wheel_speed != l.max_wheel_speed {
             return bad(
                 "agent.max_wheel_speed",
@@ -219,6 +238,17 @@ impl AgentConfig {
             fitness: v.fitness,
             sensors: body.sensors(),
             control_period_s: v.control_period_s,
+            leaves: v
+                .leaves
+                .iter()
+                .filter(|l| l.robot == robot)
+                .map(|l| {
+                    (
+                        l.at_tick(v.control_period_s),
+                        l.back_tick(v.control_period_s),
+                    )
+                })
+                .collect(),
             body: v.body,
         })
     }

@@ -37,6 +37,12 @@ pub enum Outgoing {
     Report(IterationReport),
     /// To the coordinator: the run is over for this agent.
     Final(FinalReport),
+    /// To every agent, the world and the coordinator: this agent leaves the
+    /// run (a planned leave).
+    Leaving(protocol::Leaving),
+    /// To every agent, the world and the coordinator: this new agent process
+    /// brings its robot back into the run.
+    Joining(protocol::Joining),
     /// To the operator: something went wrong that loses work (an adoption
     /// refused); the edge logs it as an error.
     Alarm(String),
@@ -96,6 +102,20 @@ pub struct Learner {
     rejected: u64,
     /// Records published in the asynchronous schedule, to number them.
     published: u32,
+    /// A robot that came back (SPEC §9.3): the particles of its block not yet
+    /// handed back, and when it came back and what it took.
+    rejoin: Option<Rejoin>,
+}
+
+/// The coming back of a robot that left or died, as its new agent sees it.
+#[derive(Debug, Clone, Default)]
+struct Rejoin {
+    /// The particles of its block still held elsewhere.
+    awaiting: Vec<ParticleId>,
+    /// The world tick its robot came back at.
+    at_tick: Option<u64>,
+    /// The particles it took back.
+    taken: Vec<ParticleId>,
 }
 
 impl Learner {
@@ -120,10 +140,87 @@ impl Learner {
             reported: false,
             rejected: 0,
             published: 0,
+            rejoin: None,
         };
         let start = learner.swarm.start();
         let out = learner.process(start);
         (learner, out)
+    }
+
+    /// The learner of `cfg.robot` coming back into a run in progress (SPEC
+    /// §9.3): it holds nothing until the agents holding the particles of its
+    /// block hand them back, once the world has put its robot back. Only the
+    /// asynchronous schedule can take a robot back: the synchronous one lays
+    /// out every robot's slots per iteration.
+    pub fn rejoining(cfg: AgentConfig) -> Result<Learner, crate::config::ExperimentError> {
+        if cfg.pso.schedule != Schedule::Asynchronous {
+            return Err(crate::config::ExperimentError {
+                field: "agent.pso.schedule".into(),
+                problem: "is `synchronous`, which cannot take a robot back into a run in \
+                          progress (it lays out every robot's evaluation slots per iteration): \
+                          run with `pso.schedule = \"asynchronous\"` for robots that come and go"
+                    .into(),
+            });
+        }
+        let n = cfg.robots as u32;
+        let np = cfg.pso.population;
+        let k = slots_per_phase(np, n);
+        let mut swarm = Swarm::new(cfg.pso.clone(), cfg.seed, 0..0, k);
+        swarm.start();
+        let mine = block(np, n, cfg.robot as u32);
+        let holder = (0..np).map(|p| (p / k) as RobotId).collect();
+        Ok(Learner {
+            live: vec![true; cfg.robots as usize],
+            cfg,
+            swarm,
+            queue: BTreeMap::new(),
+            bests: BTreeMap::new(),
+            states: BTreeMap::new(),
+            holder,
+            best: None,
+            final_values: Vec::new(),
+            reported: false,
+            rejected: 0,
+            published: 0,
+            rejoin: Some(Rejoin {
+                awaiting: mine.collect(),
+                ..Rejoin::default()
+            }),
+        })
+    }
+
+    /// Whether this agent came back into a run in progress.
+    pub fn is_rejoining(&self) -> bool {
+        self.rejoin.is_some()
+    }
+
+    /// The world tick this agent process came into the run at (0: from the
+    /// start): its reports count its evaluations apart.
+    pub fn since(&self) -> u64 {
+        self.rejoin.as_ref().and_then(|r| r.at_tick).unwrap_or(0)
+    }
+
+    /// Numbers this agent's records from `n` on (a process that came back
+    /// goes on from its predecessor's count, as the world tells it).
+    pub fn continue_numbering(&mut self, n: u32) {
+        self.published = self.published.max(n);
+    }
+
+    /// Whether the learning is over for this agent: its swarm has done every
+    /// step and nothing is still to be handed back to it.
+    pub fn learning_done(&self) -> bool {
+        self.swarm.is_finished() && self.rejoin.as_ref().is_none_or(|r| r.awaiting.is_empty())
+    }
+
+    /// The next number of a record this agent publishes (the asynchronous
+    /// schedule; 0 in the synchronous one).
+    fn next_seq(&mut self) -> u32 {
+        if self.cfg.pso.schedule == Schedule::Asynchronous {
+            self.published += 1;
+            self.published
+        } else {
+            0
+        }
     }
 
     /// The run as this agent sees it.
@@ -203,14 +300,22 @@ impl Learner {
                 }
                 Output::PublishBest(mut b) => {
                     b.from = self.cfg.robot;
-                    if self.cfg.pso.schedule == Schedule::Asynchronous {
-                        self.published += 1;
-                        b.seq = self.published;
-                    }
+                    b.seq = self.next_seq();
                     self.bests.insert(b.particle, b.clone());
                     out.push(Outgoing::Best(b));
                 }
-                Output::PublishState(s) => {
+                Output::PublishState(mut s) => {
+                    s.from = self.cfg.robot;
+                    s.seq = self.next_seq();
+                    s.holder = self.cfg.robot;
+                    self.states.insert(s.particle, s.clone());
+                    out.push(Outgoing::State(s));
+                }
+                Output::HandBack(mut s) => {
+                    s.from = self.cfg.robot;
+                    s.seq = self.next_seq();
+                    self.holder[s.particle as usize] = s.holder;
+                    self.queue.retain(|_, j| j.particle != s.particle);
                     self.states.insert(s.particle, s.clone());
                     out.push(Outgoing::State(s));
                 }
@@ -218,6 +323,7 @@ impl Learner {
                     robot: self.cfg.robot,
                     iteration: sum.iteration,
                     evaluations: sum.evaluations,
+                    since: self.since(),
                     particles: sum.particles,
                 })),
                 Output::Finished => {}
@@ -250,22 +356,96 @@ impl Learner {
         let newer = self
             .bests
             .get(&best.particle)
-            .is_none_or(|b| b.iteration < best.iteration);
+            .is_none_or(|b| (b.iteration, b.epoch) < (best.iteration, best.epoch));
         if newer {
             self.bests.insert(best.particle, best.clone());
         }
         self.feed(Input::PeerBest(best))
     }
 
-    /// A particle state from another agent.
-    pub fn on_state(&mut self, state: ParticleState) {
+    /// A particle state from another agent: kept if it is the newest (by
+    /// ownership epoch, then iteration), for an adoption; one handed back to
+    /// this agent is taken.
+    pub fn on_state(&mut self, state: ParticleState) -> Vec<Outgoing> {
         let newer = self
             .states
             .get(&state.particle)
-            .is_none_or(|s| s.iteration < state.iteration);
+            .is_none_or(|s| (s.epoch, s.iteration) < (state.epoch, state.iteration));
         if newer {
-            self.states.insert(state.particle, state);
+            self.states.insert(state.particle, state.clone());
         }
+        let me = self.cfg.robot;
+        let Some(rejoin) = self.rejoin.as_mut() else {
+            return Vec::new();
+        };
+        let Some(i) = rejoin.awaiting.iter().position(|p| *p == state.particle) else {
+            return Vec::new();
+        };
+        if state.holder != me {
+            return Vec::new();
+        }
+        rejoin.awaiting.remove(i);
+        rejoin.taken.push(state.particle);
+        self.holder[state.particle as usize] = me;
+        self.feed(Input::TakeBack(vec![state]))
+    }
+
+    /// Another agent leaves the run (a planned leave): its particles are adopted
+    /// at once, as for one that died, from the states it published before.
+    pub fn on_leaving(&mut self, l: &protocol::Leaving) -> Vec<Outgoing> {
+        self.on_agent_lost(l.robot)
+    }
+
+    /// This agent leaves the run (a planned leave) at world tick `tick`: the
+    /// notice, after every state it has published (the evaluation in flight,
+    /// if any, is discarded by its body adapter and counts nowhere).
+    pub fn leave(&mut self, tick: u64) -> Outgoing {
+        let seq = self.next_seq();
+        let mut particles: Vec<ParticleId> = self.swarm.particles().map(|p| p.id).collect();
+        particles.sort_unstable();
+        Outgoing::Leaving(protocol::Leaving {
+            robot: self.cfg.robot,
+            seq,
+            tick,
+            particles,
+        })
+    }
+
+    /// Robot `r` came back into the arena at world tick `tick` (SPEC §9.3). If
+    /// it is this agent's, it waits for its particles; otherwise the particles
+    /// of `r`'s block go back to it, those this agent holds at the end of their
+    /// step, and this agent's records are published again for it.
+    pub fn on_joined(&mut self, r: RobotId, tick: u64) -> Vec<Outgoing> {
+        if r == self.cfg.robot {
+            if let Some(rejoin) = self.rejoin.as_mut() {
+                rejoin.at_tick.get_or_insert(tick);
+            }
+            return Vec::new();
+        }
+        if (r as usize) >= self.live.len() || self.cfg.pso.schedule != Schedule::Asynchronous {
+            return Vec::new();
+        }
+        self.live[r as usize] = true;
+        let np = self.cfg.pso.population;
+        let n = self.cfg.robots as u32;
+        let theirs: Vec<ParticleId> = block(np, n, r as u32).collect();
+        let mine: Vec<ParticleId> = theirs
+            .iter()
+            .copied()
+            .filter(|p| self.holder[*p as usize] == self.cfg.robot)
+            .collect();
+        for p in &theirs {
+            if self.holder[*p as usize] != self.cfg.robot {
+                self.holder[*p as usize] = r;
+            }
+        }
+        let mut out = self.feed(Input::Release {
+            particles: mine,
+            to: r,
+        });
+        let again = self.swarm.republish();
+        out.extend(self.process(again));
+        out
     }
 
     /// Another agent died: its particles go to the next live agent in ring order;
@@ -343,7 +523,7 @@ impl Learner {
             });
         }
         let last = self.cfg.pso.iterations;
-        if !self.swarm.is_finished() {
+        if !self.learning_done() {
             return Next::Wait {
                 next: SlotId {
                     iteration: self.swarm.iteration() + 1,
@@ -439,6 +619,10 @@ impl Learner {
             dropped: self.rejected,
             timing: None,
             schedule,
+            rejoined: self
+                .rejoin
+                .as_ref()
+                .and_then(|r| Some((r.at_tick?, r.taken.clone()))),
         }))
     }
 }

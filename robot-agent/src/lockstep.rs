@@ -11,9 +11,12 @@
 
 use std::collections::BTreeMap;
 
-use protocol::{Command, Intent, Observation, ParticleBest, RobotId, ScheduleStats, SlotId};
+use protocol::{
+    Command, Intent, Leaving, Observation, ParticleBest, ParticleState, RobotId, ScheduleStats,
+    SlotId,
+};
 
-use crate::config::AgentConfig;
+use crate::config::{AgentConfig, ExperimentError};
 use crate::evaluation::Evaluation;
 use crate::learner::{Assignment, Learner, Next, Outgoing};
 use crate::swarm::Schedule;
@@ -26,6 +29,28 @@ struct Running {
     ticks: u64,
 }
 
+/// A numbered record of the asynchronous schedule from another agent.
+#[derive(Debug, Clone)]
+pub enum Record {
+    /// A personal best.
+    Best(ParticleBest),
+    /// A particle's state (for adoption, or handed back).
+    State(ParticleState),
+    /// A planned leave.
+    Leaving(Leaving),
+}
+
+impl Record {
+    /// Its publisher and number.
+    fn key(&self) -> (RobotId, u32) {
+        match self {
+            Record::Best(b) => (b.from, b.seq),
+            Record::State(s) => (s.from, s.seq),
+            Record::Leaving(l) => (l.robot, l.seq),
+        }
+    }
+}
+
 /// The records of the asynchronous schedule on their way into the learner: a
 /// peer's record counts from the world tick after the one it was published at
 /// (SPEC §9.1), which the world tells in each observation
@@ -35,15 +60,18 @@ struct Running {
 #[derive(Debug, Clone, Default)]
 struct Gate {
     /// Records received and not yet taken, by (publisher, number).
-    pending: BTreeMap<(RobotId, u32), ParticleBest>,
-    /// Per robot, the number of its records taken so far.
-    taken: Vec<u32>,
+    pending: BTreeMap<(RobotId, u32), Record>,
+    /// Per robot, the number of its records taken so far; `None` until the
+    /// first observation of an agent that came back into a run in progress
+    /// (it takes the records counted from then on).
+    taken: Option<Vec<u32>>,
     /// An observation that counts records not arrived yet.
     deferred: Option<Observation>,
 }
 
 /// One agent in the lockstep of `sim-world`: the body adapter that maps a
-/// [`Learner`] onto the world's vocabulary (Place, Start, Wait, Drive, Done).
+/// [`Learner`] onto the world's vocabulary (Place, Start, Wait, Drive, Done,
+/// Leave).
 #[derive(Debug, Clone)]
 pub struct LockstepAgent {
     learner: Learner,
@@ -57,6 +85,10 @@ pub struct LockstepAgent {
     stats: ScheduleStats,
     /// Ticks answered (over every world), for `stats`.
     ticks: u64,
+    /// A planned leave asked for (SIGTERM): at the next observation.
+    leave_asked: bool,
+    /// The agent has left the run: it answers nothing any more.
+    left: bool,
 }
 
 impl LockstepAgent {
@@ -64,19 +96,45 @@ impl LockstepAgent {
     pub fn new(cfg: AgentConfig) -> (LockstepAgent, Vec<Outgoing>) {
         let robots = cfg.robots as usize;
         let (learner, out) = Learner::new(cfg);
-        let agent = LockstepAgent {
+        let mut agent = LockstepAgent::around(learner);
+        agent.gate.taken = Some(vec![0; robots]);
+        (agent, out)
+    }
+
+    /// A new agent of `cfg.robot` bringing its robot back into a run in
+    /// progress (SPEC §9.3; the asynchronous schedule only), with its notice
+    /// (`process` tells this process from the one before it). The world puts
+    /// the robot back; the agents holding its particles hand them back.
+    pub fn rejoining(
+        cfg: AgentConfig,
+        process: u64,
+    ) -> Result<(LockstepAgent, Vec<Outgoing>), ExperimentError> {
+        let joining = protocol::Joining {
+            robot: cfg.robot,
+            epoch: process,
+            at_tick: 0,
+            body: cfg.body.kind.name().into(),
+            dim: cfg.pso.dim as u32,
+        };
+        let learner = Learner::rejoining(cfg)?;
+        Ok((
+            LockstepAgent::around(learner),
+            vec![Outgoing::Joining(joining)],
+        ))
+    }
+
+    fn around(learner: Learner) -> LockstepAgent {
+        LockstepAgent {
             learner,
             current: None,
             asked: None,
             last: None,
-            gate: Gate {
-                taken: vec![0; robots],
-                ..Gate::default()
-            },
+            gate: Gate::default(),
             stats: ScheduleStats::default(),
             ticks: 0,
-        };
-        (agent, out)
+            leave_asked: false,
+            left: false,
+        }
     }
 
     /// The learning inside.
@@ -94,26 +152,77 @@ impl LockstepAgent {
         self.current.as_ref().map(|r| &r.assignment)
     }
 
-    /// A personal best from another agent. A record of the asynchronous
-    /// schedule waits until the world says it counts; if an observation was
-    /// waiting for it, that observation is answered now.
-    pub fn on_best(&mut self, best: ParticleBest) -> Vec<Outgoing> {
-        let me = self.learner.config().robot;
-        if best.seq == 0 {
-            return self.learner.on_best(best);
-        }
-        let from = best.from as usize;
-        if best.from == me || self.gate.taken.get(from).is_none_or(|t| best.seq <= *t) {
-            // Our own, or one taken already.
+    /// Leave the run at the next observation (a planned leave: SIGTERM, or
+    /// the operator's).
+    pub fn ask_to_leave(&mut self) {
+        self.leave_asked = true;
+    }
+
+    /// Leaves the run now, with no world to answer (it is gone, or silent):
+    /// the notice, at the last tick seen.
+    pub fn leave_now(&mut self) -> Vec<Outgoing> {
+        if self.left {
             return Vec::new();
         }
-        self.gate
-            .pending
-            .entry((best.from, best.seq))
-            .or_insert(best);
+        if let Some(run) = self.current.take() {
+            self.learner.abandon(run.assignment);
+        }
+        self.left = true;
+        let tick = self.last.as_ref().map_or(0, |((_, t), _)| *t);
+        vec![self.learner.leave(tick)]
+    }
+
+    /// Whether the agent has left the run (its last command was `Leave`).
+    pub fn has_left(&self) -> bool {
+        self.left
+    }
+
+    /// A personal best from another agent ([`LockstepAgent::on_record`]).
+    pub fn on_best(&mut self, best: ParticleBest) -> Vec<Outgoing> {
+        self.on_record(Record::Best(best))
+    }
+
+    /// A particle state from another agent ([`LockstepAgent::on_record`]).
+    pub fn on_state(&mut self, state: ParticleState) -> Vec<Outgoing> {
+        self.on_record(Record::State(state))
+    }
+
+    /// Another agent's notice of a planned leave ([`LockstepAgent::on_record`]).
+    pub fn on_leaving(&mut self, leaving: Leaving) -> Vec<Outgoing> {
+        self.on_record(Record::Leaving(leaving))
+    }
+
+    /// A record from another agent. One of the asynchronous schedule waits
+    /// until the world says it counts; if an observation was waiting for it,
+    /// that observation is answered now. One of the synchronous schedule
+    /// (number 0) goes to the learner at once.
+    pub fn on_record(&mut self, record: Record) -> Vec<Outgoing> {
+        let (from, seq) = record.key();
+        if seq == 0 {
+            return self.take(record);
+        }
+        let me = self.learner.config().robot;
+        let taken = match &self.gate.taken {
+            Some(t) => t.get(from as usize).copied(),
+            None => Some(0),
+        };
+        if from == me || taken.is_none_or(|t| seq <= t) {
+            // Our own, from no robot of the run, or one taken already.
+            return Vec::new();
+        }
+        self.gate.pending.insert((from, seq), record);
         match self.gate.deferred.take() {
-            Some(obs) => self.on_observation(&obs),
-            None => Vec::new(),
+            Some(obs) if !self.left => self.on_observation(&obs),
+            _ => Vec::new(),
+        }
+    }
+
+    /// Hands one record to the learner.
+    fn take(&mut self, record: Record) -> Vec<Outgoing> {
+        match record {
+            Record::Best(b) => self.learner.on_best(b),
+            Record::State(s) => self.learner.on_state(s),
+            Record::Leaving(l) => self.learner.on_leaving(&l),
         }
     }
 
@@ -136,12 +245,34 @@ impl LockstepAgent {
     /// observation seen before (the world sends it again when an answer is late)
     /// gets the same command again and changes nothing. One that counts
     /// records of the asynchronous schedule not arrived yet gets no answer until
-    /// they are in ([`LockstepAgent::on_best`] answers it).
+    /// they are in ([`LockstepAgent::on_record`] answers it). An agent that has
+    /// left answers nothing.
     pub fn on_observation(&mut self, obs: &Observation) -> Vec<Outgoing> {
+        if self.left {
+            return Vec::new();
+        }
         if let Some((seen, cmd)) = &self.last {
             if *seen == (obs.epoch, obs.tick) {
                 return vec![Outgoing::Command(cmd.clone())];
             }
+        }
+        let me = self.learner.config().robot as usize;
+        if self.gate.taken.is_none() {
+            // Back in a run in progress: the records counted so far are the
+            // past; this process numbers its own after its predecessor's.
+            let mut taken = obs.records.clone();
+            taken.resize(self.learner.config().robots as usize, 0);
+            self.learner
+                .continue_numbering(taken.get(me).copied().unwrap_or(0));
+            self.gate.taken = Some(taken);
+        }
+        // A robot back in the run: what its earlier process published and
+        // nobody took is void.
+        for r in &obs.joined {
+            let counted = obs.records.get(*r as usize).copied().unwrap_or(0);
+            self.gate
+                .pending
+                .retain(|(from, seq), _| from != r || *seq <= counted);
         }
         let mut out = match self.take_records(obs) {
             Some(out) => out,
@@ -150,8 +281,15 @@ impl LockstepAgent {
                 return Vec::new();
             }
         };
-        let learning = !self.learner.swarm().is_finished();
-        out.extend(self.answer(obs));
+        for r in obs.joined.clone() {
+            out.extend(self.learner.on_joined(r, obs.tick));
+        }
+        let learning = !self.learner.learning_done();
+        if self.leaving_now(obs.tick) {
+            out.extend(self.leave(obs));
+        } else {
+            out.extend(self.answer(obs));
+        }
         let records = self.learner.published();
         let mut command = None;
         for o in out.iter_mut() {
@@ -169,15 +307,42 @@ impl LockstepAgent {
         out
     }
 
+    /// Whether this agent leaves at world tick `tick`: asked to, or by its
+    /// script (`at ≤ tick < back` of one of its leaves), before its run is over.
+    fn leaving_now(&self, tick: u64) -> bool {
+        let scripted = self
+            .learner
+            .config()
+            .leaves
+            .iter()
+            .any(|(at, back)| *at <= tick && tick < *back);
+        (self.leave_asked || scripted) && !self.learner.is_done()
+    }
+
+    /// Leaves the run at this observation: the evaluation in flight is dropped
+    /// (it counts nowhere; its particle's step is redone by its adopter from
+    /// the state published before), the notice goes after every record
+    /// published so far, and the world takes the robot out.
+    fn leave(&mut self, obs: &Observation) -> Vec<Outgoing> {
+        if let Some(run) = self.current.take() {
+            self.learner.abandon(run.assignment);
+        }
+        self.left = true;
+        self.asked = None;
+        let notice = self.learner.leave(obs.tick);
+        vec![self.command(obs, 0.0, 0.0, Intent::Leave), notice]
+    }
+
     /// The records `obs` counts, handed to the learner in (publisher, number)
     /// order; `None` if one of a live agent's has not arrived yet.
     fn take_records(&mut self, obs: &Observation) -> Option<Vec<Outgoing>> {
         let me = self.learner.config().robot as usize;
+        let taken = self.gate.taken.clone().unwrap_or_default();
         let complete = obs.records.iter().enumerate().all(|(r, count)| {
-            let taken = self.gate.taken.get(r).copied().unwrap_or(0);
+            let done = taken.get(r).copied().unwrap_or(0);
             r == me
                 || !self.learner.is_live(r as RobotId)
-                || (taken + 1..=*count)
+                || (done + 1..=*count)
                     .all(|seq| self.gate.pending.contains_key(&(r as RobotId, seq)))
         });
         if !complete {
@@ -185,10 +350,10 @@ impl LockstepAgent {
         }
         let mut out = Vec::new();
         for (r, count) in obs.records.iter().enumerate() {
-            if r == me || r >= self.gate.taken.len() {
+            if r == me || r >= taken.len() {
                 continue;
             }
-            let upto = (*count).max(self.gate.taken[r]);
+            let upto = (*count).max(taken[r]);
             let ready: Vec<(RobotId, u32)> = self
                 .gate
                 .pending
@@ -196,9 +361,11 @@ impl LockstepAgent {
                 .map(|(k, _)| *k)
                 .collect();
             for key in ready {
-                let best = self.gate.pending.remove(&key).expect("listed");
-                self.gate.taken[r] = self.gate.taken[r].max(key.1);
-                out.extend(self.learner.on_best(best));
+                let record = self.gate.pending.remove(&key).expect("listed");
+                if let Some(t) = self.gate.taken.as_mut() {
+                    t[r] = t[r].max(key.1);
+                }
+                out.extend(self.take(record));
             }
         }
         Some(out)
@@ -216,7 +383,7 @@ impl LockstepAgent {
                 self.stats.idle_ticks += 1;
             }
         }
-        if self.learner.swarm().is_finished() {
+        if self.learner.learning_done() {
             self.stats.learning_ticks = self.ticks;
         }
     }
@@ -224,7 +391,7 @@ impl LockstepAgent {
     /// How the schedule went so far.
     pub fn schedule_stats(&self) -> ScheduleStats {
         let mut s = self.stats.clone();
-        if !self.learner.swarm().is_finished() {
+        if !self.learner.learning_done() {
             s.learning_ticks = self.ticks;
         }
         s.staleness = self.learner.swarm().staleness().to_vec();
@@ -328,6 +495,7 @@ mod tests {
             sensors: 9,
             control_period_s: 0.032,
             body: Default::default(),
+            leaves: Vec::new(),
         }
     }
 
@@ -341,6 +509,7 @@ mod tests {
             wheel_speeds: [0.1, 0.1],
             pausing: false,
             records: Vec::new(),
+            joined: Vec::new(),
         }
     }
 
@@ -366,7 +535,7 @@ mod tests {
                 Intent::Place(s) | Intent::Start(s) => slot = Some(s),
                 Intent::Drive => driven += 1,
                 Intent::Done => return (driven, all),
-                Intent::Wait { .. } => {}
+                Intent::Wait { .. } | Intent::Leave => {}
             }
         }
         panic!("no end");

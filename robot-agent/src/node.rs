@@ -8,9 +8,11 @@
 
 use std::time::Duration;
 
+use std::collections::BTreeSet;
+
 use protocol::{
-    encode, Collected, History, IterationReport, Observation, Outage, ParticleBest, ParticleState,
-    RobotId,
+    encode, Collected, History, IterationReport, Joining, Observation, Outage, ParticleBest,
+    ParticleState, RobotId,
 };
 
 use crate::config::AgentConfig;
@@ -84,7 +86,19 @@ pub enum Leaving {
     Collected,
     /// Nobody collected them within the linger time.
     LingerOver,
+    /// A planned leave (SIGTERM, or the script's): its notice is out, and a
+    /// new process started with `--rejoin` brings the robot back.
+    Planned,
 }
+
+/// How long an agent that leaves stays on the bus after its notice, so that
+/// the notice reaches every peer before its liveliness token goes (a peer
+/// that saw the token go first would take the leave for a death).
+pub const LEAVE_GRACE: Duration = Duration::from_millis(500);
+
+/// How long a simulated robot's agent asked to leave waits for the world's next
+/// observation (to leave at a tick of the world) before it leaves anyway.
+pub const LEAVE_WAIT: Duration = Duration::from_secs(2);
 
 /// Why an agent gives up.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -136,6 +150,14 @@ pub struct AgentNode {
     /// Messages the edge refused (decoding, validation, keys), for the final report.
     edge_drops: u64,
     iterations: u32,
+    /// Robots whose notice of a planned leave this agent heard: their
+    /// liveliness token going is no death.
+    leaving: BTreeSet<RobotId>,
+    /// This agent left (a planned leave) at this time: it goes after
+    /// [`LEAVE_GRACE`].
+    left_at: Option<Duration>,
+    /// Asked to leave at this time, waiting for the world's next observation.
+    leave_asked_at: Option<Duration>,
 }
 
 impl AgentNode {
@@ -162,6 +184,30 @@ impl AgentNode {
         AgentNode::around(Body::Realtime(Box::new(agent)), first, config, now)
     }
 
+    /// A new agent of `cfg.robot` bringing its robot back into a run in
+    /// progress (SPEC §9.3), on the body of `realtime` (`None`: a robot of the
+    /// simulated world); `process` tells this process from the one before.
+    /// The asynchronous schedule only: the error says so.
+    pub fn rejoining(
+        cfg: AgentConfig,
+        realtime: Option<RealtimeConfig>,
+        process: u64,
+        config: NodeConfig,
+        now: Duration,
+    ) -> Result<(AgentNode, Vec<AgentEvent>), crate::config::ExperimentError> {
+        let (body, first) = match realtime {
+            None => {
+                let (a, first) = LockstepAgent::rejoining(cfg, process)?;
+                (Body::Lockstep(Box::new(a)), first)
+            }
+            Some(rt) => {
+                let (a, first) = RealtimeAgent::rejoining(cfg, rt, process)?;
+                (Body::Realtime(Box::new(a)), first)
+            }
+        };
+        Ok(AgentNode::around(body, first, config, now))
+    }
+
     fn around(
         body: Body,
         first: Vec<Outgoing>,
@@ -184,6 +230,9 @@ impl AgentNode {
             linger_until: None,
             edge_drops: 0,
             iterations,
+            leaving: BTreeSet::new(),
+            left_at: None,
+            leave_asked_at: None,
         };
         let out = node.emit(first, now);
         (node, out)
@@ -197,14 +246,46 @@ impl AgentNode {
         };
         self.last_observation = now;
         let mut events = Vec::new();
+        if agent.has_left() {
+            return events;
+        }
         if !self.started {
             // Tells a restarted world that this run is in progress.
             self.started = true;
             events.push(AgentEvent::DeclareStarted);
         }
+        for r in &obs.joined {
+            self.leaving.remove(r);
+        }
         let out = agent.on_observation(obs);
         events.extend(self.emit(out, now));
         events
+    }
+
+    /// Leave the run (a planned leave: SIGTERM before a battery swap, or the
+    /// operator's): a simulated robot leaves at its next observation (the world
+    /// takes it out), a real body at once (its wheels drive 0 from now on). The
+    /// node then publishes the notice and, [`LEAVE_GRACE`] later, says
+    /// `Leave(Ok(Planned))`. An agent whose run is over just leaves.
+    pub fn leave(&mut self, now: Duration) -> Vec<AgentEvent> {
+        if self.learner().is_done() {
+            return vec![AgentEvent::Leave(Ok(Leaving::Planned))];
+        }
+        match &mut self.body {
+            Body::Lockstep(a) if self.world_up => {
+                a.ask_to_leave();
+                self.leave_asked_at.get_or_insert(now);
+                Vec::new()
+            }
+            Body::Lockstep(a) => {
+                let out = a.leave_now();
+                self.emit(out, now)
+            }
+            Body::Realtime(a) => {
+                let out = a.leave();
+                self.emit(out, now)
+            }
+        }
     }
 
     /// One control tick of a real body (see [`RealtimeAgent::tick`]): the wheel
@@ -279,6 +360,10 @@ impl AgentNode {
         let mut events = Vec::with_capacity(out.len());
         for o in out {
             let o = match o {
+                Outgoing::Leaving(l) => {
+                    self.left_at.get_or_insert(now);
+                    Outgoing::Leaving(l)
+                }
                 Outgoing::Report(r) => {
                     self.history.reports.push(r.clone());
                     Outgoing::Report(r)
@@ -311,8 +396,54 @@ impl AgentNode {
     }
 
     /// Another agent's particle state.
-    pub fn on_state(&mut self, state: ParticleState) {
-        self.body.learner_mut().on_state(state);
+    pub fn on_state(&mut self, state: ParticleState, now: Duration) -> Vec<AgentEvent> {
+        let out = match &mut self.body {
+            Body::Lockstep(a) => a.on_state(state),
+            Body::Realtime(a) => a.learner_mut().on_state(state),
+        };
+        self.emit(out, now)
+    }
+
+    /// Another agent's notice of a planned leave: its particles are adopted
+    /// (in the lockstep, at the tick the world says it counts), and its
+    /// liveliness token going is no death.
+    pub fn on_leaving(&mut self, leaving: protocol::Leaving, now: Duration) -> Vec<AgentEvent> {
+        if leaving.robot == self.robot() {
+            return Vec::new();
+        }
+        self.leaving.insert(leaving.robot);
+        let out = match &mut self.body {
+            Body::Lockstep(a) => a.on_leaving(leaving),
+            Body::Realtime(a) => a.learner_mut().on_leaving(&leaving),
+        };
+        self.emit(out, now)
+    }
+
+    /// A new process of another robot's agent comes back into the run. In
+    /// the lockstep the world says when its robot is back (and this agent
+    /// hands its particles back then); on a real body, with no world, now.
+    pub fn on_joining(&mut self, j: &Joining, now: Duration) -> Vec<AgentEvent> {
+        if j.robot == self.robot() {
+            return Vec::new();
+        }
+        let Body::Realtime(a) = &mut self.body else {
+            return Vec::new();
+        };
+        let dim = a.learner().config().pso.dim as u32;
+        if j.dim != dim || j.body != a.learner().config().body.kind.name() {
+            let alarm = format!(
+                "agent {} came back with a `{}` body and a controller of dimension {}, but this run's \
+                 are `{}` and {dim}: ignored",
+                j.robot,
+                j.body,
+                j.dim,
+                a.learner().config().body.kind
+            );
+            return self.emit(vec![Outgoing::Alarm(alarm)], now);
+        }
+        self.leaving.remove(&j.robot);
+        let out = a.learner_mut().on_joined(j.robot, 0);
+        self.emit(out, now)
     }
 
     /// An iteration report heard on the bus: kept for a coordinator that attaches
@@ -325,7 +456,7 @@ impl AgentNode {
 
     /// Another agent's liveliness changed.
     pub fn on_agent(&mut self, robot: RobotId, up: bool, now: Duration) -> Vec<AgentEvent> {
-        if up || robot == self.robot() {
+        if up || robot == self.robot() || self.leaving.contains(&robot) {
             return Vec::new();
         }
         let out = self.body.learner_mut().on_agent_lost(robot);
@@ -371,6 +502,20 @@ impl AgentNode {
 
     /// The clock: abandonment by a live world, and the end of the linger time.
     pub fn on_timer(&mut self, now: Duration) -> Vec<AgentEvent> {
+        if let Some(at) = self.left_at {
+            if now >= at + LEAVE_GRACE {
+                return vec![AgentEvent::Leave(Ok(Leaving::Planned))];
+            }
+            return Vec::new();
+        }
+        if let Some(asked) = self.leave_asked_at {
+            if now >= asked + LEAVE_WAIT {
+                if let Body::Lockstep(a) = &mut self.body {
+                    let out = a.leave_now();
+                    return self.emit(out, now);
+                }
+            }
+        }
         let silent = now.saturating_sub(self.last_observation);
         if self.may_be_abandoned() && silent > self.config.abandoned {
             return vec![AgentEvent::Leave(Err(AgentFailure::Abandoned(
@@ -388,16 +533,29 @@ impl AgentNode {
     /// that it has abandoned this agent. Nothing changes before it unless a
     /// message or a liveliness change comes in.
     pub fn poll_timeout(&self) -> Option<Duration> {
+        if let Some(at) = self.left_at {
+            return Some(at + LEAVE_GRACE);
+        }
+        let asked = self.leave_asked_at.map(|t| t + LEAVE_WAIT);
         let abandoned = self
             .may_be_abandoned()
             .then(|| self.last_observation + self.config.abandoned + Duration::from_nanos(1));
-        [abandoned, self.linger_until].into_iter().flatten().min()
+        [abandoned, self.linger_until, asked]
+            .into_iter()
+            .flatten()
+            .min()
     }
 
     /// Whether a silent world would mean that it declared this agent dead: it
     /// is up, the run has started and this agent is still learning.
     fn may_be_abandoned(&self) -> bool {
-        self.world_up && self.started && !self.body.learner().is_done()
+        self.world_up && self.started && !self.body.learner().is_done() && self.left_at.is_none()
+    }
+
+    /// Whether this agent has left the run (a planned leave) and waits out
+    /// [`LEAVE_GRACE`].
+    pub fn has_left(&self) -> bool {
+        self.left_at.is_some()
     }
 
     /// The history as replies that each stay well under the codec's size limit:
@@ -457,6 +615,7 @@ mod tests {
             sensors: 9,
             control_period_s: 0.032,
             body: Default::default(),
+            leaves: Vec::new(),
         }
     }
 
@@ -474,6 +633,7 @@ mod tests {
             wheel_speeds: [0.0; 2],
             pausing: false,
             records: Vec::new(),
+            joined: Vec::new(),
         }
     }
 
@@ -588,6 +748,7 @@ mod tests {
                 robot: 0,
                 iteration: it.min(2),
                 evaluations: it as u64,
+                since: 0,
                 particles: (0..200)
                     .map(|p| ParticleSummary {
                         particle: p % 6,
@@ -617,5 +778,58 @@ mod tests {
         // It adopted robot 1's two particles and queued their evaluations.
         assert_eq!(n.learner().swarm().particles().count(), 4);
         assert!(n.on_agent(1, true, s(2)).is_empty());
+    }
+
+    #[test]
+    fn a_robot_that_left_by_notice_is_no_death_when_its_token_goes() {
+        let mut cfg = config(0, 2);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        let (mut n, _) = AgentNode::new(cfg, NodeConfig::default(), s(0));
+        let notice = protocol::Leaving {
+            robot: 1,
+            seq: 3,
+            tick: 10,
+            particles: vec![2, 3],
+        };
+        n.on_leaving(notice, s(1));
+        assert!(n.on_agent(1, false, s(2)).is_empty(), "not a death");
+        // It adopts them when the world says the notice counts, not before.
+        assert_eq!(n.learner().swarm().particles().count(), 2);
+    }
+
+    #[test]
+    fn an_agent_asked_to_leave_leaves_at_the_next_observation_or_after_a_wait() {
+        let mut cfg = config(0, 1);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        let (mut n, _) = AgentNode::new(cfg.clone(), NodeConfig::default(), s(0));
+        n.on_world(true, s(0));
+        n.on_observation(&obs(0, None), s(1));
+        assert!(
+            n.leave(s(2)).is_empty(),
+            "it leaves at the next tick of the world"
+        );
+        let events = n.on_observation(&obs(1, None), s(2));
+        assert_eq!(commands(&events), vec![Intent::Leave]);
+        assert!(events
+            .iter()
+            .any(|e| matches!(e, AgentEvent::Send(Outgoing::Leaving(l)) if l.tick == 1)));
+        assert!(n.has_left());
+        assert!(n.on_observation(&obs(2, None), s(2)).is_empty(), "gone");
+        assert_eq!(n.poll_timeout(), Some(s(2) + LEAVE_GRACE));
+        assert_eq!(
+            n.on_timer(s(3)),
+            vec![AgentEvent::Leave(Ok(Leaving::Planned))]
+        );
+        // With a world that says nothing, it leaves anyway after LEAVE_WAIT.
+        let (mut m, _) = AgentNode::new(cfg, NodeConfig::default(), s(0));
+        m.on_world(true, s(0));
+        m.on_observation(&obs(0, None), s(1));
+        m.leave(s(2));
+        assert_eq!(m.poll_timeout(), Some(s(2) + LEAVE_WAIT));
+        let events = m.on_timer(s(2) + LEAVE_WAIT);
+        assert!(events
+            .iter()
+            .any(|e| matches!(e, AgentEvent::Send(Outgoing::Leaving(_)))));
+        assert!(m.has_left());
     }
 }

@@ -113,6 +113,43 @@ impl RealtimeAgent {
         (agent, out)
     }
 
+    /// A new agent of `cfg.robot` on a real body, bringing the robot back into
+    /// a run in progress (SPEC §9.3: after a battery swap), with its notice;
+    /// `process` tells this process from the one before it (and counts its
+    /// evaluations apart). The agents holding its particles hand them back as
+    /// their notice arrives: with no world, records count when they arrive.
+    pub fn rejoining(
+        cfg: AgentConfig,
+        config: RealtimeConfig,
+        process: u64,
+    ) -> Result<(RealtimeAgent, Vec<Outgoing>), crate::config::ExperimentError> {
+        let joining = protocol::Joining {
+            robot: cfg.robot,
+            epoch: process,
+            at_tick: 0,
+            body: cfg.body.kind.name().into(),
+            dim: cfg.pso.dim as u32,
+        };
+        let robot = cfg.robot;
+        let (mut agent, _) = RealtimeAgent::new(cfg.clone(), config);
+        agent.learner = Learner::rejoining(cfg)?;
+        agent.learner.on_joined(robot, process.max(1));
+        Ok((agent, vec![Outgoing::Joining(joining)]))
+    }
+
+    /// Leaves the run (a planned leave: SIGTERM before a battery swap): the
+    /// evaluation in progress is dropped, the wheels are to stop (every tick
+    /// from now on drives 0), and the notice is to be published.
+    pub fn leave(&mut self) -> Vec<Outgoing> {
+        match std::mem::replace(&mut self.phase, Phase::Finished) {
+            Phase::Recovery { assignment, .. } | Phase::Evaluating { assignment, .. } => {
+                self.learner.abandon(assignment)
+            }
+            Phase::Idle | Phase::Finished => {}
+        }
+        vec![self.learner.leave(0)]
+    }
+
     /// The learning inside.
     pub fn learner(&self) -> &Learner {
         &self.learner
@@ -226,7 +263,7 @@ impl RealtimeAgent {
             });
         };
         let mut out = Vec::new();
-        let learning = !self.learner.swarm().is_finished();
+        let learning = !self.learner.learning_done();
         let drive = self.step(&reading, &mut out);
         if learning {
             self.schedule.learning_ticks += 1;
@@ -348,6 +385,7 @@ mod tests {
             sensors,
             control_period_s: 0.032,
             body: Default::default(),
+            leaves: Vec::new(),
         }
     }
 
@@ -464,5 +502,37 @@ mod tests {
         assert_eq!(fin(&out_a), fin(&out_b));
         let t = b.timing();
         assert!(t.over_period > 0 && t.skipped == t.ticks && t.max_late_s >= 0.039);
+    }
+
+    #[test]
+    fn a_planned_leave_stops_the_wheels_drops_the_evaluation_and_names_the_particles() {
+        let rt = RealtimeConfig {
+            recovery_ticks: 0,
+            max_bus_failures: 3,
+        };
+        let mut cfg = config(1, 2, 9);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        let (mut a, _) = RealtimeAgent::new(cfg.clone(), rt);
+        let ms = Duration::from_millis(1);
+        let drive = a.tick(Ok(reading(9)), ms, 0).unwrap().drive;
+        assert_ne!(drive, (0.0, 0.0), "evaluating");
+        let out = a.leave();
+        let [Outgoing::Leaving(l)] = &out[..] else {
+            panic!("{out:?}")
+        };
+        assert_eq!((l.robot, l.particles.clone()), (1, vec![2, 3]));
+        // From now on every tick drives 0 and nothing is evaluated.
+        for _ in 0..20 {
+            let t = a.tick(Ok(reading(9)), ms, 0).unwrap();
+            assert_eq!(t.drive, (0.0, 0.0));
+            assert!(t.out.is_empty());
+        }
+        assert!(!a.evaluating());
+        // A new process of the same robot comes back holding nothing, until
+        // its particles are handed back.
+        let (b, first) = RealtimeAgent::rejoining(cfg, rt, 7).unwrap();
+        assert!(matches!(&first[..], [Outgoing::Joining(j)] if j.robot == 1 && j.body == "sim"));
+        assert_eq!(b.learner().swarm().particles().count(), 0);
+        assert!(!b.learner().learning_done());
     }
 }

@@ -185,6 +185,12 @@ pub struct WorldConfig {
     pub wall_ir_reflectance: f64,
     /// The robot model.
     pub robot: KheperaConfig,
+    /// Scripted leaves (the experiment's `[[leave]]`, set by the coordinator):
+    /// a robot whose agent leaves by the script is expected back at the end of
+    /// its time away, and the world waits for it there, so that the run is the
+    /// same whichever process comes back how fast.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub leaves: Vec<protocol::ScriptedLeave>,
 }
 
 impl Default for WorldConfig {
@@ -199,6 +205,7 @@ impl Default for WorldConfig {
             free_motion_shortcut: true,
             wall_ir_reflectance: 1.0,
             robot: KheperaConfig::default(),
+            leaves: Vec::new(),
         }
     }
 }
@@ -283,6 +290,12 @@ impl WorldConfig {
                 problem: format!("must be between 1 and {}, got {}", u16::MAX, self.robots),
             });
         }
+        protocol::ScriptedLeave::check(&self.leaves, self.robots).map_err(|problem| {
+            ConfigError {
+                field: "leaves",
+                problem,
+            }
+        })?;
         if self.substeps == 0 {
             return Err(ConfigError {
                 field: "substeps",

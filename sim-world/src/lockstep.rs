@@ -80,6 +80,15 @@ pub struct Lockstep {
     /// The slot to start for every robot, the tick it starts, and the tick each
     /// robot's pause before it ends.
     opening: Option<(SlotId, u64, Vec<u64>)>,
+    /// Robots to take back into the arena (SPEC §9.3), each from a tick on.
+    coming_back: Vec<(usize, u64)>,
+    /// Robots taken back at the last tick: the observations of this one say so.
+    joined: Vec<RobotId>,
+    /// Robots whose agent left at the last tick (`Intent::Leave`).
+    left: Vec<usize>,
+    /// Robots that left by the script, and the tick they are due back at: the
+    /// world waits for them there.
+    due_back: Vec<(usize, u64)>,
     steps: u64,
     slots: u64,
 }
@@ -99,6 +108,10 @@ impl Lockstep {
             records: vec![0; n],
             starting: vec![None; n],
             opening: None,
+            coming_back: Vec::new(),
+            joined: Vec::new(),
+            left: Vec::new(),
+            due_back: Vec::new(),
             steps: 0,
             slots: 0,
         }
@@ -168,8 +181,50 @@ impl Lockstep {
                 wheel_speeds: [wheels[r].left, wheels[r].right],
                 pausing: self.pausing(r),
                 records: records.clone(),
+                joined: self.joined.clone(),
             })
             .collect()
+    }
+
+    /// Takes robot `r` back into the arena from tick `at_tick` on (a robot that
+    /// came back, SPEC §9.3; a robot that left by the script comes back at its
+    /// scripted return, not before), if it is not live now. `false` if it is
+    /// live or already coming back.
+    pub fn take_back(&mut self, r: usize, at_tick: u64) -> bool {
+        if r >= self.live.len() || self.live[r] || self.coming_back.iter().any(|(q, _)| *q == r) {
+            return false;
+        }
+        let scripted = self.due_back.iter().find(|(q, _)| *q == r).map(|(_, b)| *b);
+        self.due_back.retain(|(q, _)| *q != r);
+        self.coming_back
+            .push((r, at_tick.max(scripted.unwrap_or(0))));
+        true
+    }
+
+    /// The robot the world waits for at this tick: one that left by the script
+    /// and is due back by now, whose new agent has not announced itself yet.
+    pub fn awaited(&self) -> Option<usize> {
+        self.due_back
+            .iter()
+            .find(|(_, b)| self.tick >= *b)
+            .map(|(r, _)| *r)
+    }
+
+    /// Whether robot `r` left by the script and is expected back.
+    pub fn is_due_back(&self, r: usize) -> bool {
+        self.due_back.iter().any(|(q, _)| *q == r)
+    }
+
+    /// Stops waiting for robot `r` to come back (nobody brought it back in
+    /// time): the run goes on without it.
+    pub fn give_up_return(&mut self, r: usize) {
+        self.due_back.retain(|(q, _)| *q != r);
+    }
+
+    /// The robots whose agent left at the last tick (`Intent::Leave`): taken out
+    /// of the arena, not live.
+    pub fn take_left(&mut self) -> Vec<usize> {
+        std::mem::take(&mut self.left)
     }
 
     /// Whether robot `r` is in its pause before an evaluation.
@@ -210,9 +265,10 @@ impl Lockstep {
             .collect()
     }
 
-    /// Whether every live robot has answered this tick (and one at least is live).
+    /// Whether every live robot has answered this tick (and one at least is
+    /// live), and no robot is awaited back ([`Lockstep::awaited`]).
     pub fn ready(&self) -> bool {
-        self.live_count() > 0 && self.missing().is_empty()
+        self.live_count() > 0 && self.missing().is_empty() && self.awaited().is_none()
     }
 
     /// Applies the tick's commands (call when [`Lockstep::ready`]) and moves to the
@@ -262,6 +318,41 @@ impl Lockstep {
             if let Some(placed) = self.open_shared_slot(&cmds) {
                 result = Advance::Placed(placed);
             }
+        }
+        // A planned leave: the robot goes out of the arena.
+        let period = self.world.config().control_period;
+        for c in cmds.iter().filter(|c| c.intent == Intent::Leave) {
+            let r = c.robot as usize;
+            self.set_live(r, false);
+            self.world.take_out(r);
+            self.left.push(r);
+            let tick = self.tick;
+            let back = self.world.config().leaves.iter().find(|l| {
+                l.robot as usize == r && l.at_tick(period) <= tick && tick < l.back_tick(period)
+            });
+            if let Some(l) = back {
+                self.due_back.push((r, l.back_tick(period)));
+            }
+        }
+        // Robots coming back, placed at random among the others.
+        self.joined.clear();
+        let tick = self.tick;
+        let (due, later): (Vec<_>, Vec<_>) =
+            self.coming_back.drain(..).partition(|(_, at)| tick >= *at);
+        self.coming_back = later;
+        for (r, _) in due {
+            self.world.put_back(
+                r,
+                SlotId {
+                    iteration: u32::MAX,
+                    slot: tick as u32,
+                },
+            );
+            self.live[r] = true;
+            self.commands[r] = None;
+            self.slot[r] = None;
+            self.starting[r] = None;
+            self.joined.push(r as RobotId);
         }
         self.tick += 1;
         self.commands.iter_mut().for_each(|c| *c = None);

@@ -30,6 +30,9 @@ pub struct NodeConfig {
     /// token that would make this a restart (the agents' tokens arrive
     /// together, within milliseconds, when their links come up).
     pub grace: Duration,
+    /// How long the world waits, at a scripted return, for the new agent of
+    /// the robot that left; then the run goes on without it.
+    pub return_patience: Duration,
 }
 
 impl Default for NodeConfig {
@@ -38,6 +41,7 @@ impl Default for NodeConfig {
             settle: Duration::from_millis(2000),
             resend: Duration::from_millis(200),
             grace: Duration::from_millis(300),
+            return_patience: Duration::from_secs(60),
         }
     }
 }
@@ -90,6 +94,36 @@ pub enum WorldEvent {
         /// The tick.
         tick: u64,
     },
+    /// A robot's agent left the run (a planned leave): its robot is out of
+    /// the arena.
+    AgentLeft {
+        /// The robot.
+        robot: usize,
+        /// The tick.
+        tick: u64,
+    },
+    /// A robot came back into the run (SPEC §9.3): placed back in the arena.
+    AgentJoined {
+        /// The robot.
+        robot: usize,
+        /// The tick.
+        tick: u64,
+    },
+    /// A robot's coming back was refused (it names the robot and why).
+    JoinRefused {
+        /// The robot.
+        robot: usize,
+        /// Why, for the log.
+        why: String,
+    },
+    /// A robot due back by the script did not come back within
+    /// [`NodeConfig::return_patience`]: the run goes on without it.
+    ReturnMissed {
+        /// The robot.
+        robot: usize,
+        /// The tick.
+        tick: u64,
+    },
     /// A robot's agent reconnected to a restarted world after it had started.
     AgentBack {
         /// The robot.
@@ -131,6 +165,10 @@ pub struct WorldNode {
     last_intents: Vec<Option<Intent>>,
     last_publish: Duration,
     started_at: Duration,
+    /// Since when the world waits for a robot due back, and which.
+    awaiting: Option<(usize, Duration)>,
+    /// The dimension of the run's controllers, for a robot coming back.
+    dim: Option<usize>,
 }
 
 impl WorldNode {
@@ -149,7 +187,16 @@ impl WorldNode {
             last_intents: vec![None; n],
             last_publish: now,
             started_at: now,
+            awaiting: None,
+            dim: None,
         }
+    }
+
+    /// The same node, checking that a robot coming back runs a controller of
+    /// dimension `dim` (the run's, [`protocol::Limits::dim`]).
+    pub fn expecting_dim(mut self, dim: usize) -> WorldNode {
+        self.dim = Some(dim);
+        self
     }
 
     /// The lockstep inside.
@@ -251,6 +298,18 @@ impl WorldNode {
     /// The clock: starts a waiting world when it is time, and sends the
     /// observations of late robots again.
     pub fn on_timer(&mut self, now: Duration) -> Vec<WorldEvent> {
+        if let Some((robot, since)) = self.awaiting {
+            if self.phase == Phase::Running
+                && now.saturating_sub(since) >= self.config.return_patience
+            {
+                self.awaiting = None;
+                self.lockstep.give_up_return(robot);
+                let tick = self.lockstep.tick();
+                let mut out = vec![WorldEvent::ReturnMissed { robot, tick }];
+                out.extend(self.advance_while_ready(now));
+                return out;
+            }
+        }
         match self.phase {
             Phase::Waiting { .. } => self.try_start(now),
             Phase::Running if now.saturating_sub(self.last_publish) >= self.config.resend => {
@@ -286,6 +345,9 @@ impl WorldNode {
             Phase::Running if !self.lockstep.missing().is_empty() => {
                 Some(self.last_publish + self.config.resend)
             }
+            Phase::Running => self
+                .awaiting
+                .map(|(_, since)| since + self.config.return_patience),
             _ => None,
         }
     }
@@ -341,8 +403,14 @@ impl WorldNode {
     /// otherwise applies the tick and sends the next observations.
     fn advance_while_ready(&mut self, now: Duration) -> Vec<WorldEvent> {
         if !self.lockstep.ready() {
+            // Waiting for a robot due back: since when.
+            let awaited = self.lockstep.awaited();
+            if self.awaiting.map(|(r, _)| r) != awaited {
+                self.awaiting = awaited.map(|r| (r, now));
+            }
             return Vec::new();
         }
+        self.awaiting = None;
         let all_done = (0..self.robots())
             .filter(|r| self.lockstep.is_live(*r))
             .all(|r| self.last_intents[r] == Some(Intent::Done));
@@ -366,8 +434,62 @@ impl WorldNode {
                 restart: self.restart,
             })];
         }
+        let before: Vec<bool> = (0..self.robots())
+            .map(|r| self.lockstep.is_live(r))
+            .collect();
         self.lockstep.advance();
-        self.publish_all(now)
+        let tick = self.lockstep.tick();
+        let mut out = Vec::new();
+        for robot in self.lockstep.take_left() {
+            self.gone[robot] = true;
+            self.last_intents[robot] = None;
+            out.push(WorldEvent::AgentLeft { robot, tick });
+        }
+        for (robot, was) in before.into_iter().enumerate() {
+            if !was && self.lockstep.is_live(robot) {
+                self.gone[robot] = false;
+                self.last_intents[robot] = None;
+                out.push(WorldEvent::AgentJoined { robot, tick });
+            }
+        }
+        if self.lockstep.live_count() == 0 {
+            self.phase = Phase::Over;
+            out.push(WorldEvent::Exit(Err(WorldFailure::EveryAgentGone)));
+            return out;
+        }
+        out.extend(self.publish_all(now));
+        out
+    }
+
+    /// A robot's agent comes back into the run (SPEC §9.3): a new process with
+    /// the id of one that left or died. Its robot is put back into the arena at
+    /// tick `at_tick` (or at the next), and gets observations from then on.
+    /// A robot coming back with another body kind (a real robot into a
+    /// simulated world) or another controller's dimension is refused.
+    pub fn on_joining(&mut self, j: &protocol::Joining, now: Duration) -> Vec<WorldEvent> {
+        let robot = j.robot as usize;
+        if self.phase != Phase::Running || robot >= self.robots() || self.lockstep.is_live(robot) {
+            return Vec::new();
+        }
+        let refuse = |why: String| vec![WorldEvent::JoinRefused { robot, why }];
+        if j.body != "sim" {
+            return refuse(format!(
+                "agent {robot} came back with body `{}`, but this world simulates its robots: \
+                 start it with `--body sim`",
+                j.body
+            ));
+        }
+        if let Some(dim) = self.dim.filter(|d| *d != j.dim as usize) {
+            return refuse(format!(
+                "agent {robot} came back with a controller of dimension {}, but the run's is {dim}: \
+                 it is not an agent of this run",
+                j.dim
+            ));
+        }
+        if !self.lockstep.take_back(robot, j.at_tick) {
+            return Vec::new();
+        }
+        self.advance_while_ready(now)
     }
 }
 
@@ -532,5 +654,121 @@ mod tests {
             out.last(),
             Some(&WorldEvent::Exit(Err(WorldFailure::EveryAgentGone)))
         );
+    }
+
+    fn joining(robot: u16, body: &str, dim: u32) -> protocol::Joining {
+        protocol::Joining {
+            robot,
+            epoch: 2,
+            at_tick: 0,
+            body: body.into(),
+            dim,
+        }
+    }
+
+    #[test]
+    fn a_robot_that_leaves_by_the_script_is_waited_for_at_its_return_and_put_back() {
+        let c = WorldConfig {
+            robots: 2,
+            leaves: vec![protocol::ScriptedLeave {
+                robot: 1,
+                at_s: 0.032,
+                for_s: 0.064,
+            }],
+            ..WorldConfig::default()
+        };
+        let mut n = WorldNode::new(
+            Lockstep::new(World::new(c, 1).unwrap(), 9),
+            NodeConfig::default(),
+            Duration::ZERO,
+        )
+        .expecting_dim(24);
+        for r in 0..2 {
+            n.on_agent(r, true, ms(10));
+        }
+        n.on_timer(ms(400));
+        let wait = Intent::Wait { next: S0 };
+        // Tick 0: both wait. Tick 1: robot 1 leaves (its script's tick).
+        answer(&mut n, 0, wait, ms(401));
+        answer(&mut n, 1, wait, ms(401));
+        answer(&mut n, 0, wait, ms(402));
+        let out = answer(&mut n, 1, Intent::Leave, ms(402));
+        assert!(
+            out.contains(&WorldEvent::AgentLeft { robot: 1, tick: 2 }),
+            "{out:?}"
+        );
+        assert_eq!(published(&out), vec![0], "no observation for a robot away");
+        assert!(n.lockstep().world().is_away(1));
+        // Its agent's token going is no news now.
+        assert!(n.on_agent(1, false, ms(403)).is_empty());
+        // Tick 2 passes; at tick 3, its return, the world waits for it.
+        answer(&mut n, 0, wait, ms(404));
+        let out = answer(&mut n, 0, wait, ms(405));
+        assert!(published(&out).is_empty(), "waiting for robot 1: {out:?}");
+        assert_eq!(n.lockstep().awaited(), Some(1));
+        assert_eq!(n.poll_timeout(), Some(ms(405) + Duration::from_secs(60)));
+        // A real robot, or another controller, cannot come back here.
+        let refused = n.on_joining(&joining(1, "khepera3", 24), ms(406));
+        assert!(
+            matches!(&refused[..], [WorldEvent::JoinRefused { robot: 1, why }] if why.contains("--body sim")),
+            "{refused:?}"
+        );
+        let refused = n.on_joining(&joining(1, "sim", 22), ms(406));
+        assert!(
+            matches!(&refused[..], [WorldEvent::JoinRefused { robot: 1, why }] if why.contains("dimension 22")),
+            "{refused:?}"
+        );
+        // Its new agent comes: the tick goes on and the robot is back at its end.
+        let out = n.on_joining(&joining(1, "sim", 24), ms(407));
+        assert!(
+            out.contains(&WorldEvent::AgentJoined { robot: 1, tick: 4 }),
+            "{out:?}"
+        );
+        assert_eq!(published(&out), vec![0, 1]);
+        let obs: Vec<&Observation> = out
+            .iter()
+            .filter_map(|e| match e {
+                WorldEvent::Publish(o) => Some(o),
+                _ => None,
+            })
+            .collect();
+        assert!(
+            obs.iter().all(|o| o.joined == vec![1]),
+            "every robot hears of it"
+        );
+        assert!(!n.lockstep().world().is_away(1));
+    }
+
+    #[test]
+    fn a_robot_due_back_that_does_not_come_is_given_up_after_the_patience() {
+        let c = WorldConfig {
+            robots: 2,
+            leaves: vec![protocol::ScriptedLeave {
+                robot: 1,
+                at_s: 0.032,
+                for_s: 0.032,
+            }],
+            ..WorldConfig::default()
+        };
+        let mut n = WorldNode::new(
+            Lockstep::new(World::new(c, 1).unwrap(), 9),
+            NodeConfig::default(),
+            Duration::ZERO,
+        );
+        for r in 0..2 {
+            n.on_agent(r, true, ms(10));
+        }
+        n.on_timer(ms(400));
+        let wait = Intent::Wait { next: S0 };
+        answer(&mut n, 0, wait, ms(401));
+        answer(&mut n, 1, wait, ms(401));
+        answer(&mut n, 0, wait, ms(402));
+        answer(&mut n, 1, Intent::Leave, ms(402));
+        assert!(published(&answer(&mut n, 0, wait, ms(403))).is_empty());
+        assert_eq!(n.lockstep().awaited(), Some(1));
+        assert!(n.on_timer(ms(403) + Duration::from_secs(59)).is_empty());
+        let out = n.on_timer(ms(403) + Duration::from_secs(60));
+        assert_eq!(out[0], WorldEvent::ReturnMissed { robot: 1, tick: 2 });
+        assert_eq!(published(&out), vec![0], "the run goes on without it");
     }
 }

@@ -63,6 +63,9 @@ pub struct World {
     physics: PhysicsWorld,
     bodies: Vec<RigidBodyHandle>,
     alive: Vec<bool>,
+    /// Robots away from the arena (they left; SPEC §9.3): parked far outside
+    /// it, fixed, no obstacle, never sensed.
+    away: Vec<bool>,
     poses: Vec<Pose>,
     noise: Vec<ChaCha8Rng>,
     readings: Vec<[f64; NUM_SENSORS]>,
@@ -96,6 +99,7 @@ impl World {
             physics: PhysicsWorld::new(),
             bodies: Vec::with_capacity(n),
             alive: vec![true; n],
+            away: vec![false; n],
             poses: vec![Pose::default(); n],
             noise: (0..n)
                 .map(|r| seed::rng(seed, Stream::SensorNoise, &[0, 0, r as u64]))
@@ -176,6 +180,7 @@ impl World {
                     wheels: [self.wheels[r].left, self.wheels[r].right],
                     ir: self.readings[r].to_vec(),
                     alive: self.alive[r],
+                    away: self.away[r],
                 })
                 .collect(),
         }
@@ -198,6 +203,40 @@ impl World {
             body.set_angvel(0.0, false);
             body.set_body_type(body_type, true);
         }
+    }
+
+    /// Takes robot `r` out of the arena (it left the run, SPEC §9.3): parked
+    /// far outside it, fixed, so that it is no obstacle and nobody senses it.
+    pub fn take_out(&mut self, r: usize) {
+        if r >= self.config.robots || self.away[r] {
+            return;
+        }
+        self.set_alive(r, false);
+        self.away[r] = true;
+        let far = Pose {
+            x: 1000.0 * self.config.arena_side.max(1.0) + 10.0 * r as f64,
+            y: 0.0,
+            theta: 0.0,
+        };
+        self.set_pose(r, far);
+    }
+
+    /// Puts robot `r`, away or dead, back into the arena, alive, at a free
+    /// random place from the stream of `slot` and the robot (a robot that came
+    /// back, SPEC §9.3).
+    pub fn put_back(&mut self, r: usize, slot: SlotId) {
+        if r >= self.config.robots {
+            return;
+        }
+        self.away[r] = false;
+        self.place_randomly(r, slot);
+        self.set_alive(r, true);
+        self.sense();
+    }
+
+    /// Whether robot `r` is away from the arena.
+    pub fn is_away(&self, r: usize) -> bool {
+        self.away.get(r).copied().unwrap_or(false)
     }
 
     /// Starts an evaluation slot: fresh physics, every live robot placed at random
@@ -494,11 +533,14 @@ impl World {
         let gap = 2.0 * c.robot.radius + 2.0 * reach;
         let gap2 = gap * gap;
         for (i, a) in self.poses.iter().enumerate() {
+            if self.away[i] {
+                continue;
+            }
             if a.x.abs() > lim || a.y.abs() > lim {
                 return false;
             }
-            for b in &self.poses[i + 1..] {
-                if (a.x - b.x).powi(2) + (a.y - b.y).powi(2) < gap2 {
+            for (j, b) in self.poses.iter().enumerate().skip(i + 1) {
+                if !self.away[j] && (a.x - b.x).powi(2) + (a.y - b.y).powi(2) < gap2 {
                     return false;
                 }
             }

@@ -40,7 +40,14 @@ fn an_asynchronous_run_over_zenoh_is_the_local_drivers_bit_for_bit() {
     // each particle moving on its own: records count from the world tick after
     // they were published, whatever the bus's timing, so the run is the same.
     let dir = temp("async");
-    let extra = strings(&["--schedule", "asynchronous", "--max-lag", "1", "--pause", "0,1"]);
+    let extra = strings(&[
+        "--schedule",
+        "asynchronous",
+        "--max-lag",
+        "1",
+        "--pause",
+        "0,1",
+    ]);
     let (mut procs, endpoint) = swarm("async", 4, &dir);
     let mut args = run_args(4, 8, 5, 2.0, &dir.join("out"));
     args.extend(extra.iter().cloned());
@@ -60,7 +67,13 @@ fn an_asynchronous_run_over_zenoh_is_the_local_drivers_bit_for_bit() {
     assert!(status.success());
     let l = summary(&dir.join("local"));
     assert_eq!(z["config"]["pso"]["schedule"], "asynchronous");
-    for key in ["best_weights", "best_fitness", "final_fitness_mean", "evaluations", "messages"] {
+    for key in [
+        "best_weights",
+        "best_fitness",
+        "final_fitness_mean",
+        "evaluations",
+        "messages",
+    ] {
         assert_eq!(z[key], l[key], "{key}");
     }
     // The schedule itself: when learning ended, every robot's idle and pause
@@ -334,6 +347,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
             iteration,
             from: 0,
             seq: 0,
+            epoch: 0,
             particle,
             position: vec![0.5; dims],
             fitness,
@@ -370,6 +384,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     wheel_speeds: [0.0; 2],
                     pausing: false,
                     records: Vec::new(),
+                    joined: Vec::new(),
                 }),
             ),
             (
@@ -383,6 +398,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     wheel_speeds: [f64::NAN, 0.0],
                     pausing: false,
                     records: Vec::new(),
+                    joined: Vec::new(),
                 }),
             ),
             (
@@ -396,6 +412,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     wheel_speeds: [0.1, 9.0],
                     pausing: false,
                     records: Vec::new(),
+                    joined: Vec::new(),
                 }),
             ),
             (
@@ -409,6 +426,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     wheel_speeds: [0.0; 2],
                     pausing: false,
                     records: Vec::new(),
+                    joined: Vec::new(),
                 }),
             ),
             (

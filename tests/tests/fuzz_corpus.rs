@@ -64,6 +64,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
         wheel_speeds: [0.1, -0.2],
         pausing: false,
         records: Vec::new(),
+        joined: Vec::new(),
     };
     let cmd = Command {
         tick: 42,
@@ -77,6 +78,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
         iteration: 2,
         from: 0,
         seq: 0,
+        epoch: 0,
         particle: 5,
         position: vec![0.5; 24],
         fitness: 0.25,
@@ -84,6 +86,10 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
     };
     let state = ParticleState {
         iteration: 2,
+        from: 0,
+        seq: 0,
+        holder: 0,
+        epoch: 0,
         particle: 5,
         position: vec![0.5; 24],
         velocity: vec![-0.1; 24],
@@ -95,6 +101,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
         robot: 1,
         iteration: 2,
         evaluations: 6,
+        since: 0,
         particles: vec![ParticleSummary {
             particle: 3,
             best_fitness: 0.5,
@@ -118,6 +125,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
             ..TickTiming::default()
         }),
         schedule: Default::default(),
+        rejoined: None,
     };
     let history = History {
         robot: 1,
@@ -160,6 +168,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
             wheels: [0.1, 0.1],
             ir: vec![0.0; 9],
             alive: true,
+            away: false,
         }],
     };
     // The receive target: a kind byte, an id byte, then the payload.
@@ -198,6 +207,33 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
         ("receive", on(5, 1, encode(&fin))),
         ("receive", on(6, 1, encode(&history))),
         ("receive", on(8, 0, encode(&experiment))),
+        (
+            "receive",
+            on(
+                9,
+                2,
+                encode(&Leaving {
+                    robot: 2,
+                    seq: 40,
+                    tick: 37_500,
+                    particles: vec![6, 7, 8],
+                }),
+            ),
+        ),
+        (
+            "receive",
+            on(
+                10,
+                2,
+                encode(&Joining {
+                    robot: 2,
+                    epoch: 17,
+                    at_tick: 0,
+                    body: "sim".into(),
+                    dim: 24,
+                }),
+            ),
+        ),
     ]
 }
 

@@ -263,6 +263,7 @@ fn attack(
                         iteration,
                         from: 0,
                         seq: 0,
+                        epoch: 0,
                         particle,
                         position: vec![0.0; 24],
                         fitness: 0.9999,
@@ -281,6 +282,7 @@ fn attack(
                     wheel_speeds: [0.0; 2],
                     pausing: false,
                     records: Vec::new(),
+                    joined: Vec::new(),
                 };
                 (keys::observation(run, robot), encode(&blind))
             }))

@@ -124,6 +124,7 @@ async fn hub(
                 wheel_speeds: [0.0; 2],
                 pausing: false,
                 records: Vec::new(),
+                joined: Vec::new(),
             };
             let _ = p.put(encode(&obs)).await;
         }

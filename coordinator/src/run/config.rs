@@ -33,6 +33,12 @@ pub struct RunConfig {
     /// `"khepera3"` / `"khepera4"` (real robots in real time, no world; zenoh
     /// transport only), and the real bodies' `recovery_s`.
     pub body: robot_agent::body::BodyConfig,
+    /// Scripted leaves (`[[leave]] robot = 3, at_s = 1800, for_s = 600`,
+    /// simulated seconds; SPEC §9.3): the robot's agent leaves the run at
+    /// `at_s` (a planned leave) and a new process brings it back `for_s` later.
+    /// The asynchronous schedule and simulated bodies only.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub leave: Vec<protocol::ScriptedLeave>,
 }
 
 impl Default for RunConfig {
@@ -48,6 +54,7 @@ impl Default for RunConfig {
             pso: PsoParams::obstacle_avoidance(),
             world: WorldConfig::default(),
             body: robot_agent::body::BodyConfig::default(),
+            leave: Vec::new(),
         }
     }
 }
@@ -107,6 +114,25 @@ pub struct Overrides {
     /// (`world.robot.pause_s`: robots that differ in pace).
     #[arg(long = "pause", value_name = "LO,HI", value_parser = parse_pause, allow_negative_numbers = true)]
     pub pause_s: Option<[f64; 2]>,
+    /// A scripted leave: robot ROBOT's agent leaves at AT_S simulated seconds
+    /// and comes back FOR_S later (again for more; replaces the file's
+    /// `[[leave]]`; the asynchronous schedule only).
+    #[arg(long = "leave", value_name = "ROBOT,AT_S,FOR_S", value_parser = parse_leave)]
+    pub leave: Option<Vec<protocol::ScriptedLeave>>,
+}
+
+/// Parses `--leave ROBOT,AT_S,FOR_S`.
+fn parse_leave(s: &str) -> Result<protocol::ScriptedLeave, String> {
+    let bad = || format!("`{s}`: give ROBOT,AT_S,FOR_S (simulated seconds), e.g. 3,1200,600");
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [robot, at, away] = parts[..] else {
+        return Err(bad());
+    };
+    Ok(protocol::ScriptedLeave {
+        robot: robot.parse().map_err(|_| bad())?,
+        at_s: at.parse().map_err(|_| bad())?,
+        for_s: away.parse().map_err(|_| bad())?,
+    })
 }
 
 /// Parses `--pause LO,HI` (seconds).
@@ -227,6 +253,9 @@ impl RunConfig {
         if let Some(v) = o.pause_s {
             self.world.robot.pause_s = v;
         }
+        if let Some(v) = &o.leave {
+            self.leave.clone_from(v);
+        }
     }
 
     /// Checks every value; call once after overrides. Fills `world.robots`.
@@ -264,9 +293,26 @@ impl RunConfig {
             }
         }
         self.world.robots = self.robots;
+        // The world waits for a robot due back by the script.
+        self.world.leaves.clone_from(&self.leave);
+        if !self.leave.is_empty() && self.body.kind != robot_agent::body::Kind::Sim {
+            return invalid(
+                "leave",
+                format!(
+                    "scripts robots of a simulated world; `{}` bodies leave when their agent gets \
+                     SIGTERM",
+                    self.body.kind
+                ),
+            );
+        }
         self.world.validate().map_err(|e| ConfigError::Invalid {
-            field: if e.field == "robots" {
-                "robots".to_string()
+            field: if e.field == "robots" || e.field == "leaves" {
+                if e.field == "leaves" {
+                    "leave"
+                } else {
+                    "robots"
+                }
+                .to_string()
             } else {
                 format!("world.{}", e.field)
             },
@@ -278,7 +324,11 @@ impl RunConfig {
         self.learning()
             .validate()
             .map_err(|e| ConfigError::Invalid {
-                field: e.field,
+                field: if e.field == "leaves" {
+                    "leave".into()
+                } else {
+                    e.field
+                },
                 problem: e.problem,
             })?;
         if self.world.ticks_for(self.eval_span_s) == 0 {
@@ -317,6 +367,7 @@ impl RunConfig {
             max_wheel_speed: self.world.robot.max_wheel_speed,
             control_period_s: self.world.control_period,
             body: self.body,
+            leaves: self.leave.clone(),
         }
     }
 

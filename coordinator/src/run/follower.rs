@@ -42,8 +42,16 @@ pub enum Note {
     WorldBack(f64),
     /// An agent died before its final report.
     AgentLost(usize),
-    /// An agent declared dead appeared again; it is ignored.
+    /// An agent declared dead appeared again; it is ignored unless it comes
+    /// back into the run (`--rejoin`).
     DeadReappeared(usize),
+    /// An agent left the run (a planned leave) at this world tick; the others
+    /// adopt these particles.
+    Left(usize, u64, Vec<u32>),
+    /// A new process of this robot's agent comes back into the run.
+    Rejoining(usize),
+    /// A process of a robot of another body or controller tried to come back.
+    RejoinRefused(usize, String),
 }
 
 /// The books of one run.
@@ -65,8 +73,16 @@ pub struct Follower {
     finals: BTreeMap<RobotId, FinalReport>,
     faults: Vec<Fault>,
     rows_seen: usize,
-    /// Agents declared dead: they are not waited for again, even if they reappear.
+    /// Agents declared dead: they are not waited for again, even if they
+    /// reappear, unless they come back into the run.
     dead: Vec<bool>,
+    /// Agents that left (a planned leave): their token going is no death.
+    left: Vec<bool>,
+    /// Every leave and rejoin so far (a rejoin's tick and particles are filled
+    /// in from its final report).
+    membership: Vec<crate::run::output::Membership>,
+    control_period: f64,
+    dim: usize,
     /// How long to wait for the world and every agent to be there.
     patience: Option<Duration>,
 }
@@ -110,6 +126,10 @@ impl Follower {
             faults: Vec::new(),
             rows_seen: 0,
             dead: vec![false; robots],
+            left: vec![false; robots],
+            membership: Vec::new(),
+            control_period: config.world.control_period,
+            dim: config.pso.dim,
             patience: None,
         }
     }
@@ -228,6 +248,10 @@ impl Follower {
                 if r >= self.robots {
                     return notes;
                 }
+                if !up && self.left[r] {
+                    self.agents[r] = false;
+                    return notes;
+                }
                 if !up && self.agents[r] && !self.finals.contains_key(&(r as RobotId)) {
                     self.faults.push(Fault {
                         who: Some(Who::agent(r as RobotId)),
@@ -250,6 +274,62 @@ impl Follower {
             Role::Coordinator => {}
         }
         notes
+    }
+
+    /// An agent's notice of a planned leave, at `now`.
+    pub fn on_leaving(&mut self, l: &protocol::Leaving, now: Duration) -> Vec<Note> {
+        let r = l.robot as usize;
+        if r >= self.robots || self.left[r] {
+            return Vec::new();
+        }
+        self.left[r] = true;
+        self.membership.push(crate::run::output::Membership {
+            event: "leave".into(),
+            robot: l.robot,
+            tick: l.tick,
+            sim_s: l.tick as f64 * self.control_period,
+            wall_s: Some(now.saturating_sub(self.started).as_secs_f64()),
+            particles: l.particles.clone(),
+        });
+        vec![Note::Left(r, l.tick, l.particles.clone())]
+    }
+
+    /// A new process of robot `j.robot`'s agent comes back into the run at
+    /// `now` (after a leave or a death): it is waited for again. One with
+    /// another body kind than the run's, or another controller's dimension,
+    /// is refused (the world and the agents refuse it too).
+    pub fn on_joining(&mut self, j: &protocol::Joining, now: Duration) -> Vec<Note> {
+        let r = j.robot as usize;
+        if r >= self.robots {
+            return Vec::new();
+        }
+        let kind = if self.worldless { None } else { Some("sim") };
+        if kind.is_some_and(|k| k != j.body) || j.dim as usize != self.dim {
+            return vec![Note::RejoinRefused(
+                r,
+                format!(
+                    "agent {r} tried to come back with a `{}` body and a controller of dimension {}: \
+                     not this run's ({} weights); refused",
+                    j.body, j.dim, self.dim
+                ),
+            )];
+        }
+        if self.agents[r] && !self.left[r] && !self.dead[r] {
+            return Vec::new();
+        }
+        self.dead[r] = false;
+        self.left[r] = false;
+        self.agents[r] = true;
+        self.finals.remove(&(r as RobotId));
+        self.membership.push(crate::run::output::Membership {
+            event: "rejoin".into(),
+            robot: j.robot,
+            tick: 0,
+            sim_s: 0.0,
+            wall_s: Some(now.saturating_sub(self.started).as_secs_f64()),
+            particles: Vec::new(),
+        });
+        vec![Note::Rejoining(r)]
     }
 
     /// Catches up on a run in progress from the agents' histories, for a
@@ -337,6 +417,21 @@ impl Follower {
         }
     }
 
+    /// Every leave and rejoin, each rejoin with the tick and particles of the
+    /// final report of the process that came back.
+    fn membership_now(&self) -> Vec<crate::run::output::Membership> {
+        let mut m = self.membership.clone();
+        for e in m.iter_mut().filter(|e| e.event == "rejoin") {
+            let back = self.finals.get(&e.robot).and_then(|f| f.rejoined.clone());
+            if let Some((tick, particles)) = back {
+                e.tick = tick;
+                e.sim_s = tick as f64 * self.control_period;
+                e.particles = particles;
+            }
+        }
+        m
+    }
+
     /// The result of the run at `now`, as the local driver shapes it.
     pub fn outcome(&self, config: &RunConfig, now: Duration) -> anyhow::Result<Outcome> {
         let mut faults = self.faults.clone();
@@ -413,6 +508,7 @@ impl Follower {
                 .iter()
                 .map(|(r, f)| (*r, f.schedule.clone()))
                 .collect(),
+            membership: self.membership_now(),
         };
         let holders = self
             .finals
@@ -460,6 +556,7 @@ mod tests {
             robot,
             iteration,
             evaluations: 4 * iteration as u64,
+            since: 0,
             particles: particles
                 .iter()
                 .map(|&particle| ParticleSummary {
@@ -485,6 +582,7 @@ mod tests {
             dropped: 1,
             timing: None,
             schedule: Default::default(),
+            rejoined: None,
         }
     }
 

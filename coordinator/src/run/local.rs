@@ -127,8 +127,9 @@ impl LocalSwarms {
                 // Kept for adopters after a fault; nobody dies in one process.
                 Output::PublishState(_) => {}
                 Output::IterationDone(summary) => self.add_summary(summary),
-                // Nobody dies in one process: there is no adoption here.
-                Output::Finished | Output::AdoptedStale { .. } => {}
+                // Nobody dies or comes back in one process: no adoption, no
+                // hand-back here (and the synchronous schedule has none).
+                Output::Finished | Output::AdoptedStale { .. } | Output::HandBack(_) => {}
             }
         }
     }
@@ -445,6 +446,7 @@ fn learn(
         messages: swarms.messages(),
         trajectories,
         schedule: clock.stats(),
+        membership: Vec::new(),
     }
 }
 

@@ -79,6 +79,23 @@ pub enum Scripted {
         /// How long no coordinator is up.
         after: Duration,
     },
+    /// SIGTERM the agent of `robot` at tick `tick`: a planned leave. As
+    /// launch/spawn.sh does, a new process with `--rejoin` is started when it
+    /// has left.
+    Leave {
+        /// The robot.
+        robot: RobotId,
+        /// The world tick.
+        tick: u64,
+    },
+    /// Start a new agent process of `robot` with `--rejoin` at tick `tick` (after
+    /// a kill: the same id brought back by hand).
+    Rejoin {
+        /// The robot.
+        robot: RobotId,
+        /// The world tick.
+        tick: u64,
+    },
 }
 
 impl Scripted {
@@ -87,7 +104,9 @@ impl Scripted {
             Scripted::Kill { tick, .. }
             | Scripted::Hang { tick, .. }
             | Scripted::WorldRestart { tick, .. }
-            | Scripted::Attach { tick, .. } => tick,
+            | Scripted::Attach { tick, .. }
+            | Scripted::Leave { tick, .. }
+            | Scripted::Rejoin { tick, .. } => tick,
         }
     }
 }
@@ -185,6 +204,8 @@ pub struct Mesh {
     left: BTreeMap<RobotId, Result<Leaving, String>>,
     alarms: Vec<String>,
     dropped: u64,
+    /// Agent processes started with `--rejoin` so far (each one's number).
+    processes: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -197,6 +218,8 @@ enum Timed {
     WorldUp,
     /// A new coordinator attaches.
     Attach,
+    /// A new process of this robot's agent starts with `--rejoin`.
+    Rejoin(RobotId),
 }
 
 impl Mesh {
@@ -226,6 +249,7 @@ impl Mesh {
             left: BTreeMap::new(),
             alarms: Vec::new(),
             dropped: 0,
+            processes: 0,
         })
     }
 
@@ -304,7 +328,8 @@ impl Mesh {
             Lockstep::new(World::new(world_config, seed)?, self.epoch),
             sim_world::node::NodeConfig::default(),
             self.now,
-        );
+        )
+        .expecting_dim(self.limits.dim);
         self.world = Some(WorldProc { node });
         // The world declares its token first, then takes the agents' tokens and
         // their `started` tokens as history (sim-world's edge).
@@ -322,6 +347,36 @@ impl Mesh {
     fn start_agent(&mut self, robot: RobotId) -> anyhow::Result<()> {
         let cfg = AgentConfig::from_experiment(robot, &self.experiment)?;
         let (node, first) = AgentNode::new(cfg, robot_agent::node::NodeConfig::default(), self.now);
+        self.launch_agent(robot, node, first)
+    }
+
+    /// A new process of `robot`'s agent, started with `--rejoin`.
+    fn start_rejoiner(&mut self, robot: RobotId) -> anyhow::Result<()> {
+        match &self.agents[robot as usize] {
+            // The process that left is on its way out (the bus has no latency
+            // here, so the world may be at the new one's tick already).
+            Some(a) if a.node.has_left() => self.end_agent(robot, Ok(Leaving::Planned)),
+            Some(_) => return Ok(()),
+            None => {}
+        }
+        let cfg = AgentConfig::from_experiment(robot, &self.experiment)?;
+        self.processes += 1;
+        let (node, first) = AgentNode::rejoining(
+            cfg,
+            None,
+            self.processes,
+            robot_agent::node::NodeConfig::default(),
+            self.now,
+        )?;
+        self.launch_agent(robot, node, first)
+    }
+
+    fn launch_agent(
+        &mut self,
+        robot: RobotId,
+        node: AgentNode,
+        first: Vec<AgentEvent>,
+    ) -> anyhow::Result<()> {
         self.agents[robot as usize] = Some(AgentProc {
             node,
             hung: None,
@@ -376,7 +431,8 @@ impl Mesh {
             Some(Key::Observation(r)) => (false, r..r + 1, false),
             Some(Key::Command(_) | Key::Started(_)) => (true, 0..0, false),
             Some(Key::Best(_) | Key::State(_) | Key::Collected) => (false, agents, false),
-            Some(Key::Report(_)) => (false, agents, true),
+            Some(Key::Report(_) | Key::Leave(_)) => (false, agents, true),
+            Some(Key::Join(_)) => (true, agents, true),
             Some(Key::Final(_)) => (false, 0..0, true),
             Some(Key::Alive(Role::Agent, _)) => (true, agents, true),
             Some(Key::Alive(Role::World, _)) => (false, agents, true),
@@ -418,6 +474,10 @@ impl Mesh {
                     Some(cmd) => self.world_mut().on_command(cmd, now),
                     None => Vec::new(),
                 },
+                Some(Key::Join(_)) => match self.take::<protocol::Joining>(key, bytes) {
+                    Some(j) => self.world_mut().on_joining(&j, now),
+                    None => Vec::new(),
+                },
                 _ => Vec::new(),
             },
             Msg::Token { key, up } => match keys::parse(RUN, key) {
@@ -446,8 +506,12 @@ impl Mesh {
                     result?;
                     return Ok(());
                 }
+                WorldEvent::JoinRefused { why, .. } => self.alarms.push(why),
                 WorldEvent::Started { .. }
                 | WorldEvent::AgentLost { .. }
+                | WorldEvent::AgentLeft { .. }
+                | WorldEvent::AgentJoined { .. }
+                | WorldEvent::ReturnMissed { .. }
                 | WorldEvent::AgentBack { .. } => {}
             }
         }
@@ -473,12 +537,18 @@ impl Mesh {
                     Some(b) => self.agent_mut(robot).on_best(b, now),
                     None => Vec::new(),
                 },
-                Some(Key::State(_)) => {
-                    if let Some(s) = self.take(key, bytes) {
-                        self.agent_mut(robot).on_state(s);
-                    }
-                    Vec::new()
-                }
+                Some(Key::State(_)) => match self.take(key, bytes) {
+                    Some(s) => self.agent_mut(robot).on_state(s, now),
+                    None => Vec::new(),
+                },
+                Some(Key::Leave(_)) => match self.take(key, bytes) {
+                    Some(l) => self.agent_mut(robot).on_leaving(l, now),
+                    None => Vec::new(),
+                },
+                Some(Key::Join(_)) => match self.take::<protocol::Joining>(key, bytes) {
+                    Some(j) => self.agent_mut(robot).on_joining(&j, now),
+                    None => Vec::new(),
+                },
                 Some(Key::Report(_)) => {
                     if let Some(r) = self.take(key, bytes) {
                         self.agent_mut(robot).on_report(r);
@@ -521,6 +591,8 @@ impl Mesh {
                     Outgoing::State(s) => self.put(keys::state(RUN, s.particle), encode(&s)),
                     Outgoing::Report(r) => self.put(keys::report(RUN, r.robot), encode(&r)),
                     Outgoing::Final(f) => self.put(keys::final_report(RUN, f.robot), encode(&f)),
+                    Outgoing::Leaving(l) => self.put(keys::leave(RUN, l.robot), encode(&l)),
+                    Outgoing::Joining(j) => self.put(keys::join(RUN, j.robot), encode(&j)),
                     Outgoing::Alarm(a) => self.alarms.push(a),
                 },
                 AgentEvent::DeclareStarted => {
@@ -530,6 +602,15 @@ impl Mesh {
                     self.declare(keys::started(RUN, robot));
                 }
                 AgentEvent::Leave(why) => {
+                    let due_back = self
+                        .world
+                        .as_ref()
+                        .is_some_and(|w| w.node.lockstep().is_due_back(robot as usize));
+                    if why == Ok(Leaving::Planned) && due_back {
+                        // As launch/spawn.sh: a new process brings the robot
+                        // back, which the world waits for.
+                        self.timed.push((self.now, Timed::Rejoin(robot)));
+                    }
                     self.end_agent(robot, why.map_err(|e| e.to_string()));
                     return;
                 }
@@ -564,6 +645,16 @@ impl Mesh {
                 Some(Key::Final(_)) => {
                     if let Some(f) = self.take::<FinalReport>(key, bytes) {
                         self.follower_mut().on_final(f);
+                    }
+                }
+                Some(Key::Leave(_)) => {
+                    if let Some(l) = self.take::<protocol::Leaving>(key, bytes) {
+                        self.follower_mut().on_leaving(&l, now);
+                    }
+                }
+                Some(Key::Join(_)) => {
+                    if let Some(j) = self.take::<protocol::Joining>(key, bytes) {
+                        self.follower_mut().on_joining(&j, now);
                     }
                 }
                 _ => {}
@@ -664,6 +755,14 @@ impl Mesh {
                     self.undeclare(keys::alive(RUN, Role::Coordinator, 0));
                     self.timed.push((self.now + after, Timed::Attach));
                 }
+                Scripted::Leave { robot, .. } => {
+                    let now = self.now;
+                    if let Some(a) = self.agents[robot as usize].as_mut() {
+                        let events = a.node.leave(now);
+                        self.agent_events(robot, events);
+                    }
+                }
+                Scripted::Rejoin { robot, .. } => self.start_rejoiner(robot)?,
             }
         }
         Ok(())
@@ -782,6 +881,7 @@ impl Mesh {
             }
             Timed::WorldUp => self.start_world()?,
             Timed::Attach => self.attach()?,
+            Timed::Rejoin(robot) => self.start_rejoiner(robot)?,
         }
         Ok(())
     }

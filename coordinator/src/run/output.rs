@@ -125,6 +125,27 @@ impl Serialize for Fault {
     }
 }
 
+/// A robot leaving the run or coming back to it (SPEC §9.3), as
+/// `summary.json`'s `membership` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Membership {
+    /// `leave` (a planned leave) or `rejoin` (a new process brought the robot
+    /// back).
+    pub event: String,
+    /// The robot.
+    pub robot: RobotId,
+    /// The world tick it happened at.
+    pub tick: u64,
+    /// The same in simulated seconds.
+    pub sim_s: f64,
+    /// Wall-clock seconds since the run started, when the coordinator heard of
+    /// it (`null`: it could not know, as after a re-attach).
+    pub wall_s: Option<f64>,
+    /// The particles that moved: adopted by the others at a leave, handed back
+    /// at a rejoin.
+    pub particles: Vec<u32>,
+}
+
 /// The contents of `summary.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
@@ -199,6 +220,8 @@ pub struct Summary {
     /// How the schedule went (SPEC §9.1): its length as run, each robot's idle
     /// and pause shares, the staleness of the moves.
     pub schedule: ScheduleSummary,
+    /// Every leave and rejoin, in order (SPEC §9.3).
+    pub membership: Vec<Membership>,
     /// The whole configuration, to rerun it.
     pub config: RunConfig,
 }
@@ -305,6 +328,7 @@ impl Summary {
             holders: Default::default(),
             tick_timing: Default::default(),
             schedule: ScheduleSummary::of(result),
+            membership: result.membership.clone(),
             config: c.clone(),
         }
     }

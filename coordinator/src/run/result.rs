@@ -67,4 +67,6 @@ pub struct RunResult {
     /// idle and pause ticks, the staleness of its moves); robots whose agent
     /// died before the end are missing.
     pub schedule: std::collections::BTreeMap<protocol::RobotId, protocol::ScheduleStats>,
+    /// Every leave and rejoin, in order.
+    pub membership: Vec<crate::run::output::Membership>,
 }

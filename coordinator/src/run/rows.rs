@@ -44,12 +44,13 @@ pub fn rows_from_reports(reports: &[IterationReport], population: u32) -> Vec<It
     for r in reports {
         by_iteration.entry(r.iteration).or_default().push(r);
     }
-    let mut latest_evals: BTreeMap<RobotId, u64> = BTreeMap::new();
+    // Per agent process (a robot's, from the tick it came in at).
+    let mut latest_evals: BTreeMap<(RobotId, u64), u64> = BTreeMap::new();
     let mut rows = Vec::new();
     for (it, rs) in by_iteration {
         let mut fitness: BTreeMap<u32, f64> = BTreeMap::new();
         for r in &rs {
-            latest_evals.insert(r.robot, r.evaluations);
+            latest_evals.insert((r.robot, r.since), r.evaluations);
             for p in &r.particles {
                 fitness.insert(p.particle, p.best_fitness);
             }
@@ -108,6 +109,7 @@ mod tests {
             robot,
             iteration,
             evaluations,
+            since: 0,
             particles: ps
                 .iter()
                 .map(|&(particle, best_fitness)| ParticleSummary {

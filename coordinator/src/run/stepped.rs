@@ -9,6 +9,11 @@
 //! runs, and a record counts from the tick after it was published (the world
 //! passes the counts on), so this driver, the in-process mesh of the nodes and
 //! the processes over zenoh give the same run, bit for bit.
+//!
+//! A scripted leave (`[[leave]]`) is carried out as the processes do it: the
+//! agent leaves at its tick (its notice goes to the others, the world takes its
+//! robot out), and when the world waits for the robot at its return, a new
+//! agent for it comes back ([`LockstepAgent::rejoining`]).
 
 use std::collections::{BTreeMap, VecDeque};
 use std::time::Instant;
@@ -21,6 +26,7 @@ use sim_world::lockstep::{world_from_experiment, Advance, Lockstep};
 use sim_world::World;
 
 use crate::run::config::RunConfig;
+use crate::run::output::Membership;
 use crate::run::result::{Progress, RunResult, Trajectory};
 use crate::run::rows::rows_from_reports;
 
@@ -50,6 +56,8 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
     let last = config.pso.iterations;
     let mut trajectories: Vec<Trajectory> = Vec::new();
     let mut counted = 0;
+    // Evaluations of agent processes that left and were replaced.
+    let mut retired = 0;
     loop {
         deliver(
             &mut agents,
@@ -58,11 +66,34 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
             &mut books,
             config,
             progress,
+            started,
         );
-        if agents.iter().all(|a| a.learner().is_done()) {
+        if agents.iter().all(|a| a.has_left() || a.learner().is_done()) {
             break;
         }
+        if let Some(r) = lockstep.awaited() {
+            // The robot that left is due back: a new agent brings it.
+            let cfg = AgentConfig::from_experiment(r as RobotId, &experiment)
+                .expect("the experiment was validated");
+            let (agent, out) =
+                LockstepAgent::rejoining(cfg, 1).expect("leaves need the asynchronous schedule");
+            retired += agents[r].learner().swarm().evaluations();
+            agents[r] = agent;
+            mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
+            deliver(
+                &mut agents,
+                &mut lockstep,
+                &mut mail,
+                &mut books,
+                config,
+                progress,
+                started,
+            );
+        }
         for obs in lockstep.observations() {
+            for r in &obs.joined {
+                books.joined(*r, obs.tick, config, started);
+            }
             let out = agents[obs.robot as usize].on_observation(&obs);
             mail.extend(out.into_iter().map(|o| (obs.robot, o)));
         }
@@ -73,6 +104,7 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
             &mut books,
             config,
             progress,
+            started,
         );
         assert!(
             lockstep.ready(),
@@ -96,11 +128,12 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
                 progress.advance(1);
             }
         }
-        let evaluations: u64 = agents
-            .iter()
-            .map(|a| a.learner().swarm().evaluations())
-            .sum();
-        progress.advance(evaluations - counted);
+        let evaluations: u64 = retired
+            + agents
+                .iter()
+                .map(|a| a.learner().swarm().evaluations())
+                .sum::<u64>();
+        progress.advance(evaluations.saturating_sub(counted));
         counted = evaluations;
         if let Some(s) = lockstep.slot() {
             progress.world(s, lockstep.world());
@@ -108,6 +141,18 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
     }
     progress.finish();
     books.result(config, lockstep.tick(), started, trajectories)
+}
+
+/// The membership entry of a leave.
+fn left(l: &protocol::Leaving, config: &RunConfig, started: Instant) -> Membership {
+    Membership {
+        event: "leave".into(),
+        robot: l.robot,
+        tick: l.tick,
+        sim_s: l.tick as f64 * config.world.control_period,
+        wall_s: Some(started.elapsed().as_secs_f64()),
+        particles: l.particles.clone(),
+    }
 }
 
 /// Whether any agent is in an evaluation (its robot drives this tick).
@@ -121,9 +166,28 @@ struct Books {
     reports: Vec<IterationReport>,
     finals: BTreeMap<RobotId, FinalReport>,
     rows_seen: usize,
+    membership: Vec<Membership>,
 }
 
 impl Books {
+    /// Robot `r` came back at `tick` (its particles are known at the end).
+    fn joined(&mut self, r: RobotId, tick: u64, config: &RunConfig, started: Instant) {
+        let seen = self
+            .membership
+            .iter()
+            .any(|m| m.event == "rejoin" && m.robot == r && m.tick == tick);
+        if !seen {
+            self.membership.push(Membership {
+                event: "rejoin".into(),
+                robot: r,
+                tick,
+                sim_s: tick as f64 * config.world.control_period,
+                wall_s: Some(started.elapsed().as_secs_f64()),
+                particles: Vec::new(),
+            });
+        }
+    }
+
     fn result(
         self,
         config: &RunConfig,
@@ -145,6 +209,8 @@ impl Books {
             }
         }
         let iterations = rows_from_reports(&self.reports, config.pso.population);
+        let mut membership = self.membership;
+        fill_rejoined(&mut membership, &self.finals);
         RunResult {
             config: config.clone(),
             best_particle: first.best_particle,
@@ -163,6 +229,20 @@ impl Books {
                 .iter()
                 .map(|(r, f)| (*r, f.schedule.clone()))
                 .collect(),
+            membership,
+        }
+    }
+}
+
+/// Each rejoin's particles, from the final report of the agent that came back.
+pub fn fill_rejoined(membership: &mut [Membership], finals: &BTreeMap<RobotId, FinalReport>) {
+    for m in membership.iter_mut().filter(|m| m.event == "rejoin") {
+        let back = finals
+            .get(&m.robot)
+            .and_then(|f| f.rejoined.as_ref())
+            .filter(|(tick, _)| *tick == m.tick);
+        if let Some((_, ps)) = back {
+            m.particles.clone_from(ps);
         }
     }
 }
@@ -175,6 +255,7 @@ fn deliver(
     books: &mut Books,
     config: &RunConfig,
     progress: &dyn Progress,
+    started: Instant,
 ) {
     while let Some((from, o)) = mail.pop_front() {
         match o {
@@ -189,8 +270,26 @@ fn deliver(
                     }
                 }
             }
-            // Kept for adopters after a fault; nobody dies in one process.
-            Outgoing::State(_) => {}
+            Outgoing::State(st) => {
+                for (r, a) in agents.iter_mut().enumerate() {
+                    if r != from as usize {
+                        let out = a.on_state(st.clone());
+                        mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
+                    }
+                }
+            }
+            Outgoing::Leaving(l) => {
+                books.membership.push(left(&l, config, started));
+                for (r, a) in agents.iter_mut().enumerate() {
+                    if r != from as usize {
+                        let out = a.on_leaving(l.clone());
+                        mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
+                    }
+                }
+            }
+            Outgoing::Joining(j) => {
+                lockstep.take_back(j.robot as usize, j.at_tick);
+            }
             Outgoing::Report(r) => {
                 books.reports.push(r);
                 let rows = rows_from_reports(&books.reports, config.pso.population);

@@ -177,6 +177,8 @@ struct Edge<'a> {
     pending_faults: Vec<FaultEvent>,
     reports: UnboundedReceiver<bus::Received>,
     finals: UnboundedReceiver<bus::Received>,
+    leaves: UnboundedReceiver<bus::Received>,
+    joins: UnboundedReceiver<bus::Received>,
     alive: UnboundedReceiver<bus::Alive>,
 }
 
@@ -189,18 +191,22 @@ impl<'a> Edge<'a> {
         let (r, reports) = bus::subscribe(session, &pattern::reports(run)).await?;
         let (f, finals) = bus::subscribe(session, &pattern::finals(run)).await?;
         let (a, alive) = bus::watch(session, &pattern::alive(run)).await?;
+        let (l, leaves) = bus::subscribe(session, &pattern::leaves(run)).await?;
+        let (j, joins) = bus::subscribe(session, &pattern::joins(run)).await?;
         Ok(Edge {
             session,
             run: run.to_string(),
             inbox: bus::Inbox::new(run, limits),
             clock: tokio::time::Instant::now(),
-            _subscribers: vec![r, f, a],
+            _subscribers: vec![r, f, a, l, j],
             curve: bus::Telemetry::declare(session, keys::telemetry::iteration(run)).await?,
             faults: bus::Telemetry::declare(session, keys::telemetry::fault(run)).await?,
             best_so_far: f64::NEG_INFINITY,
             pending_faults: Vec::new(),
             reports,
             finals,
+            leaves,
+            joins,
             alive,
         })
     }
@@ -213,7 +219,13 @@ impl<'a> Edge<'a> {
         let Some((role, id)) = self.inbox.alive(key) else {
             return;
         };
-        for note in follower.on_alive(role, id, up, self.now()) {
+        let notes = follower.on_alive(role, id, up, self.now());
+        self.tell(notes);
+    }
+
+    /// Logs the follower's notes and queues them as fault telemetry.
+    fn tell(&mut self, notes: Vec<Note>) {
+        for note in notes {
             let (kind, robot, detail) = match note {
                 Note::WorldLost => (
                     "world_lost",
@@ -225,11 +237,25 @@ impl<'a> Edge<'a> {
                 Note::DeadReappeared(r) => (
                     "dead_reappeared",
                     Some(r),
-                    format!("agent {r} reappeared after it was declared dead: its particles are adopted; ignored"),
+                    format!(
+                        "agent {r} reappeared after it was declared dead: its particles are adopted; \
+                         ignored (start it with --rejoin to bring its robot back)"
+                    ),
                 ),
+                Note::Left(r, tick, ps) => (
+                    "agent_left",
+                    Some(r),
+                    format!("agent {r} left the run at tick {tick} (a planned leave); its particles {ps:?} are adopted"),
+                ),
+                Note::Rejoining(r) => (
+                    "agent_rejoining",
+                    Some(r),
+                    format!("agent {r} is coming back into the run; its particles will be handed back"),
+                ),
+                Note::RejoinRefused(r, why) => ("rejoin_refused", Some(r), why),
             };
             match kind {
-                "world_back" => tracing::info!("{detail}"),
+                "world_back" | "agent_left" | "agent_rejoining" => tracing::info!("{detail}"),
                 _ => tracing::warn!(robot, "{detail}"),
             }
             self.pending_faults.push(FaultEvent {
@@ -286,6 +312,18 @@ impl<'a> Edge<'a> {
                     }
                 }
                 Some((key, up)) = self.alive.recv() => self.alive_changed(follower, &key, up),
+                Some(sample) = self.leaves.recv() => {
+                    if let Some(l) = self.inbox.take::<protocol::Leaving>(&sample) {
+                        let notes = follower.on_leaving(&l, self.now());
+                        self.tell(notes);
+                    }
+                }
+                Some(sample) = self.joins.recv() => {
+                    if let Some(j) = self.inbox.take::<protocol::Joining>(&sample) {
+                        let notes = follower.on_joining(&j, self.now());
+                        self.tell(notes);
+                    }
+                }
             }
             self.flush_faults().await;
         }

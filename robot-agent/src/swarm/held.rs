@@ -24,6 +24,10 @@ impl Particle {
     pub fn state(&self, iteration: u32) -> ParticleState {
         ParticleState {
             iteration,
+            from: 0,
+            seq: 0,
+            holder: 0,
+            epoch: 0,
             particle: self.id,
             position: self.position.clone(),
             velocity: self.velocity.clone(),
@@ -73,6 +77,11 @@ impl Held {
 
     pub(super) fn contains_key(&self, id: &ParticleId) -> bool {
         self.index(*id).is_ok()
+    }
+
+    /// Takes the particle `id` out, if held.
+    pub(super) fn remove(&mut self, id: &ParticleId) -> Option<Particle> {
+        self.index(*id).ok().map(|i| self.0.remove(i))
     }
 
     /// Adds `p`, replacing the particle held under its id.

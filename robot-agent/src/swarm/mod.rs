@@ -58,6 +58,17 @@ pub enum Input {
     /// state (`None`: it never published one, so it starts from its initial
     /// position). Evaluations the dead agent had in flight are redone here.
     Adopt(Vec<(ParticleId, Option<ParticleState>)>),
+    /// Particles handed back to this agent, whose robot came back (SPEC §9.3;
+    /// the asynchronous schedule): each is re-evaluated once, then carried on.
+    TakeBack(Vec<ParticleState>),
+    /// Hand these held particles back to robot `to`, which came back, each at
+    /// the end of the step it is in (the asynchronous schedule).
+    Release {
+        /// The particles.
+        particles: Vec<ParticleId>,
+        /// The robot they go back to.
+        to: protocol::RobotId,
+    },
 }
 
 /// Summary of one finished iteration of this agent's particles.
@@ -84,6 +95,9 @@ pub enum Output {
     IterationDone(IterationSummary),
     /// The last iteration finished: the run is over for this swarm.
     Finished,
+    /// Publish this state of a particle handed back to its holder-to-be
+    /// (`holder`, which came back): this swarm no longer holds it.
+    HandBack(ParticleState),
     /// An adopted particle's last state did not fit this swarm's iteration: it
     /// was carried on from that state as if it had done iteration `now`, so the
     /// run is no longer the undisturbed one (a fault to report).
@@ -119,6 +133,18 @@ pub enum Rejected {
         /// The iteration of its state.
         iteration: u32,
     },
+    /// A record of an older ownership epoch than one already seen: its
+    /// publisher no longer holds the particle.
+    #[error("record of particle {particle} from old ownership epoch {epoch}")]
+    OldEpoch {
+        /// Its particle.
+        particle: ParticleId,
+        /// Its epoch.
+        epoch: u32,
+    },
+    /// An input of the asynchronous schedule given to a synchronous swarm.
+    #[error("handing particles back needs the asynchronous schedule")]
+    NotAsynchronous,
     /// A best from an iteration already past.
     #[error("best of particle {particle} from past iteration {iteration}")]
     Stale {
@@ -300,6 +326,8 @@ impl Swarm {
                 } => self.steps_evaluation_done(iteration, slot, fitness),
                 Input::PeerBest(best) => self.steps_peer_best(best),
                 Input::Adopt(states) => self.steps_adopt(states),
+                Input::TakeBack(states) => Ok(self.steps_take_back(states)),
+                Input::Release { particles, to } => Ok(self.steps_release(&particles, to)),
             };
         }
         match input {
@@ -310,6 +338,18 @@ impl Swarm {
             } => self.evaluation_done(iteration, slot, fitness),
             Input::PeerBest(best) => self.peer_best(best),
             Input::Adopt(states) => self.adopt(states),
+            Input::TakeBack(_) | Input::Release { .. } => Err(Rejected::NotAsynchronous),
+        }
+    }
+
+    /// The newest record of every held particle, to publish again for a robot
+    /// that came back and knows none of them (the asynchronous schedule; none
+    /// in the synchronous one).
+    pub fn republish(&mut self) -> Vec<Output> {
+        if self.steps.is_some() {
+            self.steps_republish()
+        } else {
+            Vec::new()
         }
     }
 
@@ -412,6 +452,7 @@ impl Swarm {
                 iteration: self.iteration,
                 from: 0,
                 seq: 0,
+                epoch: 0,
                 particle: p.id,
                 position: p.best_position.clone(),
                 fitness: p.best_fitness,

@@ -12,14 +12,23 @@
 //! stream for each step, so that with s = 0 every move uses exactly the records
 //! the synchronous schedule would (a test drives both).
 //!
+//! Robots come and go (SPEC §9.3): a particle is handed back to a robot that
+//! came back at the end of the step it is in ([`Swarm::release`]), with one more
+//! ownership epoch; the robot takes it ([`Input::TakeBack`]), re-evaluates its
+//! personal best once, and carries on. Records of an older epoch than one seen
+//! are ignored.
+//!
 //! Jobs: the evaluation of phase p (0..=Nre) of step k of particle i is the job
 //! of iteration k and slot `p · Np + i`, so that an agent taking its jobs in
 //! (iteration, slot) order evaluates them by step, then phase, then particle:
-//! every particle's step before any's next, as a robot would.
+//! every particle's step before any's next, as a robot would. The
+//! re-evaluation of a particle taken back is phase Nre + 1 of its last step.
+//!
+//! [`Input::TakeBack`]: super::Input::TakeBack
 
 use std::collections::BTreeMap;
 
-use protocol::{ParticleBest, ParticleId, ParticleState, ParticleSummary};
+use protocol::{ParticleBest, ParticleId, ParticleState, ParticleSummary, RobotId};
 
 use super::held::Particle;
 use super::pso::{initial, move_particle, neighbourhood, personal_best};
@@ -29,14 +38,26 @@ use super::{IterationSummary, Output, Rejected, Swarm};
 /// Where one held particle is in its own loop.
 #[derive(Debug, Clone, PartialEq)]
 struct Track {
-    /// The step under way, or the one last finished once `moving` or `done`.
+    /// The step under way, or the one last finished once `waiting` or `done`.
     step: u32,
-    /// The results of this step's evaluations, by phase (0..=Nre).
+    /// The results of this step's evaluations, by phase (0..=Nre); for a
+    /// particle taken back, of its one re-evaluation.
     results: Vec<Option<f64>>,
+    /// The step under way is the re-evaluation of a particle taken back.
+    reevaluating: bool,
     /// Step `step` is done: waiting for the neighbours' records to move on.
     waiting: bool,
     /// The last step is done.
     done: bool,
+}
+
+/// A personal best as the asynchronous schedule keeps it.
+#[derive(Debug, Clone, PartialEq)]
+struct Record {
+    position: Vec<f64>,
+    fitness: f64,
+    evaluations: u32,
+    epoch: u32,
 }
 
 /// The state of the asynchronous schedule in a swarm.
@@ -44,9 +65,12 @@ struct Track {
 pub(super) struct Steps {
     /// Each held particle's loop, by id.
     tracks: BTreeMap<ParticleId, Track>,
-    /// The records of every particle, own and peers', by step: (personal best
-    /// position, its mean fitness).
-    records: BTreeMap<ParticleId, BTreeMap<u32, (Vec<f64>, f64)>>,
+    /// The records of every particle, own and peers', by step.
+    records: BTreeMap<ParticleId, BTreeMap<u32, Record>>,
+    /// The newest ownership epoch seen of each particle.
+    epochs: BTreeMap<ParticleId, u32>,
+    /// Held particles to hand back at the end of their step, and to whom.
+    releasing: BTreeMap<ParticleId, RobotId>,
     /// `staleness[d]`: moves that used a neighbour's record `d` steps behind.
     staleness: Vec<u64>,
 }
@@ -114,6 +138,7 @@ impl Swarm {
             Track {
                 step: k,
                 results: vec![None; nre as usize + 1],
+                reevaluating: false,
                 waiting: false,
                 done: false,
             },
@@ -128,8 +153,8 @@ impl Swarm {
         fitness: f64,
     ) -> Result<Vec<Output>, Rejected> {
         let unknown = Rejected::UnknownJob { iteration, slot };
-        let np = self.params.population;
-        let (phase, id) = ((slot / np) as usize, slot % np);
+        let (np, nre) = (self.params.population, self.params.reevals);
+        let (phase, id) = (slot / np, slot % np);
         let track = self.steps().tracks.get_mut(&id).ok_or(unknown.clone())?;
         if track.step != iteration || track.waiting || track.done {
             return Err(unknown);
@@ -137,7 +162,12 @@ impl Swarm {
         if !fitness.is_finite() {
             return Err(Rejected::NotFinite);
         }
-        match track.results.get_mut(phase) {
+        let index = match (track.reevaluating, phase) {
+            (true, p) if p == nre + 1 => 0,
+            (false, p) if p <= nre => p as usize,
+            _ => return Err(unknown),
+        };
+        match track.results.get_mut(index) {
             Some(r @ None) => *r = Some(fitness),
             _ => return Err(unknown),
         }
@@ -156,10 +186,41 @@ impl Swarm {
         let p = self.particles.get_mut(&id).expect("held");
         for (phase, f) in track.results.iter().enumerate() {
             let f = f.expect("a step finishes once every result is in");
-            personal_best(p, job_kind(k, phase as u32, nre), f);
+            let kind = if track.reevaluating {
+                JobKind::PersonalBest
+            } else {
+                job_kind(k, phase as u32, nre)
+            };
+            personal_best(p, kind, f);
         }
         self.evaluations += track.results.len() as u64;
+        let mut out = self.publish(id, k);
+        let steps = self.steps();
+        let t = steps.tracks.get_mut(&id).expect("held");
+        t.reevaluating = false;
+        if k >= last {
+            t.done = true;
+        } else {
+            t.waiting = true;
+        }
+        if let Some(to) = self.steps().releasing.remove(&id) {
+            out.extend(self.release_now(id, to));
+        }
+        out.extend(self.advance_waiting());
+        if self.steps().is_finished() {
+            out.push(Output::Finished);
+        }
+        out
+    }
+
+    /// The record (and, for adopters, the state) of held particle `id` after
+    /// step `k`, and its report: each particle's step is reported as it ends
+    /// (an agent's particles end their steps at different times, and one
+    /// taken over later carries on from where its state was; the
+    /// coordinator's rows take the latest of each).
+    fn publish(&mut self, id: ParticleId, k: u32) -> Vec<Output> {
         let p = self.particles.get(&id).expect("held").clone();
+        let epoch = self.steps().epochs.get(&id).copied().unwrap_or(0);
         let mut out = Vec::new();
         let n = self.params.population;
         let read_elsewhere = neighbourhood(n, id)
@@ -170,6 +231,7 @@ impl Swarm {
                 iteration: k,
                 from: 0,
                 seq: 0,
+                epoch,
                 particle: id,
                 position: p.best_position.clone(),
                 fitness: p.best_fitness,
@@ -177,23 +239,19 @@ impl Swarm {
             }));
         }
         if self.adoption {
-            out.push(Output::PublishState(p.state(k)));
+            let mut state = p.state(k);
+            state.epoch = epoch;
+            out.push(Output::PublishState(state));
         }
-        let steps = self.steps();
-        steps
-            .records
-            .entry(id)
-            .or_default()
-            .insert(k, (p.best_position.clone(), p.best_fitness));
-        let t = steps.tracks.get_mut(&id).expect("held");
-        if k >= last {
-            t.done = true;
-        } else {
-            t.waiting = true;
-        }
-        // Each particle's step is reported as it ends: an agent's particles end
-        // their steps at different times, and one adopted later carries on from
-        // where its state was (the coordinator's rows take the latest of each).
+        self.steps().records.entry(id).or_default().insert(
+            k,
+            Record {
+                position: p.best_position.clone(),
+                fitness: p.best_fitness,
+                evaluations: p.best_evaluations,
+                epoch,
+            },
+        );
         out.push(Output::IterationDone(IterationSummary {
             iteration: k,
             evaluations: self.evaluations,
@@ -203,10 +261,6 @@ impl Swarm {
                 best_evaluations: p.best_evaluations,
             }],
         }));
-        out.extend(self.advance_waiting());
-        if self.steps().is_finished() {
-            out.push(Output::Finished);
-        }
         out
     }
 
@@ -264,9 +318,9 @@ impl Swarm {
                     (None, Some(_)) => return None,
                     // No record at all and no bound: the neighbour is left out.
                     (None, None) => continue,
-                    (Some((step, (position, fitness))), _) => {
+                    (Some((step, r)), _) => {
                         stale.push(k.saturating_sub(*step) as usize);
-                        (position.as_slice(), *fitness)
+                        (r.position.as_slice(), r.fitness)
                     }
                 }
             };
@@ -304,8 +358,9 @@ impl Swarm {
         }
     }
 
-    /// A peer's record: kept (the first of each step), and whatever it lets
-    /// move, moved.
+    /// A peer's record: kept (the first of each step and epoch; one of a newer
+    /// epoch replaces it, one of an older epoch than seen is dropped), and
+    /// whatever it lets move, moved.
     pub(super) fn steps_peer_best(&mut self, best: ParticleBest) -> Result<Vec<Output>, Rejected> {
         if self.particles.contains_key(&best.particle) {
             // One of ours: our own copy is the truth.
@@ -317,11 +372,32 @@ impl Swarm {
             .keys()
             .any(|i| neighbourhood(n, *i).contains(&best.particle));
         let steps = self.steps();
+        let seen = steps.epochs.entry(best.particle).or_insert(0);
+        if best.epoch < *seen {
+            return Err(Rejected::OldEpoch {
+                particle: best.particle,
+                epoch: best.epoch,
+            });
+        }
+        *seen = best.epoch;
         let records = steps.records.entry(best.particle).or_default();
-        if let std::collections::btree_map::Entry::Vacant(e) = records.entry(best.iteration) {
-            e.insert((best.position, best.fitness));
-            if needed {
-                self.bests_used += 1;
+        let record = Record {
+            position: best.position,
+            fitness: best.fitness,
+            evaluations: best.evaluations,
+            epoch: best.epoch,
+        };
+        match records.entry(best.iteration) {
+            std::collections::btree_map::Entry::Vacant(e) => {
+                e.insert(record);
+                if needed {
+                    self.bests_used += 1;
+                }
+            }
+            std::collections::btree_map::Entry::Occupied(mut e) => {
+                if e.get().epoch < record.epoch {
+                    e.insert(record);
+                }
             }
         }
         Ok(self.advance_waiting())
@@ -342,7 +418,6 @@ impl Swarm {
                 iteration: 0,
             });
         }
-        let last = self.params.iterations;
         let mut out = Vec::new();
         for (id, state) in states {
             if self.particles.contains_key(&id) {
@@ -353,40 +428,159 @@ impl Swarm {
                     self.particles.insert(initial(&self.params, self.seed, id));
                     out.extend(self.begin_step(id, 1));
                 }
-                Some(s) => {
-                    let k = s.iteration;
-                    let p = Particle::from(s);
-                    // Its old holder may not have reported the step of this
-                    // state yet: this agent does, with the state's values.
-                    out.push(Output::IterationDone(IterationSummary {
-                        iteration: k,
-                        evaluations: self.evaluations,
-                        particles: vec![ParticleSummary {
-                            particle: id,
-                            best_fitness: p.best_fitness,
-                            best_evaluations: p.best_evaluations,
-                        }],
-                    }));
-                    let steps = self.steps();
-                    steps
-                        .records
-                        .entry(id)
-                        .or_default()
-                        .insert(k, (p.best_position.clone(), p.best_fitness));
-                    steps.tracks.insert(
-                        id,
-                        Track {
-                            step: k,
-                            results: Vec::new(),
-                            waiting: k < last,
-                            done: k >= last,
-                        },
-                    );
-                    self.particles.insert(p);
-                }
+                Some(s) => out.extend(self.take_state(s, false)),
             }
         }
         out.extend(self.advance_waiting());
         Ok(out)
+    }
+
+    /// Particles handed back to this agent (its robot came back, SPEC §9.3):
+    /// each carried on from its state after one re-evaluation of its personal
+    /// best, which the running mean absorbs (a new battery changes the motors).
+    pub(super) fn steps_take_back(&mut self, states: Vec<ParticleState>) -> Vec<Output> {
+        let mut out = Vec::new();
+        for s in states {
+            if !self.particles.contains_key(&s.particle) {
+                out.extend(self.take_state(s, true));
+            }
+        }
+        out.extend(self.advance_waiting());
+        out
+    }
+
+    /// Holds the particle of state `s` from now on, finished with the step of
+    /// the state; with `reevaluate`, its personal best is evaluated once more
+    /// first.
+    fn take_state(&mut self, s: ParticleState, reevaluate: bool) -> Vec<Output> {
+        let (last, np, nre) = (
+            self.params.iterations,
+            self.params.population,
+            self.params.reevals,
+        );
+        let (k, id, epoch) = (s.iteration, s.particle, s.epoch);
+        let p = Particle::from(s);
+        let mut out = Vec::new();
+        let steps = self.steps();
+        let seen = steps.epochs.entry(id).or_insert(0);
+        *seen = (*seen).max(epoch);
+        steps.records.entry(id).or_default().insert(
+            k,
+            Record {
+                position: p.best_position.clone(),
+                fitness: p.best_fitness,
+                evaluations: p.best_evaluations,
+                epoch,
+            },
+        );
+        let weights = p.best_position.clone();
+        let summary = ParticleSummary {
+            particle: id,
+            best_fitness: p.best_fitness,
+            best_evaluations: p.best_evaluations,
+        };
+        self.particles.insert(p);
+        if reevaluate {
+            self.steps().tracks.insert(
+                id,
+                Track {
+                    step: k,
+                    results: vec![None],
+                    reevaluating: true,
+                    waiting: false,
+                    done: false,
+                },
+            );
+            out.push(Output::StartEvaluation(Job {
+                iteration: k,
+                slot: (nre + 1) * np + id,
+                particle: id,
+                kind: JobKind::PersonalBest,
+                weights,
+            }));
+            return out;
+        }
+        // Its old holder may not have reported the step of this state yet: this
+        // agent does, with the state's values.
+        out.push(Output::IterationDone(IterationSummary {
+            iteration: k,
+            evaluations: self.evaluations,
+            particles: vec![summary],
+        }));
+        self.steps().tracks.insert(
+            id,
+            Track {
+                step: k,
+                results: Vec::new(),
+                reevaluating: false,
+                waiting: k < last,
+                done: k >= last,
+            },
+        );
+        out
+    }
+
+    /// Hands the held particles `ids` back to robot `to` (it came back): each
+    /// at the end of the step it is in, as a state of the next ownership epoch
+    /// addressed to `to`; from then on this agent no longer holds it.
+    pub(super) fn steps_release(&mut self, ids: &[ParticleId], to: RobotId) -> Vec<Output> {
+        let mut out = Vec::new();
+        for &id in ids {
+            let Some(t) = self.steps().tracks.get(&id) else {
+                continue;
+            };
+            if t.waiting || t.done {
+                out.extend(self.release_now(id, to));
+            } else {
+                self.steps().releasing.insert(id, to);
+            }
+        }
+        out
+    }
+
+    fn release_now(&mut self, id: ParticleId, to: RobotId) -> Vec<Output> {
+        let steps = self.steps();
+        let Some(t) = steps.tracks.remove(&id) else {
+            return Vec::new();
+        };
+        let epoch = steps.epochs.get(&id).copied().unwrap_or(0) + 1;
+        steps.epochs.insert(id, epoch);
+        let p = self
+            .particles
+            .remove(&id)
+            .expect("tracked particles are held");
+        let mut state = p.state(t.step);
+        state.holder = to;
+        state.epoch = epoch;
+        vec![Output::HandBack(state)]
+    }
+
+    /// The newest record of every held particle, published again (a robot came
+    /// back and knows none of them yet).
+    pub(super) fn steps_republish(&mut self) -> Vec<Output> {
+        let ids: Vec<ParticleId> = self.particles.keys().copied().collect();
+        let mut out = Vec::new();
+        for id in ids {
+            let Some((k, r)) = self
+                .steps()
+                .records
+                .get(&id)
+                .and_then(|r| r.iter().next_back())
+                .map(|(k, r)| (*k, r.clone()))
+            else {
+                continue;
+            };
+            out.push(Output::PublishBest(ParticleBest {
+                iteration: k,
+                from: 0,
+                seq: 0,
+                epoch: r.epoch,
+                particle: id,
+                position: r.position,
+                fitness: r.fitness,
+                evaluations: r.evaluations,
+            }));
+        }
+        out
     }
 }

@@ -64,6 +64,7 @@ fn an_agent_waits_for_its_neighbours_bests_before_moving() {
         iteration: 1,
         from: 0,
         seq: 0,
+        epoch: 0,
         particle,
         position: vec![0.0; 24],
         fitness: 0.1,
@@ -392,6 +393,10 @@ fn an_adoption_takes_every_particle_and_says_which_state_did_not_fit() {
         let p = other.particles().find(|p| p.id == id).unwrap();
         ParticleState {
             iteration,
+            from: 0,
+            seq: 0,
+            holder: 0,
+            epoch: 0,
             particle: id,
             position: p.position.clone(),
             velocity: p.velocity.clone(),
@@ -727,4 +732,93 @@ fn an_asynchronous_job_names_its_step_phase_and_particle() {
     assert!(s.handle(done(2, f64::NAN)).is_err());
     assert!(s.handle(done(2, 0.1)).unwrap().is_empty());
     assert!(s.handle(done(2, 0.1)).is_err());
+}
+
+#[test]
+fn a_particle_goes_back_at_the_end_of_its_step_is_re_evaluated_once_and_old_epochs_are_refused() {
+    // Np 4 on 2 robots, Nre 1; robot 0 holds robot 1's particles 2 and 3 (it
+    // adopted them) and robot 1 comes back.
+    let params = asynchronous(small(4, 3, 1), None);
+    let mut holder = Swarm::new(params.clone(), 9, 0..4, 2);
+    let first = jobs(&holder.start());
+    let done = |job: &Job, fitness| Input::EvaluationDone {
+        iteration: job.iteration,
+        slot: job.slot,
+        fitness,
+    };
+    // Particle 2 is half-way through step 1 (its position evaluated, not yet
+    // its re-evaluation) when robot 1 comes back.
+    let p2: Vec<&Job> = first.iter().filter(|j| j.particle == 2).collect();
+    holder.handle(done(p2[0], 0.5)).unwrap();
+    let out = holder
+        .handle(Input::Release {
+            particles: vec![2, 3],
+            to: 1,
+        })
+        .unwrap();
+    assert!(
+        !out.iter().any(|o| matches!(o, Output::HandBack(_))),
+        "nothing is handed back before the end of its step: {out:?}"
+    );
+    // The end of particle 2's step hands it back, as a state of epoch 1.
+    let out = holder.handle(done(p2[1], 0.25)).unwrap();
+    let handed: Vec<ParticleState> = out
+        .iter()
+        .filter_map(|o| match o {
+            Output::HandBack(s) => Some(s.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(handed.len(), 1, "{out:?}");
+    let state = handed[0].clone();
+    assert_eq!((state.particle, state.holder, state.epoch), (2, 1, 1));
+    assert_eq!(state.iteration, 1);
+    assert!(!holder.particles().any(|p| p.id == 2), "no longer held");
+    // The robot that came back takes it: one re-evaluation of its personal
+    // best first (phase Nre + 1 of its step), then on into step 2.
+    let mut back = Swarm::new(params.clone(), 9, 0..0, 2);
+    back.start();
+    let out = back.handle(Input::TakeBack(vec![state.clone()])).unwrap();
+    let again = jobs(&out);
+    assert_eq!(again.len(), 1, "{out:?}");
+    assert_eq!((again[0].iteration, again[0].slot), (1, 2 * 4 + 2));
+    assert_eq!(again[0].weights, state.best_position);
+    let out = back.handle(done(&again[0], 0.75)).unwrap();
+    let best = out
+        .iter()
+        .find_map(|o| match o {
+            Output::PublishBest(b) => Some(b.clone()),
+            _ => None,
+        })
+        .expect("its record after the re-evaluation");
+    assert_eq!((best.particle, best.epoch, best.iteration), (2, 1, 1));
+    // Its mean takes the new evaluation in.
+    assert_eq!(best.evaluations, state.best_evaluations + 1);
+    assert_eq!(back.evaluations(), 1);
+    // A record of particle 2 from before the handover (a late one of its old
+    // holder's, say) is refused by whoever saw the handover.
+    let old = ParticleBest {
+        iteration: 1,
+        from: 0,
+        seq: 7,
+        epoch: 0,
+        particle: 2,
+        position: vec![0.0; params.dim],
+        fitness: 1.0,
+        evaluations: 2,
+    };
+    assert!(matches!(
+        holder.handle(Input::PeerBest(old)),
+        Err(Rejected::OldEpoch {
+            particle: 2,
+            epoch: 0
+        })
+    ));
+    // The synchronous schedule has no handovers.
+    let mut sync = Swarm::new(small(4, 3, 1), 9, 0..4, 2);
+    sync.start();
+    assert!(matches!(
+        sync.handle(Input::TakeBack(vec![state])),
+        Err(Rejected::NotAsynchronous)
+    ));
 }

@@ -89,22 +89,34 @@ pub struct Args {
     /// only while someone subscribes); 0 sends none.
     #[arg(long, default_value_t = 10.0, value_name = "HZ")]
     pub telemetry_hz: f64,
+    /// Bring this robot back into a run in progress (SPEC §9.3): this process
+    /// replaces an agent of the same id that left (SIGTERM, or the experiment's
+    /// `[[leave]]`) or died. The world puts the robot back, the agents that
+    /// hold its particles hand them back, it re-evaluates each personal best
+    /// once and goes on. Needs `pso.schedule = "asynchronous"`.
+    #[arg(long)]
+    pub rejoin: bool,
     /// The body.
     #[command(flatten)]
     pub body: crate::drive::BodyArgs,
 }
 
-/// Runs the command line.
-pub async fn main(cli: Cli) -> anyhow::Result<()> {
+/// The exit status of an agent after a planned leave: a new process started
+/// with `--rejoin` brings its robot back (launch/spawn.sh does it).
+pub const PLANNED_LEAVE: u8 = 3;
+
+/// Runs the command line: `Ok(true)` after a planned leave.
+pub async fn main(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
-        Some(Command::Replay(a)) => crate::drive::replay(a).await,
-        Some(Command::Relay(a)) => crate::drive::relay(a).await,
+        Some(Command::Replay(a)) => crate::drive::replay(a).await.map(|()| false),
+        Some(Command::Relay(a)) => crate::drive::relay(a).await.map(|()| false),
         None => run(cli.learn).await,
     }
 }
 
-/// Runs the agent until its run is over.
-pub async fn run(args: Args) -> anyhow::Result<()> {
+/// Runs the agent until its run is over, or it leaves: `Ok(true)` after a
+/// planned leave (exit status [`PLANNED_LEAVE`]).
+pub async fn run(args: Args) -> anyhow::Result<bool> {
     let id = args.id.expect("clap requires --id");
     let result = learn(args, id).await;
     let line = match &result {
@@ -112,7 +124,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         Err(e) => json!({"event": "left", "robot": id, "ok": false, "reason": format!("{e:#}")}),
     };
     println!("{line}");
-    result.map(|_| ())
+    result.map(|reason| reason == "planned-leave")
 }
 
 async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
@@ -152,6 +164,8 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         _ => (None, tokio::sync::mpsc::unbounded_channel().1),
     };
     let (_best_sub, mut bests) = bus::subscribe(&session, &pattern::bests(&run)).await?;
+    let (_leave_sub, mut leaves) = bus::subscribe(&session, &pattern::leaves(&run)).await?;
+    let (_join_sub, mut joins) = bus::subscribe(&session, &pattern::joins(&run)).await?;
     let (_state_sub, mut states) = bus::subscribe(&session, &pattern::states(&run)).await?;
     let (_alive_sub, mut alive) = bus::watch(&session, &pattern::alive(&run)).await?;
     let (_collected_sub, mut collected) = bus::subscribe(&session, &keys::collected(&run)).await?;
@@ -164,15 +178,20 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         linger: Duration::from_secs(args.linger),
         ..NodeConfig::default()
     };
-    let (node, first) = match body {
-        None => AgentNode::new(cfg, node_config, clock.elapsed()),
-        Some(_) => {
-            let rt = RealtimeConfig {
-                recovery_ticks: (cfg.body.recovery_s / cfg.control_period_s).round() as u64,
-                max_bus_failures: args.body.max_bus_failures,
-            };
-            AgentNode::realtime(cfg, rt, node_config, clock.elapsed())
+    let rt = body.as_ref().map(|_| RealtimeConfig {
+        recovery_ticks: (cfg.body.recovery_s / cfg.control_period_s).round() as u64,
+        max_bus_failures: args.body.max_bus_failures,
+    });
+    let (node, first) = match (args.rejoin, rt) {
+        (true, rt) => {
+            // This process's own number, to tell it from the one before.
+            let process = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_nanos() as u64);
+            AgentNode::rejoining(cfg, rt, process, node_config, clock.elapsed())?
         }
+        (false, None) => AgentNode::new(cfg, node_config, clock.elapsed()),
+        (false, Some(rt)) => AgentNode::realtime(cfg, rt, node_config, clock.elapsed()),
     };
     // Stops the wheels when dropped: at the end, on an error, and on a panic.
     let mut wheels = body.map(crate::drive::Wheels::new);
@@ -224,7 +243,14 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
                 if let Some(w) = wheels.as_mut() {
                     w.stop();
                 }
-                anyhow::bail!("{why}: wheels stopped; leaving");
+                let mut n = node.lock().expect("not poisoned");
+                if why != "SIGTERM" || n.has_left() {
+                    anyhow::bail!("{why}: wheels stopped; leaving");
+                }
+                // SIGTERM: a planned leave (a battery swap). The notice goes
+                // out; a new process with --rejoin brings the robot back.
+                tracing::info!(robot = id, "SIGTERM: a planned leave; start this agent again with --rejoin to bring the robot back");
+                n.leave(clock.elapsed())
             }
             tick = pause.tick() => {
                 if let Err(gap) = tick {
@@ -267,12 +293,18 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
                 Some(b) => node.lock().expect("not poisoned").on_best(b, clock.elapsed()),
                 None => Vec::new(),
             },
-            Some(sample) = states.recv() => {
-                if let Some(s) = inbox.take::<ParticleState>(&sample) {
-                    node.lock().expect("not poisoned").on_state(s);
-                }
-                Vec::new()
-            }
+            Some(sample) = states.recv() => match inbox.take::<ParticleState>(&sample) {
+                Some(s) => node.lock().expect("not poisoned").on_state(s, clock.elapsed()),
+                None => Vec::new(),
+            },
+            Some(sample) = leaves.recv() => match inbox.take::<protocol::Leaving>(&sample) {
+                Some(l) => node.lock().expect("not poisoned").on_leaving(l, clock.elapsed()),
+                None => Vec::new(),
+            },
+            Some(sample) = joins.recv() => match inbox.take::<protocol::Joining>(&sample) {
+                Some(j) => node.lock().expect("not poisoned").on_joining(&j, clock.elapsed()),
+                None => Vec::new(),
+            },
             Some((key, up)) = alive.recv() => {
                 let mut n = node.lock().expect("not poisoned");
                 match inbox.alive(&key) {
@@ -335,6 +367,16 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
                                 args.linger
                             );
                             "linger-over"
+                        }
+                        Leaving::Planned => {
+                            if let Some(w) = wheels.as_mut() {
+                                w.stop();
+                            }
+                            tracing::info!(
+                                robot = id,
+                                "left the run (a planned leave): wheels stopped"
+                            );
+                            "planned-leave"
                         }
                     });
                 }
@@ -453,6 +495,12 @@ impl Edge<'_> {
                 }
                 Outgoing::Final(f) => {
                     bus::put(session, keys::final_report(run, f.robot), encode(&f)).await?
+                }
+                Outgoing::Leaving(l) => {
+                    bus::put(session, keys::leave(run, l.robot), encode(&l)).await?
+                }
+                Outgoing::Joining(j) => {
+                    bus::put(session, keys::join(run, j.robot), encode(&j)).await?
                 }
                 Outgoing::Alarm(text) => tracing::error!(run, "{text}"),
             }

@@ -8,5 +8,9 @@ use clap::Parser;
 #[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> std::process::ExitCode {
     bus::init_tracing("info,zenoh=warn");
-    bus::exit_code(edge::main(edge::Cli::parse()).await)
+    match edge::main(edge::Cli::parse()).await {
+        Ok(true) => std::process::ExitCode::from(edge::PLANNED_LEAVE),
+        Ok(false) => std::process::ExitCode::SUCCESS,
+        Err(e) => bus::exit_code(Err(e)),
+    }
 }

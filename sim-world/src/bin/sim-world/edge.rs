@@ -128,11 +128,13 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         Lockstep::new(World::new(config, seed)?, epoch),
         node_config,
         clock.elapsed(),
-    );
+    )
+    .expecting_dim(experiment.limits.dim);
     let (_cmd_sub, mut commands) = bus::subscribe(&session, &pattern::commands(&run)).await?;
     let (_alive_sub, mut alive) =
         bus::watch(&session, &pattern::alive_of(&run, Role::Agent)).await?;
     let (_started_sub, mut started) = bus::watch(&session, &pattern::started(&run)).await?;
+    let (_join_sub, mut joins) = bus::subscribe(&session, &pattern::joins(&run)).await?;
     let mut pace = args.realtime.then(|| Pace::new(period));
     let mut publishers = Vec::with_capacity(robots);
     for r in 0..robots {
@@ -173,6 +175,10 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 Some((Role::Agent, r)) => node.on_agent(r as usize, up, clock.elapsed()),
                 _ => Vec::new(),
             },
+            Some(sample) = joins.recv() => match inbox.take::<protocol::Joining>(&sample) {
+                Some(j) => node.on_joining(&j, clock.elapsed()),
+                None => Vec::new(),
+            },
             Some((key, up)) = started.recv() => match inbox.alive(&key) {
                 Some(_) if up => node.on_started_token(clock.elapsed()),
                 _ => Vec::new(),
@@ -210,6 +216,41 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                                 "agent {robot} lost at tick {tick}: its robot stays as an obstacle"
                             ),
                         ))
+                        .await;
+                }
+                WorldEvent::AgentLeft { robot, tick } => {
+                    tracing::info!(robot, tick, "agent left: its robot is out of the arena");
+                    faults
+                        .send_always(&fault(
+                            "agent_left",
+                            robot,
+                            format!("agent {robot} left at tick {tick}: its robot is away"),
+                        ))
+                        .await;
+                }
+                WorldEvent::AgentJoined { robot, tick } => {
+                    tracing::info!(robot, tick, "robot back in the arena");
+                    faults
+                        .send_always(&fault(
+                            "agent_joined",
+                            robot,
+                            format!("agent {robot} came back at tick {tick}"),
+                        ))
+                        .await;
+                }
+                WorldEvent::JoinRefused { robot, why } => {
+                    tracing::error!(robot, "coming back refused: {why}");
+                    faults.send_always(&fault("join_refused", robot, why)).await;
+                }
+                WorldEvent::ReturnMissed { robot, tick } => {
+                    let why = format!(
+                        "robot {robot} was due back at tick {tick} by the script, but no agent brought it \
+                         back within {} s: going on without it",
+                        node_config.return_patience.as_secs()
+                    );
+                    tracing::warn!(robot, tick, "{why}");
+                    faults
+                        .send_always(&fault("return_missed", robot, why))
                         .await;
                 }
                 WorldEvent::AgentBack { robot, tick } => {

@@ -1,0 +1,217 @@
+//! Robots that leave and come back (SPEC §9.3) through the whole system: a
+//! scripted leave and rejoin is the same run in the local driver and in the
+//! in-process mesh of the real nodes, bit for bit; a planned leave, a kill and
+//! a restart with the same id keep the invariants (every particle held by one
+//! agent at the end, the rejoiner holding its own again, the evaluation count
+//! exact); and what cannot come back is refused with a clear error.
+
+use coordinator::run::local::{run_learning, LocalOptions};
+use coordinator::run::lockstep::{run_mesh, MeshResult, Scripted};
+use coordinator::run::result::{RunResult, Silent};
+use coordinator::RunConfig;
+use protocol::ScriptedLeave;
+use robot_agent::node::Leaving;
+use robot_agent::swarm::block;
+use robot_agent::Schedule;
+
+fn small(robots: usize, population: u32) -> RunConfig {
+    let mut c = RunConfig {
+        seed: 23,
+        robots,
+        eval_span_s: 2.0,
+        final_evaluations: 2,
+        final_span_s: 2.0,
+        ..RunConfig::default()
+    };
+    c.pso.population = population;
+    c.pso.iterations = 5;
+    c.pso.schedule = Schedule::Asynchronous;
+    c.validate().unwrap();
+    c
+}
+
+fn with_leave(mut c: RunConfig, robot: u16, at_s: f64, for_s: f64) -> RunConfig {
+    c.leave = vec![ScriptedLeave { robot, at_s, for_s }];
+    c.validate().unwrap();
+    c
+}
+
+fn assert_same(a: &RunResult, b: &RunResult, what: &str) {
+    assert_eq!(a.best_particle, b.best_particle, "{what}");
+    assert_eq!(a.best_weights, b.best_weights, "{what}");
+    assert_eq!(a.final_fitness, b.final_fitness, "{what}");
+    assert_eq!(a.iterations, b.iterations, "{what}");
+    assert_eq!(a.schedule, b.schedule, "{what}");
+    let events = |r: &RunResult| {
+        r.membership
+            .iter()
+            .map(|m| (m.event.clone(), m.robot, m.tick, m.particles.clone()))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(events(a), events(b), "{what}");
+}
+
+/// Every particle held by exactly one agent at the end, the robot that came
+/// back holding its own block again, and every evaluation counted once: the
+/// run's Np · Ni · (Nre + 1) plus one re-evaluation per particle handed back.
+fn assert_invariants(c: &RunConfig, mesh: &MeshResult, robot: u16, what: &str) {
+    let np = c.pso.population;
+    assert_eq!(mesh.held(), (0..np).collect::<Vec<_>>(), "{what}");
+    let own: Vec<u32> = block(np, c.robots as u32, robot as u32).collect();
+    let back = &mesh.finals[&robot];
+    assert_eq!(back.particles, own, "{what}: the rejoiner holds its block");
+    let (_, taken) = back.rejoined.clone().expect("it came back");
+    let mut taken = taken;
+    taken.sort_unstable();
+    assert_eq!(taken, own, "{what}: every particle of its block came back");
+    let result = &mesh.outcome.result;
+    assert_eq!(
+        result.evaluations,
+        c.pso.evaluations() + own.len() as u64,
+        "{what}: each evaluation once, plus the re-evaluations of the particles taken back"
+    );
+    assert_eq!(result.iterations.len(), c.pso.iterations as usize, "{what}");
+    assert!(mesh.alarms.is_empty(), "{what}: {:?}", mesh.alarms);
+    assert_eq!(mesh.dropped, 0, "{what}");
+}
+
+#[test]
+fn a_scripted_leave_and_rejoin_is_the_same_run_in_the_local_driver_and_the_mesh() {
+    for (robots, population, robot, at_s, for_s) in [
+        (4, 8, 1, 10.0, 8.0),
+        (3, 7, 2, 4.0, 20.0),
+        (8, 16, 5, 6.0, 3.0),
+    ] {
+        let c = with_leave(small(robots, population), robot, at_s, for_s);
+        let what = format!("{robots} robots, robot {robot} away from {at_s} s for {for_s} s");
+        let local = run_learning(&c, &LocalOptions::default(), &Silent);
+        let mesh = run_mesh(&c, &[]).unwrap();
+        assert_same(&mesh.outcome.result, &local, &what);
+        assert_invariants(&c, &mesh, robot, &what);
+        // The leave and the return, at their ticks; the particles that moved.
+        let period = c.world.control_period;
+        let m = &local.membership;
+        assert_eq!(m.len(), 2, "{what}: {m:?}");
+        assert_eq!((m[0].event.as_str(), m[0].robot), ("leave", robot));
+        assert_eq!(m[0].tick, (at_s / period).round() as u64, "{what}");
+        assert_eq!((m[1].event.as_str(), m[1].robot), ("rejoin", robot));
+        assert_eq!(
+            m[1].tick,
+            ((at_s + for_s) / period).round() as u64 + 1,
+            "{what}: back at the end of the tick it is due, seen from the next"
+        );
+        assert!(!m[1].particles.is_empty(), "{what}");
+        // The process that left said why; the new one finished the run.
+        let left = &mesh.left[&robot];
+        assert!(left.is_ok(), "{what}: {left:?}");
+        assert!(
+            mesh.outcome.faults.is_empty(),
+            "{what}: {:?}",
+            mesh.outcome.faults
+        );
+    }
+}
+
+#[test]
+fn the_same_run_with_a_leave_differs_from_the_undisturbed_one_and_takes_longer() {
+    let plain = small(4, 8);
+    let away = with_leave(plain.clone(), 1, 10.0, 8.0);
+    let a = run_learning(&plain, &LocalOptions::default(), &Silent);
+    let b = run_learning(&away, &LocalOptions::default(), &Silent);
+    assert_ne!(a.iterations, b.iterations, "the leave changed the run");
+    let learning = |r: &RunResult| r.schedule.values().map(|s| s.learning_ticks).max();
+    assert!(
+        learning(&b) > learning(&a),
+        "{:?} vs {:?}",
+        learning(&b),
+        learning(&a)
+    );
+}
+
+#[test]
+fn a_planned_leave_by_sigterm_and_a_kill_then_a_restart_with_the_same_id_keep_the_invariants() {
+    let c = small(4, 8);
+    for tick in [40, 300, 700] {
+        // SIGTERM: a planned leave; a new process 100 ticks later.
+        let script = [
+            Scripted::Leave { robot: 2, tick },
+            Scripted::Rejoin {
+                robot: 2,
+                tick: tick + 100,
+            },
+        ];
+        let mesh = run_mesh(&c, &script).unwrap();
+        assert_eq!(
+            mesh.left[&2],
+            Ok(Leaving::Collected),
+            "the new process finished: {:?} {:?}",
+            mesh.left,
+            mesh.finals.keys()
+        );
+        assert_invariants(&c, &mesh, 2, &format!("SIGTERM at tick {tick}"));
+        // SIGKILL, and the same id started again with --rejoin 100 ticks later.
+        let script = [
+            Scripted::Kill { robot: 2, tick },
+            Scripted::Rejoin {
+                robot: 2,
+                tick: tick + 100,
+            },
+        ];
+        let mesh = run_mesh(&c, &script).unwrap();
+        assert_invariants(&c, &mesh, 2, &format!("SIGKILL at tick {tick}"));
+        let lost = &mesh.outcome.faults;
+        assert_eq!(lost.len(), 1, "the kill is a fault: {lost:?}");
+    }
+}
+
+#[test]
+fn leaves_need_the_asynchronous_schedule_and_a_robot_of_the_run() {
+    let mut c = small(4, 8);
+    c.pso.schedule = Schedule::Synchronous;
+    c.leave = vec![ScriptedLeave {
+        robot: 1,
+        at_s: 10.0,
+        for_s: 5.0,
+    }];
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("`leave`") && e.contains("asynchronous"), "{e}");
+    let mut c = small(4, 8);
+    c.leave = vec![ScriptedLeave {
+        robot: 4,
+        at_s: 10.0,
+        for_s: 5.0,
+    }];
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("robot 4") && e.contains("0..4"), "{e}");
+    let mut c = small(4, 8);
+    c.leave = vec![
+        ScriptedLeave {
+            robot: 1,
+            at_s: 10.0,
+            for_s: 5.0,
+        },
+        ScriptedLeave {
+            robot: 1,
+            at_s: 12.0,
+            for_s: 5.0,
+        },
+    ];
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("still away"), "{e}");
+}
+
+#[test]
+fn a_rejoin_into_a_synchronous_run_is_refused_with_a_clear_error() {
+    let mut c = small(4, 8);
+    c.pso.schedule = Schedule::Synchronous;
+    c.validate().unwrap();
+    let script = [
+        Scripted::Kill { robot: 1, tick: 40 },
+        Scripted::Rejoin { robot: 1, tick: 50 },
+    ];
+    let e = run_mesh(&c, &script).expect_err("refused").to_string();
+    assert!(
+        e.contains("`synchronous`") && e.contains("pso.schedule = \"asynchronous\""),
+        "{e}"
+    );
+}

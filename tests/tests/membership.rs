@@ -1,0 +1,167 @@
+//! Robots that leave and come back (SPEC §9.3) with real processes over zenoh:
+//! a scripted leave carried out for real (the agent process exits with the
+//! status of a planned leave, a new one started with `--rejoin` brings the
+//! robot back) gives the local driver's run bit for bit; a SIGKILL and a
+//! restart with the same id keeps every invariant.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use e2e::*;
+use serde_json::Value;
+
+fn summary(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn held(z: &Value) -> Vec<u64> {
+    let mut all: Vec<u64> = z["holders"]
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|v| v.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
+        .collect();
+    all.sort_unstable();
+    all
+}
+
+fn rejoiner(run: &str, robot: usize, endpoint: &str, dir: &Path) -> Proc {
+    spawn(
+        "robot-agent",
+        &format!("agent-{robot}-again"),
+        &strings(&[
+            "--run",
+            run,
+            "--id",
+            &robot.to_string(),
+            "--connect",
+            endpoint,
+            "--patience",
+            "60",
+            "--rejoin",
+        ]),
+        dir,
+    )
+}
+
+fn membership(z: &Value) -> Vec<(String, u64, u64, Value)> {
+    z["membership"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            (
+                m["event"].as_str().unwrap().to_string(),
+                m["robot"].as_u64().unwrap(),
+                m["tick"].as_u64().unwrap(),
+                m["particles"].clone(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_scripted_leave_carried_out_by_real_processes_is_the_local_drivers_run_bit_for_bit() {
+    let dir = temp("leave");
+    let extra = strings(&["--schedule", "asynchronous", "--leave", "1,10,8"]);
+    let (mut procs, endpoint) = swarm("leave", 4, &dir);
+    let mut args = run_args(4, 8, 5, 2.0, &dir.join("out"));
+    args.extend(extra.iter().cloned());
+    args.extend(zenoh_args("leave", &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    // Agent 1 leaves at 10 simulated seconds: its process ends with the status
+    // of a planned leave, and a new one brings the robot back, as spawn.sh does.
+    let status = procs.get("agent-1").wait(Duration::from_secs(120));
+    assert_eq!(status.code(), Some(3), "{status}");
+    let left = procs.get("agent-1").events();
+    assert_eq!(left.last().unwrap()["reason"], "planned-leave", "{left:?}");
+    procs.get("agent-1").expect = Expect::Anything;
+    procs.0.push(rejoiner("leave", 1, &endpoint, &dir));
+    procs.finish(Duration::from_secs(240));
+    let z = summary(&dir.join("out"));
+    let mut args = run_args(4, 8, 5, 2.0, &dir.join("local"));
+    args.extend(extra);
+    let status = Command::new(bin("coordinator"))
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let l = summary(&dir.join("local"));
+    for key in [
+        "best_weights",
+        "final_fitness_mean",
+        "evaluations",
+        "schedule",
+    ] {
+        assert_eq!(z[key], l[key], "{key}");
+    }
+    assert_eq!(membership(&z), membership(&l));
+    let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
+    let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
+    assert_eq!(zi, li);
+    // The invariants: the whole population held once, robot 1 holding its own
+    // block again, each evaluation counted once plus its 2 re-evaluations.
+    assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
+    assert_eq!(z["holders"]["1"], serde_json::json!([2, 3]));
+    assert_eq!(z["evaluations"], 8 * 5 * 2 + 2);
+    let m = membership(&z);
+    assert_eq!(m.len(), 2, "{m:?}");
+    assert_eq!((m[0].0.as_str(), m[0].1, m[0].2), ("leave", 1, 313));
+    assert_eq!((m[1].0.as_str(), m[1].1), ("rejoin", 1));
+    assert_eq!(m[1].3, serde_json::json!([2, 3]));
+    assert!(
+        z["faults"].as_array().unwrap().is_empty(),
+        "{}",
+        z["faults"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_sigkilled_agent_restarted_with_the_same_id_takes_its_particles_back() {
+    let dir = temp("rejoin");
+    let (mut procs, endpoint) = swarm("rejoin", 4, &dir);
+    let mut args = run_args(4, 8, 20, 4.0, &dir.join("out"));
+    args.extend(strings(&["--schedule", "asynchronous"]));
+    args.extend(zenoh_args("rejoin", &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    let world = procs.get("world").out.clone();
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while !events(&world).iter().any(|e| e["event"] == "started") {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the world never started"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    procs.get("agent-2").kill();
+    std::thread::sleep(Duration::from_millis(500));
+    procs.0.push(rejoiner("rejoin", 2, &endpoint, &dir));
+    procs.finish(Duration::from_secs(300));
+    let z = summary(&dir.join("out"));
+    assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
+    assert_eq!(
+        z["holders"]["2"],
+        serde_json::json!([4, 5]),
+        "{}",
+        z["holders"]
+    );
+    assert_eq!(z["evaluations"], 8 * 20 * 2 + 2);
+    let faults = z["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["who"], "agent/2");
+    let m = membership(&z);
+    assert_eq!(m.len(), 1, "{m:?}");
+    assert_eq!((m[0].0.as_str(), m[0].1), ("rejoin", 2));
+    assert_eq!(m[0].3, serde_json::json!([4, 5]));
+    assert!(m[0].2 > 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
