@@ -3,7 +3,7 @@
 # coordinator, each a separate process talking over zenoh on loopback.
 #
 #   launch/spawn.sh N [--run NAME] [--out DIR] [--port P] [--realtime] [--view [ADDR]]
-#                     [--secure [DIR]] [coordinator run options...]
+#                     [--secure [DIR]] [--away S] [coordinator run options...]
 #
 # With no options, N robots run the limited-time experiment of SPEC §7
 # (experiments/limited-time.toml: Np 24, Ni 30, te 20 s, Nre 1). Options after N are
@@ -20,8 +20,13 @@
 # telemetry. --port fixes the world's port (default: a free one). --secure makes
 # the run's certificates in DIR (default OUT/certs; `coordinator certs`) and runs
 # every process with --secure DIR: TLS links only, mutual authentication, and the
-# run's deny-by-default access control. The script exits with the coordinator's
-# status.
+# run's deny-by-default access control. A battery swap (SPEC §9.3, the
+# asynchronous schedule: --schedule asynchronous): `kill -TERM PID` of an agent is
+# a planned leave (its particles adopted, its robot out of the arena), and after
+# --away S seconds (default 5) a new process started with --rejoin brings the
+# robot back; an agent that leaves by the experiment's [[leave]] (or --leave
+# ROBOT,AT_S,FOR_S) comes back the same way. The script exits with the
+# coordinator's status.
 set -euo pipefail
 
 usage() { sed -n '2,25p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
@@ -36,6 +41,7 @@ pass=()
 view=""
 port=""
 secure=""
+away=5""
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --run) run=$2; shift 2 ;;
@@ -46,6 +52,9 @@ while [[ $# -gt 0 ]]; do
       if [[ $# -ge 2 && "$2" =~ ^[^-].*:[0-9]+$ ]]; then view=$2; shift 2; else view=127.0.0.1:8080; shift; fi ;;
     --secure)
       if [[ $# -ge 2 && "$2" != -* ]]; then secure=$2; shift 2; else secure=auto; shift; fi ;;
+    --away)
+      [[ $# -ge 2 && "$2" =~ ^[0-9]+([.][0-9]+)?$ ]] || { echo "spawn.sh: --away needs a number of seconds" >&2; exit 2; }
+      away=$2; shift 2 ;;
     -h|--help) usage ;;
     *) pass+=("$1"); shift ;;
   esac
@@ -79,10 +88,27 @@ trap cleanup EXIT
 
 "$bin/sim-world" --run "$run" --listen "$endpoint" "${world_flags[@]}" "${secure_flags[@]}" >"$out/logs/world.log" 2>&1 &
 pids+=($!); echo "world     pid $! (log $out/logs/world.log)"
+# One agent and, after a planned leave (exit status 3), the process that brings
+# its robot back (--rejoin), as many times as it leaves.
+agent() {
+  local i=$1 pid status rejoin=()
+  : >"$out/logs/agent-$i.log"
+  while true; do
+    "$bin/robot-agent" --run "$run" --id "$i" --connect "$endpoint" "${secure_flags[@]}" "${rejoin[@]}" >>"$out/logs/agent-$i.log" 2>&1 &
+    pid=$!
+    trap 'kill "$pid" 2>/dev/null; exit 143' TERM INT
+    echo "agent $i   pid $pid (log $out/logs/agent-$i.log)${rejoin:+, back in the run}"
+    wait "$pid" && status=0 || status=$?
+    [[ $status -eq 3 ]] || exit "$status"
+    echo "agent $i left the run (a planned leave); a new process brings robot $i back in $away s" >&2
+    sleep "$away"
+    rejoin=(--rejoin)
+  done
+}
 agents=()
 for ((i = 0; i < n; i++)); do
-  "$bin/robot-agent" --run "$run" --id "$i" --connect "$endpoint" "${secure_flags[@]}" >"$out/logs/agent-$i.log" 2>&1 &
-  pids+=($!); agents+=($!); echo "agent $i   pid $! (log $out/logs/agent-$i.log)"
+  agent "$i" &
+  pids+=($!); agents+=($!)
 done
 if [[ ${#pass[@]} -eq 0 ]]; then
   pass=(--config "$root/experiments/limited-time.toml")
@@ -105,6 +131,8 @@ if [[ -n "$view" ]]; then
   echo "live view: http://$view/ (open it in a browser; it stays up after the run until Ctrl-C)"
 fi
 echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint ${world_flags[*]} ${secure_flags[*]} >>$out/logs/world.log 2>&1 &"
+echo "rehearse a battery swap:       kill -TERM <agent pid> (asynchronous schedule: it leaves, and is back in $away s)"
+echo "bring a killed agent K back:   $bin/robot-agent --run $run --id K --connect $endpoint ${secure_flags[*]} --rejoin >>$out/logs/agent-K.log 2>&1 &"
 echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out ${secure_flags[*]}"
 wait $coordinator
 status=$?

@@ -201,6 +201,40 @@ mod tests {
     }
 
     #[test]
+    fn a_leaving_notice_for_another_robot_is_dropped() {
+        // Agent 2 forging robot 3's leave on its own key (the ACL of a secured
+        // run refuses robot 2 the key of robot 3's notices).
+        let forged = crate::Leaving {
+            robot: 3,
+            seq: 9,
+            tick: 100,
+            particles: vec![6, 7],
+        };
+        let bytes = encode(&forged);
+        let e = receive::<crate::Leaving>("r", "swarm/r/leave/2", &bytes, &LIMITS).unwrap_err();
+        assert_eq!(
+            e,
+            Dropped::KeyMismatch {
+                key: Key::Leave(2),
+                payload: Key::Leave(3)
+            }
+        );
+        let own: crate::Leaving = receive("r", "swarm/r/leave/3", &bytes, &LIMITS).unwrap();
+        assert_eq!(own, forged);
+        // A coming back names its robot the same way.
+        let j = crate::Joining {
+            robot: 1,
+            epoch: 5,
+            at_tick: 0,
+            body: "sim".into(),
+            dim: 24,
+        };
+        let bytes = encode(&j);
+        assert!(receive::<crate::Joining>("r", "swarm/r/join/4", &bytes, &LIMITS).is_err());
+        assert!(receive::<crate::Joining>("r", "swarm/r/join/1", &bytes, &LIMITS).is_ok());
+    }
+
+    #[test]
     fn a_message_on_a_key_of_another_kind_or_run_is_dropped() {
         let bytes = encode(&command(3));
         let e = receive::<Command>("r", "swarm/r/robot/3/obs", &bytes, &LIMITS).unwrap_err();

@@ -293,6 +293,7 @@ mod tests {
                     v.as_array().is_some_and(|a| a.iter().all(Value::is_number))
                 }),
                 ("alive", Value::is_boolean),
+                ("away", Value::is_boolean),
             ],
         );
         assert_eq!(robot["ir"][1].as_f64(), Some(512.5));

@@ -122,26 +122,8 @@ impl Learner {
     /// The learner of `cfg.robot`, with the jobs of iteration 1 queued and what
     /// it publishes first.
     pub fn new(cfg: AgentConfig) -> (Learner, Vec<Outgoing>) {
-        let n = cfg.robots as u32;
-        let np = cfg.pso.population;
-        let k = slots_per_phase(np, n);
-        let swarm = Swarm::new(cfg.pso.clone(), cfg.seed, block(np, n, cfg.robot as u32), k);
-        let holder = (0..np).map(|p| (p / k) as RobotId).collect();
-        let mut learner = Learner {
-            live: vec![true; cfg.robots as usize],
-            cfg,
-            swarm,
-            queue: BTreeMap::new(),
-            bests: BTreeMap::new(),
-            states: BTreeMap::new(),
-            holder,
-            best: None,
-            final_values: Vec::new(),
-            reported: false,
-            rejected: 0,
-            published: 0,
-            rejoin: None,
-        };
+        let mine = block(cfg.pso.population, cfg.robots as u32, cfg.robot as u32);
+        let mut learner = Learner::holding(cfg, mine, None);
         let start = learner.swarm.start();
         let out = learner.process(start);
         (learner, out)
@@ -162,31 +144,48 @@ impl Learner {
                     .into(),
             });
         }
-        let n = cfg.robots as u32;
+        let mine = block(cfg.pso.population, cfg.robots as u32, cfg.robot as u32);
+        let rejoin = Rejoin {
+            awaiting: mine.collect(),
+            ..Rejoin::default()
+        };
+        let mut learner = Learner::holding(cfg, 0..0, Some(rejoin));
+        learner.swarm.start();
+        Ok(learner)
+    }
+
+    /// The notice of this process coming back (`process` tells it from the one
+    /// before it), for its body kind and controller.
+    pub fn joining(&self, process: u64) -> protocol::Joining {
+        protocol::Joining {
+            robot: self.cfg.robot,
+            epoch: process,
+            at_tick: 0,
+            body: self.cfg.body.kind.name().into(),
+            dim: self.cfg.pso.dim as u32,
+        }
+    }
+
+    /// A learner whose swarm holds `held`, every particle's holder by the
+    /// blocks of the run.
+    fn holding(cfg: AgentConfig, held: std::ops::Range<u32>, rejoin: Option<Rejoin>) -> Learner {
         let np = cfg.pso.population;
-        let k = slots_per_phase(np, n);
-        let mut swarm = Swarm::new(cfg.pso.clone(), cfg.seed, 0..0, k);
-        swarm.start();
-        let mine = block(np, n, cfg.robot as u32);
-        let holder = (0..np).map(|p| (p / k) as RobotId).collect();
-        Ok(Learner {
+        let k = slots_per_phase(np, cfg.robots as u32);
+        Learner {
             live: vec![true; cfg.robots as usize],
+            swarm: Swarm::new(cfg.pso.clone(), cfg.seed, held, k),
+            holder: (0..np).map(|p| (p / k) as RobotId).collect(),
             cfg,
-            swarm,
             queue: BTreeMap::new(),
             bests: BTreeMap::new(),
             states: BTreeMap::new(),
-            holder,
             best: None,
             final_values: Vec::new(),
             reported: false,
             rejected: 0,
             published: 0,
-            rejoin: Some(Rejoin {
-                awaiting: mine.collect(),
-                ..Rejoin::default()
-            }),
-        })
+            rejoin,
+        }
     }
 
     /// Whether this agent came back into a run in progress.

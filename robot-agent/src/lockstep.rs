@@ -109,14 +109,8 @@ impl LockstepAgent {
         cfg: AgentConfig,
         process: u64,
     ) -> Result<(LockstepAgent, Vec<Outgoing>), ExperimentError> {
-        let joining = protocol::Joining {
-            robot: cfg.robot,
-            epoch: process,
-            at_tick: 0,
-            body: cfg.body.kind.name().into(),
-            dim: cfg.pso.dim as u32,
-        };
         let learner = Learner::rejoining(cfg)?;
+        let joining = learner.joining(process);
         Ok((
             LockstepAgent::around(learner),
             vec![Outgoing::Joining(joining)],

@@ -123,17 +123,11 @@ impl RealtimeAgent {
         config: RealtimeConfig,
         process: u64,
     ) -> Result<(RealtimeAgent, Vec<Outgoing>), crate::config::ExperimentError> {
-        let joining = protocol::Joining {
-            robot: cfg.robot,
-            epoch: process,
-            at_tick: 0,
-            body: cfg.body.kind.name().into(),
-            dim: cfg.pso.dim as u32,
-        };
         let robot = cfg.robot;
         let (mut agent, _) = RealtimeAgent::new(cfg.clone(), config);
         agent.learner = Learner::rejoining(cfg)?;
         agent.learner.on_joined(robot, process.max(1));
+        let joining = agent.learner.joining(process);
         Ok((agent, vec![Outgoing::Joining(joining)]))
     }
 

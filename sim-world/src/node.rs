@@ -666,14 +666,15 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_robot_that_leaves_by_the_script_is_waited_for_at_its_return_and_put_back() {
+    /// A running world of 2 robots whose robot 1 leaves by the script at tick 1
+    /// for `away` ticks; the ticks before the leave answered.
+    fn scripted(away: u64) -> WorldNode {
         let c = WorldConfig {
             robots: 2,
             leaves: vec![protocol::ScriptedLeave {
                 robot: 1,
                 at_s: 0.032,
-                for_s: 0.064,
+                for_s: 0.032 * away as f64,
             }],
             ..WorldConfig::default()
         };
@@ -688,10 +689,18 @@ mod tests {
         }
         n.on_timer(ms(400));
         let wait = Intent::Wait { next: S0 };
-        // Tick 0: both wait. Tick 1: robot 1 leaves (its script's tick).
+        // Tick 0: both wait. Tick 1: robot 0 waits (robot 1 answers next).
         answer(&mut n, 0, wait, ms(401));
         answer(&mut n, 1, wait, ms(401));
         answer(&mut n, 0, wait, ms(402));
+        n
+    }
+
+    #[test]
+    fn a_robot_that_leaves_by_the_script_is_waited_for_at_its_return_and_put_back() {
+        let mut n = scripted(2);
+        let wait = Intent::Wait { next: S0 };
+        // Robot 1 leaves at tick 1, its script's tick.
         let out = answer(&mut n, 1, Intent::Leave, ms(402));
         assert!(
             out.contains(&WorldEvent::AgentLeft { robot: 1, tick: 2 }),
@@ -741,28 +750,8 @@ mod tests {
 
     #[test]
     fn a_robot_due_back_that_does_not_come_is_given_up_after_the_patience() {
-        let c = WorldConfig {
-            robots: 2,
-            leaves: vec![protocol::ScriptedLeave {
-                robot: 1,
-                at_s: 0.032,
-                for_s: 0.032,
-            }],
-            ..WorldConfig::default()
-        };
-        let mut n = WorldNode::new(
-            Lockstep::new(World::new(c, 1).unwrap(), 9),
-            NodeConfig::default(),
-            Duration::ZERO,
-        );
-        for r in 0..2 {
-            n.on_agent(r, true, ms(10));
-        }
-        n.on_timer(ms(400));
+        let mut n = scripted(1);
         let wait = Intent::Wait { next: S0 };
-        answer(&mut n, 0, wait, ms(401));
-        answer(&mut n, 1, wait, ms(401));
-        answer(&mut n, 0, wait, ms(402));
         answer(&mut n, 1, Intent::Leave, ms(402));
         assert!(published(&answer(&mut n, 0, wait, ms(403))).is_empty());
         assert_eq!(n.lockstep().awaited(), Some(1));

@@ -230,7 +230,7 @@ fn a_khepera4_agent_learns_at_an_8_ms_period_through_its_register_map_and_report
 }
 
 #[test]
-fn sigterm_mid_evaluation_stops_both_wheels() {
+fn sigterm_mid_evaluation_is_a_planned_leave_that_stops_both_wheels() {
     let dir = temp("k3-sigterm");
     let arena = Arena::new(1, 1.0, Duration::from_millis(32), 9);
     let (mut procs, _out) = worldless(
@@ -255,14 +255,17 @@ fn sigterm_mid_evaluation_stops_both_wheels() {
         .unwrap()
         .success());
     let status = wait(&mut procs.get("agent-0").child, Duration::from_secs(10)).expect("it leaves");
-    assert!(!status.success(), "a signal is not a finished run");
+    assert_eq!(
+        status.code(),
+        Some(3),
+        "the status of a planned leave: {status}"
+    );
     let k = arena.robot(0);
     assert_eq!((k.set_point(0), k.set_point(1)), (0, 0));
     let left = wait_for_event(&dir.join("agent-0.out"), "left", Duration::from_secs(1));
-    assert!(
-        left["reason"].as_str().unwrap().contains("SIGTERM"),
-        "{left}"
-    );
+    assert_eq!(left["reason"], "planned-leave", "{left}");
+    let log = std::fs::read_to_string(&procs.get("agent-0").log).unwrap();
+    assert!(log.contains("SIGTERM: a planned leave"), "{log}");
     for p in &mut procs.0 {
         p.kill();
     }

@@ -7,6 +7,7 @@
 //! Without chromium and chromedriver the test says so and passes, unless
 //! `SWARM_REQUIRE_BROWSER=1` (set by `.ci/run`, which installs them).
 
+use std::process::Command;
 use std::time::Duration;
 
 use e2e::browser::Browser;
@@ -155,4 +156,100 @@ fn the_live_view_shows_the_robots_driving_the_curve_rising_and_a_killed_agent_de
             Duration::from_secs(10),
         )
         .unwrap();
+}
+
+#[test]
+fn the_live_view_shows_a_robot_that_left_as_away_and_its_return() {
+    let dir = temp("view-away");
+    let Some(browser) = browser(&dir.join("chromium")) else {
+        return;
+    };
+    let run = "view2";
+    let (mut procs, endpoint) = swarm(run, ROBOTS, &dir);
+    let listen = format!("127.0.0.1:{}", free_port());
+    let mut view = spawn(
+        "coordinator",
+        "view",
+        &strings(&[
+            "view",
+            "--run",
+            run,
+            "--connect",
+            &endpoint,
+            "--listen",
+            &listen,
+        ]),
+        &dir,
+    );
+    view.expect = Expect::Anything;
+    procs.0.push(view);
+    let mut args = run_args(ROBOTS, 8, 10, 20.0, &dir.join("out"));
+    args.extend(strings(&["--schedule", "asynchronous"]));
+    args.extend(zenoh_args(run, &endpoint));
+    let mut coordinator = spawn("coordinator", "coordinator", &args, &dir);
+    coordinator.expect = Expect::Anything; // stopped once the page has been seen
+    procs.0.push(coordinator);
+    let url = wait_for_event(&procs.get("view").out, "view", Duration::from_secs(30))["url"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    browser.goto(&url).unwrap();
+    browser
+        .wait_for(
+            "const row = document.getElementById('row-2'); \
+             return row !== null && row.children[1].textContent === 'alive' && \
+                    Number(row.children[3].textContent) >= 2",
+            Duration::from_secs(90),
+        )
+        .unwrap();
+    // SIGTERM: a planned leave. The robot is away, not dead.
+    let agent = procs.get("agent-2");
+    let pid = agent.pid().to_string();
+    agent.expect = Expect::Anything;
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let status = procs.get("agent-2").wait(Duration::from_secs(30));
+    assert_eq!(status.code(), Some(3), "the status of a planned leave");
+    browser
+        .wait_for(
+            "const g = document.getElementById('robot-2'); \
+             const row = document.getElementById('row-2'); \
+             return g.dataset.away === 'true' && row.className === 'away' && \
+                    row.children[1].textContent === 'away' && \
+                    document.getElementById('summary').textContent.includes('1 away')",
+            Duration::from_secs(30),
+        )
+        .unwrap();
+    // A new process brings it back.
+    let mut again = spawn(
+        "robot-agent",
+        "agent-2-again",
+        &strings(&[
+            "--run",
+            run,
+            "--id",
+            "2",
+            "--connect",
+            &endpoint,
+            "--rejoin",
+        ]),
+        &dir,
+    );
+    again.expect = Expect::Anything;
+    procs.0.push(again);
+    browser
+        .wait_for(
+            "const g = document.getElementById('robot-2'); \
+             const row = document.getElementById('row-2'); \
+             return g.dataset.away === 'false' && g.dataset.alive === 'true' && \
+                    row.children[1].textContent === 'alive' && \
+                    row.children[6].textContent.split(' ').map(Number).includes(4)",
+            Duration::from_secs(60),
+        )
+        .unwrap();
+    let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("view-away.png");
+    browser.screenshot(&shot).unwrap();
 }

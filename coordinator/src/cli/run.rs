@@ -255,6 +255,16 @@ fn print_outcome(out: &Path, summary: &Summary) {
             println!("{w}");
         }
     }
+    for m in &summary.membership {
+        let what = match m.event.as_str() {
+            "leave" => "left (a planned leave); its particles adopted",
+            _ => "came back; particles handed back",
+        };
+        println!(
+            "robot {} {what} at {:.1} s simulated (tick {}): {:?}",
+            m.robot, m.sim_s, m.tick, m.particles
+        );
+    }
     println!("wrote {}/summary.json and iterations.csv", out.display());
 }
 

@@ -21,7 +21,7 @@ use std::time::Instant;
 use protocol::{FinalReport, IterationReport, RobotId};
 use robot_agent::config::AgentConfig;
 use robot_agent::learner::Outgoing;
-use robot_agent::lockstep::LockstepAgent;
+use robot_agent::lockstep::{LockstepAgent, Record};
 use sim_world::lockstep::{world_from_experiment, Advance, Lockstep};
 use sim_world::World;
 
@@ -39,18 +39,23 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
         world_from_experiment(&experiment).expect("the world config was validated");
     let n = world_config.robots;
     let world = World::new(world_config, seed).expect("the world config was validated");
-    let mut lockstep = Lockstep::new(world, 1);
-    let mut agents = Vec::with_capacity(n);
-    let mut mail: VecDeque<(RobotId, Outgoing)> = VecDeque::new();
+    let mut s = Stepped {
+        agents: Vec::with_capacity(n),
+        lockstep: Lockstep::new(world, 1),
+        mail: VecDeque::new(),
+        books: Books::default(),
+        config,
+        progress,
+        started,
+    };
     for r in 0..n as RobotId {
         let cfg =
             AgentConfig::from_experiment(r, &experiment).expect("the experiment was validated");
         let (agent, out) = LockstepAgent::new(cfg);
-        agents.push(agent);
-        mail.extend(out.into_iter().map(|o| (r, o)));
-        lockstep.set_live(r as usize, true);
+        s.agents.push(agent);
+        s.mail.extend(out.into_iter().map(|o| (r, o)));
+        s.lockstep.set_live(r as usize, true);
     }
-    let mut books = Books::default();
     let total = config.pso.evaluations() + config.final_evaluations as u64;
     progress.start(total, "evaluations");
     let last = config.pso.iterations;
@@ -59,88 +64,131 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
     // Evaluations of agent processes that left and were replaced.
     let mut retired = 0;
     loop {
-        deliver(
-            &mut agents,
-            &mut lockstep,
-            &mut mail,
-            &mut books,
-            config,
-            progress,
-            started,
-        );
-        if agents.iter().all(|a| a.has_left() || a.learner().is_done()) {
+        s.deliver();
+        if s.agents
+            .iter()
+            .all(|a| a.has_left() || a.learner().is_done())
+        {
             break;
         }
-        if let Some(r) = lockstep.awaited() {
+        if let Some(r) = s.lockstep.awaited() {
             // The robot that left is due back: a new agent brings it.
             let cfg = AgentConfig::from_experiment(r as RobotId, &experiment)
                 .expect("the experiment was validated");
             let (agent, out) =
                 LockstepAgent::rejoining(cfg, 1).expect("leaves need the asynchronous schedule");
-            retired += agents[r].learner().swarm().evaluations();
-            agents[r] = agent;
-            mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
-            deliver(
-                &mut agents,
-                &mut lockstep,
-                &mut mail,
-                &mut books,
-                config,
-                progress,
-                started,
-            );
+            retired += s.agents[r].learner().swarm().evaluations();
+            s.agents[r] = agent;
+            s.mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
+            s.deliver();
         }
-        for obs in lockstep.observations() {
+        for obs in s.lockstep.observations() {
             for r in &obs.joined {
-                books.joined(*r, obs.tick, config, started);
+                s.books.joined(*r, obs.tick, config, started);
             }
-            let out = agents[obs.robot as usize].on_observation(&obs);
-            mail.extend(out.into_iter().map(|o| (obs.robot, o)));
+            let out = s.agents[obs.robot as usize].on_observation(&obs);
+            s.mail.extend(out.into_iter().map(|o| (obs.robot, o)));
         }
-        deliver(
-            &mut agents,
-            &mut lockstep,
-            &mut mail,
-            &mut books,
-            config,
-            progress,
-            started,
-        );
+        s.deliver();
         assert!(
-            lockstep.ready(),
+            s.lockstep.ready(),
             "tick {}: robots {:?} did not answer, though every record was delivered",
-            lockstep.tick(),
-            lockstep.missing()
+            s.lockstep.tick(),
+            s.lockstep.missing()
         );
-        let final_slot = lockstep.slot().filter(|s| s.iteration > last);
-        if let Some(s) = final_slot.filter(|_| record && driving(&agents)) {
-            if trajectories.last().is_none_or(|t| t.evaluation != s.slot) {
+        let final_slot = s.lockstep.slot().filter(|slot| slot.iteration > last);
+        if let Some(slot) = final_slot.filter(|_| record && driving(&s.agents)) {
+            if trajectories
+                .last()
+                .is_none_or(|t| t.evaluation != slot.slot)
+            {
                 trajectories.push(Trajectory {
-                    evaluation: s.slot,
+                    evaluation: slot.slot,
                     poses: Vec::new(),
                 });
             }
             let t = trajectories.last_mut().expect("just pushed");
-            t.poses.push(lockstep.world().poses().to_vec());
+            t.poses.push(s.lockstep.world().poses().to_vec());
         }
-        if let Advance::Placed(s) = lockstep.advance() {
-            if s.iteration > last {
+        if let Advance::Placed(slot) = s.lockstep.advance() {
+            if slot.iteration > last {
                 progress.advance(1);
             }
         }
         let evaluations: u64 = retired
-            + agents
+            + s.agents
                 .iter()
                 .map(|a| a.learner().swarm().evaluations())
                 .sum::<u64>();
         progress.advance(evaluations.saturating_sub(counted));
         counted = evaluations;
-        if let Some(s) = lockstep.slot() {
-            progress.world(s, lockstep.world());
+        if let Some(slot) = s.lockstep.slot() {
+            progress.world(slot, s.lockstep.world());
         }
     }
     progress.finish();
-    books.result(config, lockstep.tick(), started, trajectories)
+    let ticks = s.lockstep.tick();
+    s.books.result(config, ticks, started, trajectories)
+}
+
+/// The world, the agents and the messages between them.
+struct Stepped<'a> {
+    agents: Vec<LockstepAgent>,
+    lockstep: Lockstep,
+    mail: VecDeque<(RobotId, Outgoing)>,
+    books: Books,
+    config: &'a RunConfig,
+    progress: &'a dyn Progress,
+    started: Instant,
+}
+
+impl Stepped<'_> {
+    /// Delivers every queued message (and those it causes), in order.
+    fn deliver(&mut self) {
+        while let Some((from, o)) = self.mail.pop_front() {
+            let record = match o {
+                Outgoing::Command(c) => {
+                    self.lockstep.on_command(c);
+                    continue;
+                }
+                Outgoing::Best(b) => Record::Best(b),
+                Outgoing::State(st) => Record::State(st),
+                Outgoing::Leaving(l) => {
+                    let entry = left(&l, self.config, self.started);
+                    self.books.membership.push(entry);
+                    Record::Leaving(l)
+                }
+                Outgoing::Joining(j) => {
+                    self.lockstep.take_back(j.robot as usize, j.at_tick);
+                    continue;
+                }
+                Outgoing::Report(r) => {
+                    let books = &mut self.books;
+                    books.reports.push(r);
+                    let rows = rows_from_reports(&books.reports, self.config.pso.population);
+                    for row in &rows[books.rows_seen.min(rows.len())..] {
+                        self.progress.iteration(row);
+                    }
+                    books.rows_seen = rows.len();
+                    continue;
+                }
+                Outgoing::Final(f) => {
+                    self.books.finals.insert(from, f);
+                    continue;
+                }
+                Outgoing::Alarm(a) => {
+                    panic!("an agent raised an alarm in a run without faults: {a}")
+                }
+            };
+            // A record goes to every other agent.
+            for (r, a) in self.agents.iter_mut().enumerate() {
+                if r != from as usize {
+                    let out = a.on_record(record.clone());
+                    self.mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
+                }
+            }
+        }
+    }
 }
 
 /// The membership entry of a leave.
@@ -243,65 +291,6 @@ pub fn fill_rejoined(membership: &mut [Membership], finals: &BTreeMap<RobotId, F
             .filter(|(tick, _)| *tick == m.tick);
         if let Some((_, ps)) = back {
             m.particles.clone_from(ps);
-        }
-    }
-}
-
-/// Delivers every queued message (and those it causes), in order.
-fn deliver(
-    agents: &mut [LockstepAgent],
-    lockstep: &mut Lockstep,
-    mail: &mut VecDeque<(RobotId, Outgoing)>,
-    books: &mut Books,
-    config: &RunConfig,
-    progress: &dyn Progress,
-    started: Instant,
-) {
-    while let Some((from, o)) = mail.pop_front() {
-        match o {
-            Outgoing::Command(c) => {
-                lockstep.on_command(c);
-            }
-            Outgoing::Best(b) => {
-                for (r, a) in agents.iter_mut().enumerate() {
-                    if r != from as usize {
-                        let out = a.on_best(b.clone());
-                        mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
-                    }
-                }
-            }
-            Outgoing::State(st) => {
-                for (r, a) in agents.iter_mut().enumerate() {
-                    if r != from as usize {
-                        let out = a.on_state(st.clone());
-                        mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
-                    }
-                }
-            }
-            Outgoing::Leaving(l) => {
-                books.membership.push(left(&l, config, started));
-                for (r, a) in agents.iter_mut().enumerate() {
-                    if r != from as usize {
-                        let out = a.on_leaving(l.clone());
-                        mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
-                    }
-                }
-            }
-            Outgoing::Joining(j) => {
-                lockstep.take_back(j.robot as usize, j.at_tick);
-            }
-            Outgoing::Report(r) => {
-                books.reports.push(r);
-                let rows = rows_from_reports(&books.reports, config.pso.population);
-                for row in &rows[books.rows_seen.min(rows.len())..] {
-                    progress.iteration(row);
-                }
-                books.rows_seen = rows.len();
-            }
-            Outgoing::Final(f) => {
-                books.finals.insert(from, f);
-            }
-            Outgoing::Alarm(a) => panic!("an agent raised an alarm in a run without faults: {a}"),
         }
     }
 }

@@ -255,7 +255,7 @@ impl<'a> Edge<'a> {
                 Note::RejoinRefused(r, why) => ("rejoin_refused", Some(r), why),
             };
             match kind {
-                "world_back" | "agent_left" | "agent_rejoining" => tracing::info!("{detail}"),
+                "world_back" => tracing::info!("{detail}"),
                 _ => tracing::warn!(robot, "{detail}"),
             }
             self.pending_faults.push(FaultEvent {

@@ -56,9 +56,13 @@ function drawArena() {
       const t = el("text", { id: `label-${r.id}` }, labels);
       t.textContent = r.id;
     }
-    const alive = r.alive && agentAlive(r.id) !== false;
+    // A robot that left (a planned leave, SPEC §9.3) is away, not dead: out
+    // of the arena until a new agent brings it back.
+    const away = r.away === true;
+    const alive = !away && r.alive && agentAlive(r.id) !== false;
     const state = (view.agents[r.id] || {}).state || "unknown";
-    g.setAttribute("class", `robot state-${state}${alive ? "" : " dead"}`);
+    g.setAttribute("class", `robot state-${state}${away ? " away" : alive ? "" : " dead"}`);
+    g.setAttribute("data-away", away);
     g.setAttribute("data-x", r.x.toFixed(4));
     g.setAttribute("data-y", r.y.toFixed(4));
     g.setAttribute("data-heading", r.heading.toFixed(4));
@@ -75,12 +79,18 @@ function drawArena() {
       ray.setAttribute("stroke-opacity", (0.08 + 0.92 * Math.min(1, value / 4095)).toFixed(3));
     });
     const label = document.getElementById(`label-${r.id}`);
+    label.setAttribute("class", away ? "away" : "");
     label.setAttribute("x", r.x);
     label.setAttribute("y", -r.y);
   }
   const moving = a.robots.filter((r) => Math.abs(r.wheels[0]) + Math.abs(r.wheels[1]) > 0.01).length;
   document.getElementById("arena-info").textContent =
     `tick ${a.tick}, ${a.sim_time_s.toFixed(1)} s simulated, ${a.robots.length} robots, ${moving} moving`;
+}
+
+/** Whether robot `id` is away from the arena (its agent left; the world says so). */
+function isAway(id) {
+  return !!(view.arena && view.arena.robots.some((r) => r.id === id && r.away === true));
 }
 
 // ---- the robots table ----
@@ -93,12 +103,14 @@ function drawRobots() {
   const sorted = [...ids].sort((x, y) => x - y);
   body.replaceChildren(...sorted.map((id) => {
     const s = view.agents[id] || {};
+    const away = isAway(id);
     const alive = agentAlive(id);
     const tr = document.createElement("tr");
     tr.id = `row-${id}`;
-    tr.className = alive === false ? "dead" : "";
+    tr.className = away ? "away" : alive === false ? "dead" : "";
     const late = s.timing ? `${fmt(s.timing.mean_late_s * 1e3, 1)} / ${fmt(s.timing.max_late_s * 1e3, 1)}` : "–";
-    const cells = [id, alive === undefined ? "?" : alive ? "alive" : "dead", s.state || "–",
+    const status = away ? "away" : alive === undefined ? "?" : alive ? "alive" : "dead";
+    const cells = [id, status, s.state || "–",
       s.iteration ?? "–", s.slot ?? "–", s.particle ?? "–",
       s.particles ? s.particles.join(" ") : "–", fmt(s.best_fitness, 3), s.evaluations ?? "–", late];
     for (const c of cells) {
@@ -110,8 +122,10 @@ function drawRobots() {
   }));
   const agents = Object.keys(view.alive).filter((k) => k.startsWith("agent/"));
   const up = agents.filter((k) => view.alive[k]).length;
+  const gone = sorted.filter(isAway).length;
   document.getElementById("summary").textContent =
-    `${up} of ${agents.length} agents alive` + (view.alive["world/0"] ? ", world up" : "") +
+    `${up} of ${agents.length} agents alive` + (gone ? `, ${gone} away` : "") +
+    (view.alive["world/0"] ? ", world up" : "") +
     (view.refused ? `, ${view.refused} telemetry messages refused` : "");
 }
 

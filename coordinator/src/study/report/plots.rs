@@ -205,12 +205,16 @@ pub(super) fn draw_bars<DB: DrawingBackend>(
             series.push(s.series.clone());
         }
     }
-    let (_, y1) = span(stats.iter().map(|s| tr(s.mean + s.std, ly)));
+    let (_, top) = span(stats.iter().map(|s| tr(s.mean + s.std, ly)));
     let y0 = if ly {
         span(stats.iter().map(|s| tr(s.mean, ly))).0 - 1.0
     } else {
         0.0
     };
+    // Headroom above the bars for the legend (about 18 px a series of a plot
+    // area about 480 px high), so that it covers none.
+    let legend = ((series.len() as f64 * 18.0 + 16.0) / 480.0).min(0.6);
+    let y1 = y0 + (top - y0) / (1.0 - legend);
     let names: Vec<String> = groups.iter().map(|g| g.1.clone()).collect();
     let mut chart = ChartBuilder::on(root)
         .caption(&spec.title, (FONT, 24))
