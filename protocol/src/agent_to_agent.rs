@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{ParticleId, RobotId};
+use crate::ids::{ParticleId, RobotId};
 
 /// The personal best of one particle after an iteration (its step, in the
 /// asynchronous schedule), sent to the agents holding its ring neighbours: a

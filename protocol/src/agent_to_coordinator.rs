@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{ParticleId, RobotId};
+use crate::ids::{ParticleId, RobotId};
 
 /// The personal best of one particle, as reported for bookkeeping.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

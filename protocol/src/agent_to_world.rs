@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{RobotId, SlotId};
+use crate::ids::{RobotId, SlotId};
 
 /// What an agent wants from the world at this tick.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Limits, RobotId};
+use crate::ids::RobotId;
 
 /// The experiment of a run, served on `swarm/<run>/config` by the coordinator
 /// (and, once they have it, by every agent).
@@ -48,4 +48,22 @@ pub struct Experiment {
 pub struct Collected {
     /// Robots whose final report the coordinator holds.
     pub robots: Vec<RobotId>,
+}
+
+/// The limits of one run that every message must respect. The coordinator
+/// computes them once and hands them out in the [`Experiment`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Limits {
+    /// Number of robots: robot ids are below it.
+    pub robots: u16,
+    /// Population: particle ids are below it.
+    pub population: u32,
+    /// Dimension of positions and velocities.
+    pub dim: usize,
+    /// Iterations of the run: iteration numbers are in 1..=iterations
+    /// (observations and commands may also carry the final-test iteration, one more).
+    pub iterations: u32,
+    /// Top wheel speed, m/s: measured wheel speeds are within it, give or take
+    /// [`crate::validate::WHEEL_SPEED_TOLERANCE`].
+    pub max_wheel_speed: f64,
 }

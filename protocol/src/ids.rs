@@ -31,3 +31,6 @@ impl SlotId {
         }
     }
 }
+
+/// Number of infrared proximity sensors on a Khepera III (SPEC §1).
+pub const NUM_SENSORS: usize = 9;

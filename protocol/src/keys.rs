@@ -3,7 +3,7 @@
 //! back here by [`parse`]. Each id fills one chunk, so wildcards such as
 //! `swarm/<run>/pso/best/*` work.
 
-use crate::{ParticleId, RobotId};
+use crate::ids::{ParticleId, RobotId};
 
 /// The role of a process, as its liveliness token names it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -248,7 +248,7 @@ pub fn collected(run: &str) -> String {
 /// The telemetry keys: JSON for outside clients and the live view
 /// ([`crate::telemetry`]); the swarm never reads them.
 pub mod telemetry {
-    use crate::RobotId;
+    use crate::ids::RobotId;
 
     /// `swarm/<run>/telemetry/arena`: world → anyone, poses, wheel speeds and
     /// readings at a reduced rate ([`crate::telemetry::Arena`]).

@@ -37,10 +37,10 @@ pub use agent_to_coordinator::{
 };
 pub use agent_to_world::{Command, Intent};
 pub use codec::{decode, encode, DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
-pub use coordinator_to_all::{Collected, Experiment};
-pub use ids::{ParticleId, RobotId, SlotId};
+pub use coordinator_to_all::{Collected, Experiment, Limits};
+pub use ids::{ParticleId, RobotId, SlotId, NUM_SENSORS};
 pub use receive::{receive, receive_experiment, Dropped, Message};
-pub use validate::{is_run_name, Invalid, Limits, Validate};
+pub use validate::{is_run_name, Invalid, Validate};
 pub use world_to_agent::Observation;
 
 /// Version of the model a run simulates and learns with: bumped with every change
@@ -51,6 +51,3 @@ pub use world_to_agent::Observation;
 /// infra-red as a grey body (0.632) and wheels stall against what stops them
 /// (SPEC §1).
 pub const MODEL_VERSION: u16 = 4;
-
-/// Number of infrared proximity sensors on a Khepera III (SPEC §1).
-pub const NUM_SENSORS: usize = 9;

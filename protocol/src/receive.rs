@@ -5,11 +5,15 @@
 
 use serde::de::DeserializeOwned;
 
+use crate::agent_to_agent::{Joining, Leaving, ParticleBest, ParticleState};
+use crate::agent_to_coordinator::{FinalReport, History, IterationReport};
+use crate::agent_to_world::Command;
+use crate::codec::{decode, DecodeError};
+use crate::coordinator_to_all::Limits;
+use crate::coordinator_to_all::{Collected, Experiment};
 use crate::keys::{self, Key};
-use crate::{
-    decode, Collected, Command, DecodeError, Experiment, FinalReport, History, Invalid,
-    IterationReport, Joining, Leaving, Limits, Observation, ParticleBest, ParticleState, Validate,
-};
+use crate::validate::{Invalid, Validate};
+use crate::world_to_agent::Observation;
 
 /// A message kind of the protocol: what it is decoded as and which key carries it.
 pub trait Message: DeserializeOwned + Validate {
@@ -204,14 +208,15 @@ mod tests {
     fn a_leaving_notice_for_another_robot_is_dropped() {
         // Agent 2 forging robot 3's leave on its own key (the ACL of a secured
         // run refuses robot 2 the key of robot 3's notices).
-        let forged = crate::Leaving {
+        let forged = crate::agent_to_agent::Leaving {
             robot: 3,
             seq: 9,
             tick: 100,
             particles: vec![6, 7],
         };
         let bytes = encode(&forged);
-        let e = receive::<crate::Leaving>("r", "swarm/r/leave/2", &bytes, &LIMITS).unwrap_err();
+        let e = receive::<crate::agent_to_agent::Leaving>("r", "swarm/r/leave/2", &bytes, &LIMITS)
+            .unwrap_err();
         assert_eq!(
             e,
             Dropped::KeyMismatch {
@@ -219,10 +224,11 @@ mod tests {
                 payload: Key::Leave(3)
             }
         );
-        let own: crate::Leaving = receive("r", "swarm/r/leave/3", &bytes, &LIMITS).unwrap();
+        let own: crate::agent_to_agent::Leaving =
+            receive("r", "swarm/r/leave/3", &bytes, &LIMITS).unwrap();
         assert_eq!(own, forged);
         // A coming back names its robot the same way.
-        let j = crate::Joining {
+        let j = crate::agent_to_agent::Joining {
             robot: 1,
             epoch: 5,
             at_tick: 0,
@@ -230,8 +236,14 @@ mod tests {
             dim: 24,
         };
         let bytes = encode(&j);
-        assert!(receive::<crate::Joining>("r", "swarm/r/join/4", &bytes, &LIMITS).is_err());
-        assert!(receive::<crate::Joining>("r", "swarm/r/join/1", &bytes, &LIMITS).is_ok());
+        assert!(
+            receive::<crate::agent_to_agent::Joining>("r", "swarm/r/join/4", &bytes, &LIMITS)
+                .is_err()
+        );
+        assert!(
+            receive::<crate::agent_to_agent::Joining>("r", "swarm/r/join/1", &bytes, &LIMITS)
+                .is_ok()
+        );
     }
 
     #[test]

@@ -16,7 +16,8 @@ use std::collections::BTreeMap;
 
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
-use crate::{ParticleId, RobotId, TickTiming};
+use crate::agent_to_coordinator::TickTiming;
+use crate::ids::{ParticleId, RobotId};
 
 /// Version of the telemetry's JSON; bump it when a field changes meaning or goes.
 pub const TELEMETRY_VERSION: u32 = 1;

@@ -2,34 +2,15 @@
 //! Faults). A message that fails is dropped and counted by the receiver; it never
 //! enters the swarm.
 
-use serde::{Deserialize, Serialize};
-
-use crate::{
-    Collected, Command, Experiment, FinalReport, History, Intent, IterationReport, Joining,
-    Leaving, Observation, ParticleBest, ParticleState,
-};
+use crate::agent_to_agent::{Joining, Leaving, ParticleBest, ParticleState};
+use crate::agent_to_coordinator::{FinalReport, History, IterationReport};
+use crate::agent_to_world::{Command, Intent};
+use crate::coordinator_to_all::{Collected, Experiment, Limits};
+use crate::world_to_agent::Observation;
 
 /// How far above the top wheel speed a measured wheel speed may be, relative to
 /// it: wheel encoders on a real robot overshoot the set point a little.
 pub const WHEEL_SPEED_TOLERANCE: f64 = 0.05;
-
-/// The limits of one run that every message must respect. The coordinator
-/// computes them once and hands them out in the [`Experiment`].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Limits {
-    /// Number of robots: robot ids are below it.
-    pub robots: u16,
-    /// Population: particle ids are below it.
-    pub population: u32,
-    /// Dimension of positions and velocities.
-    pub dim: usize,
-    /// Iterations of the run: iteration numbers are in 1..=iterations
-    /// (observations and commands may also carry the final-test iteration, one more).
-    pub iterations: u32,
-    /// Top wheel speed, m/s: measured wheel speeds are within it, give or take
-    /// [`WHEEL_SPEED_TOLERANCE`].
-    pub max_wheel_speed: f64,
-}
 
 /// Why a message was rejected; the variant names the kind for counting.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{RobotId, SlotId, NUM_SENSORS};
+use crate::ids::{RobotId, SlotId, NUM_SENSORS};
 
 /// The sensor readings of one robot at one control tick.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

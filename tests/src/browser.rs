@@ -85,7 +85,18 @@ impl Browser {
         let caps = json!({"capabilities": {"alwaysMatch": {
             "goog:chromeOptions": {"binary": chromium, "args": args}
         }}});
-        let answer = browser.call("POST", "/session", Some(&caps))?;
+        // A driver that listens may still reset the first requests while it
+        // starts (seen under load): a few tries before giving up.
+        let mut tries = 0;
+        let answer = loop {
+            match browser.call("POST", "/session", Some(&caps)) {
+                Err(e) if e.starts_with("chromedriver") && tries < 4 => {
+                    tries += 1;
+                    std::thread::sleep(Duration::from_secs(1));
+                }
+                other => break other?,
+            }
+        };
         browser.session = answer["sessionId"]
             .as_str()
             .ok_or_else(|| format!("no session from chromedriver: {answer}"))?

@@ -15,6 +15,10 @@ use e2e::*;
 
 const ROBOTS: usize = 4;
 
+/// One browser at a time: two headless chromiums starting together on a
+/// loaded 2-core machine made chromedriver reset the session request.
+static ONE_BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn browser(profile: &std::path::Path) -> Option<Browser> {
     match Browser::start(profile) {
         Ok(b) => Some(b),
@@ -34,6 +38,7 @@ const ROBOTS_JS: &str = "[...document.querySelectorAll('#bodies .robot')].map(g 
 
 #[test]
 fn the_live_view_shows_the_robots_driving_the_curve_rising_and_a_killed_agent_dead() {
+    let _one = ONE_BROWSER.lock().unwrap_or_else(|p| p.into_inner());
     let dir = temp("view");
     let Some(browser) = browser(&dir.join("chromium")) else {
         return;
@@ -160,6 +165,7 @@ fn the_live_view_shows_the_robots_driving_the_curve_rising_and_a_killed_agent_de
 
 #[test]
 fn the_live_view_shows_a_robot_that_left_as_away_and_its_return() {
+    let _one = ONE_BROWSER.lock().unwrap_or_else(|p| p.into_inner());
     let dir = temp("view-away");
     let Some(browser) = browser(&dir.join("chromium")) else {
         return;

@@ -80,7 +80,7 @@ pub struct Follower {
     left: Vec<bool>,
     /// Every leave and rejoin so far (a rejoin's tick and particles are filled
     /// in from its final report).
-    membership: Vec<crate::run::output::Membership>,
+    membership: Vec<crate::run::result::Membership>,
     control_period: f64,
     dim: usize,
     /// How long to wait for the world and every agent to be there.
@@ -283,7 +283,7 @@ impl Follower {
             return Vec::new();
         }
         self.left[r] = true;
-        self.membership.push(crate::run::output::Membership {
+        self.membership.push(crate::run::result::Membership {
             event: "leave".into(),
             robot: l.robot,
             tick: l.tick,
@@ -321,7 +321,7 @@ impl Follower {
         self.left[r] = false;
         self.agents[r] = true;
         self.finals.remove(&(r as RobotId));
-        self.membership.push(crate::run::output::Membership {
+        self.membership.push(crate::run::result::Membership {
             event: "rejoin".into(),
             robot: j.robot,
             tick: 0,
@@ -419,7 +419,7 @@ impl Follower {
 
     /// Every leave and rejoin, each rejoin with the tick and particles of the
     /// final report of the process that came back.
-    fn membership_now(&self) -> Vec<crate::run::output::Membership> {
+    fn membership_now(&self) -> Vec<crate::run::result::Membership> {
         let mut m = self.membership.clone();
         for e in m.iter_mut().filter(|e| e.event == "rejoin") {
             let back = self.finals.get(&e.robot).and_then(|f| f.rejoined.clone());

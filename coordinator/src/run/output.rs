@@ -11,7 +11,7 @@ use protocol::RobotId;
 use serde::Serialize;
 
 use crate::run::config::RunConfig;
-use crate::run::result::RunResult;
+use crate::run::result::{Membership, RunResult};
 use crate::stats::mean_std;
 
 /// A fault seen during a run (none in the local driver), kept typed and
@@ -123,27 +123,6 @@ impl Serialize for Fault {
         f.serialize_field("at_s", &self.at_s)?;
         f.end()
     }
-}
-
-/// A robot leaving the run or coming back to it (SPEC §9.3), as
-/// `summary.json`'s `membership` lists it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Membership {
-    /// `leave` (a planned leave) or `rejoin` (a new process brought the robot
-    /// back).
-    pub event: String,
-    /// The robot.
-    pub robot: RobotId,
-    /// The world tick it happened at.
-    pub tick: u64,
-    /// The same in simulated seconds.
-    pub sim_s: f64,
-    /// Wall-clock seconds since the run started, when the coordinator heard of
-    /// it (`null`: it could not know, as after a re-attach).
-    pub wall_s: Option<f64>,
-    /// The particles that moved: adopted by the others at a leave, handed back
-    /// at a rejoin.
-    pub particles: Vec<u32>,
 }
 
 /// The contents of `summary.json`.

@@ -1,7 +1,7 @@
 //! What a learning run produces, whichever driver ran it ([`RunResult`], with
 //! its final-test [`Trajectory`]s), and what it tells as it goes ([`Progress`]).
 
-use protocol::{ParticleId, SlotId};
+use protocol::{ParticleId, RobotId, SlotId};
 use serde::Serialize;
 use sim_world::{Pose, World};
 
@@ -68,5 +68,26 @@ pub struct RunResult {
     /// died before the end are missing.
     pub schedule: std::collections::BTreeMap<protocol::RobotId, protocol::ScheduleStats>,
     /// Every leave and rejoin, in order.
-    pub membership: Vec<crate::run::output::Membership>,
+    pub membership: Vec<Membership>,
+}
+
+/// A robot leaving the run or coming back to it (SPEC §9.3), as
+/// `summary.json`'s `membership` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Membership {
+    /// `leave` (a planned leave) or `rejoin` (a new process brought the robot
+    /// back).
+    pub event: String,
+    /// The robot.
+    pub robot: RobotId,
+    /// The world tick it happened at.
+    pub tick: u64,
+    /// The same in simulated seconds.
+    pub sim_s: f64,
+    /// Wall-clock seconds since the run started, when the coordinator heard of
+    /// it (`null`: it could not know, as after a re-attach).
+    pub wall_s: Option<f64>,
+    /// The particles that moved: adopted by the others at a leave, handed back
+    /// at a rejoin.
+    pub particles: Vec<u32>,
 }

@@ -26,8 +26,7 @@ use sim_world::lockstep::{world_from_experiment, Advance, Lockstep};
 use sim_world::World;
 
 use crate::run::config::RunConfig;
-use crate::run::output::Membership;
-use crate::run::result::{Progress, RunResult, Trajectory};
+use crate::run::result::{Membership, Progress, RunResult, Trajectory};
 use crate::run::rows::rows_from_reports;
 
 /// Runs `config` (validated, asynchronous schedule) and its final test; with
