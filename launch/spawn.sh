@@ -21,7 +21,8 @@
 # the run's certificates in DIR (default OUT/certs; `coordinator certs`) and runs
 # every process with --secure DIR: TLS links only, mutual authentication, and the
 # run's deny-by-default access control. A battery swap (SPEC §9.3, the
-# asynchronous schedule: --schedule asynchronous): `kill -TERM PID` of an agent is
+# asynchronous schedule: --schedule asynchronous): `kill -TERM PID` of an agent,
+# or `coordinator leave --run NAME --robot K` from any host of the bus, is
 # a planned leave (its particles adopted, its robot out of the arena), and after
 # --away S seconds (default 5) a new process started with --rejoin brings the
 # robot back; an agent that leaves by the experiment's [[leave]] (or --leave
@@ -29,7 +30,7 @@
 # coordinator's status.
 set -euo pipefail
 
-usage() { sed -n '2,25p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,/^set -e/{/^#/p}' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 [[ $# -ge 1 ]] || usage
 [[ "$1" =~ ^[0-9]+$ && "$1" -ge 1 ]] || { echo "spawn.sh: N must be a number of robots ≥ 1, got '$1'" >&2; usage; }
 n=$1; shift
@@ -131,7 +132,8 @@ if [[ -n "$view" ]]; then
   echo "live view: http://$view/ (open it in a browser; it stays up after the run until Ctrl-C)"
 fi
 echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint ${world_flags[*]} ${secure_flags[*]} >>$out/logs/world.log 2>&1 &"
-echo "rehearse a battery swap:       kill -TERM <agent pid> (asynchronous schedule: it leaves, and is back in $away s)"
+echo "rehearse a battery swap:       kill -TERM <agent pid>, or $bin/coordinator leave --run $run --robot K --connect $endpoint ${secure_flags[*]}"
+echo "                               (asynchronous schedule: it leaves, and is back in $away s)"
 echo "bring a killed agent K back:   $bin/robot-agent --run $run --id K --connect $endpoint ${secure_flags[*]} --rejoin >>$out/logs/agent-K.log 2>&1 &"
 echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out ${secure_flags[*]}"
 wait $coordinator

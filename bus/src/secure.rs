@@ -14,7 +14,7 @@
 //! |---|---|---|---|
 //! | `world` | every robot's observations, arena telemetry, faults | `alive/world/0` | none |
 //! | `agent-k` | robot k's commands, reports, final report, leave and join notices, status; any best or state; faults | `alive/agent/k`, `started/k` | the experiment, `history/k` |
-//! | `coordinator` | collected, curve rows, faults | `alive/coordinator/0` | the experiment |
+//! | `coordinator` | collected, curve rows, faults, requests to leave (`coordinator leave`) | `alive/coordinator/0` | the experiment |
 //! | `viewer` | nothing | none | none |
 //!
 //! Members (world, agents, coordinator) may subscribe to and query anything of
@@ -316,6 +316,7 @@ fn grants(run: &str, robots: u16) -> Vec<Grant> {
             vec![
                 keys::collected(run),
                 keys::telemetry::iteration(run),
+                pattern::leave_requests(run),
                 t.clone(),
             ],
             vec![keys::alive(run, Role::Coordinator, 0)],
@@ -469,6 +470,11 @@ mod tests {
         assert_eq!(tokens, ["swarm/r/alive/agent/3", "swarm/r/started/3"]);
         assert!(puts(&acl, "coordinator").contains(&"swarm/r/collected".to_string()));
         assert!(!puts(&acl, "coordinator").iter().any(|k| k.contains("pso")));
+        // Only the coordinator (`coordinator leave`) may ask a robot to leave.
+        assert!(puts(&acl, "coordinator").contains(&"swarm/r/robot/*/leave".to_string()));
+        assert!(!a3
+            .iter()
+            .any(|k| k.ends_with("/leave") && k.contains("robot")));
     }
 
     #[test]

@@ -12,8 +12,8 @@ use protocol::keys;
 use protocol::telemetry;
 use protocol::{
     decode, encode, receive, receive_experiment, Collected, Command, Experiment, FinalReport,
-    History, IterationReport, Joining, Leaving, Limits, Message, Observation, ParticleBest,
-    ParticleState, Validate,
+    History, IterationReport, Joining, LeaveRequest, Leaving, Limits, Message, Observation,
+    ParticleBest, ParticleState, Validate,
 };
 use serde::de::DeserializeOwned;
 use serde::Serialize;
@@ -99,7 +99,7 @@ pub fn receive_path(data: &[u8]) {
     };
     let robot = (*id % 12) as u16; // 8 robots: some ids out of range
     let particle = (*id % 30) as u32; // 24 particles
-    let key = match kind % 11 {
+    let key = match kind % 12 {
         0 => keys::observation(RUN, robot),
         1 => keys::command(RUN, robot),
         2 => keys::best(RUN, particle),
@@ -110,10 +110,11 @@ pub fn receive_path(data: &[u8]) {
         7 => keys::collected(RUN),
         9 => keys::leave(RUN, robot),
         10 => keys::join(RUN, robot),
+        11 => keys::leave_request(RUN, robot),
         _ => keys::config(RUN),
     };
     let limits = limits();
-    match kind % 11 {
+    match kind % 12 {
         0 => accepted::<Observation>(&key, payload, &limits),
         1 => accepted::<Command>(&key, payload, &limits),
         2 => accepted::<ParticleBest>(&key, payload, &limits),
@@ -124,6 +125,7 @@ pub fn receive_path(data: &[u8]) {
         7 => accepted::<Collected>(&key, payload, &limits),
         9 => accepted::<Leaving>(&key, payload, &limits),
         10 => accepted::<Joining>(&key, payload, &limits),
+        11 => accepted::<LeaveRequest>(&key, payload, &limits),
         _ => {
             if let Ok(e) = receive_experiment(RUN, &key, payload) {
                 assert!(e.validate(&e.limits).is_ok());

@@ -50,6 +50,16 @@ pub struct Collected {
     pub robots: Vec<RobotId>,
 }
 
+/// A request to robot `robot`'s agent to leave the run as a planned leave (as
+/// SIGTERM does): sent by `coordinator leave` on `swarm/<run>/robot/<id>/leave`,
+/// answered by the robot's leaving notice. An agent that has left, or is
+/// leaving, ignores it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LeaveRequest {
+    /// The robot asked to leave.
+    pub robot: RobotId,
+}
+
 /// The limits of one run that every message must respect. The coordinator
 /// computes them once and hands them out in the [`Experiment`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -102,6 +102,8 @@ pub enum Key {
     Leave(RobotId),
     /// `swarm/<run>/join/<id>`.
     Join(RobotId),
+    /// `swarm/<run>/robot/<id>/leave`.
+    LeaveRequest(RobotId),
     /// `swarm/<run>/alive/<role>/<id>`.
     Alive(Role, u32),
     /// `swarm/<run>/config`.
@@ -132,6 +134,7 @@ impl Key {
             Key::Started(r) => started(run, r),
             Key::Leave(r) => leave(run, r),
             Key::Join(r) => join(run, r),
+            Key::LeaveRequest(r) => leave_request(run, r),
             Key::Alive(role, id) => alive(run, role, id),
             Key::Config => config(run),
             Key::Collected => collected(run),
@@ -156,6 +159,7 @@ pub fn parse(run: &str, key: &str) -> Option<Key> {
     match parts.as_slice() {
         ["robot", id, "obs"] => robot(id).map(Key::Observation),
         ["robot", id, "cmd"] => robot(id).map(Key::Command),
+        ["robot", id, "leave"] => robot(id).map(Key::LeaveRequest),
         ["pso", "best", id] => particle(id).map(Key::Best),
         ["pso", "state", id] => particle(id).map(Key::State),
         ["report", id] => robot(id).map(Key::Report),
@@ -188,6 +192,12 @@ pub fn command(run: &str, robot: RobotId) -> String {
 /// Robot `robot`'s notice of a planned leave: `swarm/<run>/leave/<id>`.
 pub fn leave(run: &str, robot: RobotId) -> String {
     format!("swarm/{run}/leave/{robot}")
+}
+
+/// `swarm/<run>/robot/<id>/leave`: `coordinator leave` → agent, a request to
+/// leave the run as a planned leave.
+pub fn leave_request(run: &str, robot: RobotId) -> String {
+    format!("swarm/{run}/robot/{robot}/leave")
 }
 
 /// A new process of robot `robot` coming back into the run: `swarm/<run>/join/<id>`.
@@ -299,6 +309,11 @@ pub mod pattern {
         format!("swarm/{run}/robot/*/cmd")
     }
 
+    /// `swarm/<run>/robot/*/leave`: requests to every robot to leave.
+    pub fn leave_requests(run: &str) -> String {
+        format!("swarm/{run}/robot/*/leave")
+    }
+
     /// Every robot's notice of a planned leave.
     pub fn leaves(run: &str) -> String {
         format!("swarm/{run}/leave/*")
@@ -379,6 +394,9 @@ mod tests {
             Key::Final(1),
             Key::History(2),
             Key::Started(5),
+            Key::Leave(3),
+            Key::Join(3),
+            Key::LeaveRequest(3),
             Key::Alive(Role::World, 0),
             Key::Alive(Role::Agent, 12),
             Key::Alive(Role::Coordinator, 0),
@@ -412,6 +430,10 @@ mod tests {
         // A pattern is the key with its id chunk replaced by `*` (or `**`).
         let star = |key: String, id: &str| key.replace(id, "*");
         assert_eq!(pattern::commands("r"), star(command("r", 9), "9"));
+        assert_eq!(
+            pattern::leave_requests("r"),
+            star(leave_request("r", 9), "9")
+        );
         assert_eq!(pattern::bests("r"), star(best("r", 9), "9"));
         assert_eq!(pattern::states("r"), star(state("r", 9), "9"));
         assert_eq!(pattern::reports("r"), star(report("r", 9), "9"));

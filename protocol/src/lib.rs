@@ -37,7 +37,7 @@ pub use agent_to_coordinator::{
 };
 pub use agent_to_world::{Command, Intent};
 pub use codec::{decode, encode, DecodeError, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
-pub use coordinator_to_all::{Collected, Experiment, Limits};
+pub use coordinator_to_all::{Collected, Experiment, LeaveRequest, Limits};
 pub use ids::{ParticleId, RobotId, SlotId, NUM_SENSORS};
 pub use receive::{receive, receive_experiment, Dropped, Message};
 pub use validate::{is_run_name, Invalid, Validate};

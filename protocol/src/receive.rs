@@ -10,7 +10,7 @@ use crate::agent_to_coordinator::{FinalReport, History, IterationReport};
 use crate::agent_to_world::Command;
 use crate::codec::{decode, DecodeError};
 use crate::coordinator_to_all::Limits;
-use crate::coordinator_to_all::{Collected, Experiment};
+use crate::coordinator_to_all::{Collected, Experiment, LeaveRequest};
 use crate::keys::{self, Key};
 use crate::validate::{Invalid, Validate};
 use crate::world_to_agent::Observation;
@@ -54,6 +54,12 @@ impl Message for Leaving {
 impl Message for Joining {
     fn key(&self) -> Key {
         Key::Join(self.robot)
+    }
+}
+
+impl Message for LeaveRequest {
+    fn key(&self) -> Key {
+        Key::LeaveRequest(self.robot)
     }
 }
 
@@ -202,6 +208,25 @@ mod tests {
             }
         );
         assert_eq!(e.kind(), "key-mismatch");
+    }
+
+    #[test]
+    fn a_request_to_leave_is_for_the_robot_its_key_names() {
+        use crate::coordinator_to_all::LeaveRequest;
+        let bytes = encode(&LeaveRequest { robot: 3 });
+        let e = receive::<LeaveRequest>("r", "swarm/r/robot/2/leave", &bytes, &LIMITS).unwrap_err();
+        assert_eq!(
+            e,
+            Dropped::KeyMismatch {
+                key: Key::LeaveRequest(2),
+                payload: Key::LeaveRequest(3)
+            }
+        );
+        let ok: LeaveRequest = receive("r", "swarm/r/robot/3/leave", &bytes, &LIMITS).unwrap();
+        assert_eq!(ok.robot, 3);
+        // A robot the run does not have.
+        let far = encode(&LeaveRequest { robot: 60 });
+        assert!(receive::<LeaveRequest>("r", "swarm/r/robot/60/leave", &far, &LIMITS).is_err());
     }
 
     #[test]

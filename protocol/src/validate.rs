@@ -5,7 +5,7 @@
 use crate::agent_to_agent::{Joining, Leaving, ParticleBest, ParticleState};
 use crate::agent_to_coordinator::{FinalReport, History, IterationReport};
 use crate::agent_to_world::{Command, Intent};
-use crate::coordinator_to_all::{Collected, Experiment, Limits};
+use crate::coordinator_to_all::{Collected, Experiment, LeaveRequest, Limits};
 use crate::world_to_agent::Observation;
 
 /// How far above the top wheel speed a measured wheel speed may be, relative to
@@ -178,6 +178,12 @@ impl Validate for Leaving {
             particle(*p, limits)?;
         }
         Ok(())
+    }
+}
+
+impl Validate for LeaveRequest {
+    fn validate(&self, limits: &Limits) -> Result<(), Invalid> {
+        robot(self.robot, limits)
     }
 }
 

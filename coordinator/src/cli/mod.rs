@@ -11,6 +11,7 @@ mod bench_sim;
 mod bench_study;
 mod benchmark;
 mod certs;
+mod leave;
 mod merge;
 mod plan;
 mod progress;
@@ -26,6 +27,7 @@ pub use bench_sim::BenchSimArgs;
 pub use bench_study::BenchStudyArgs;
 pub use benchmark::BenchmarkArgs;
 pub use certs::CertsArgs;
+pub use leave::LeaveArgs;
 pub use merge::MergeArgs;
 pub use plan::PlanArgs;
 pub use report::{ImageFormat, ReportArgs};
@@ -54,6 +56,10 @@ pub enum Command {
     /// experiment and every report so far from the agents, follows the run to its
     /// end and writes its results as `run --transport zenoh` would have.
     Attach(AttachArgs),
+    /// Asks one robot of a distributed run to leave as a planned leave (as
+    /// SIGTERM to its agent does: a battery swap) and waits for its leaving
+    /// notice; a new agent started with --rejoin brings it back.
+    Leave(LeaveArgs),
     /// Independent runs of the swarm on a benchmark function; writes DIR/runs.csv.
     Benchmark(BenchmarkArgs),
     /// The guidelines of the study: population and iterations for a time budget.
@@ -93,6 +99,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Run(a) => a.execute(),
         Command::Attach(a) => a.execute(),
+        Command::Leave(a) => a.execute(),
         Command::Benchmark(a) => a.execute(),
         Command::Plan(a) => a.execute(),
         Command::BenchSim(a) => a.execute(),

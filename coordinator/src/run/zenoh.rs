@@ -353,3 +353,56 @@ impl<'a> Edge<'a> {
         }
     }
 }
+
+/// `coordinator leave`: asks robot `robot`'s agent in run `run` to leave as a
+/// planned leave (as SIGTERM does) and waits for its leaving notice, asking
+/// again every second (the agent acts on the first request only), within
+/// `patience`. The notice; an error that says what was missing if the run, the
+/// robot or its agent did not answer.
+pub async fn ask_to_leave(
+    session: &bus::zenoh::Session,
+    run: &str,
+    robot: protocol::RobotId,
+    patience: Duration,
+) -> anyhow::Result<protocol::Leaving> {
+    let deadline = tokio::time::Instant::now() + patience;
+    let experiment = bus::fetch_experiment(session, run, patience).await?;
+    if robot >= experiment.robots {
+        bail!(
+            "run `{run}` has {} robots (ids 0 to {}): there is no robot {robot}",
+            experiment.robots,
+            experiment.robots - 1
+        );
+    }
+    let inbox = bus::Inbox::new(run, experiment.limits);
+    let (_notice_sub, mut notices) = bus::subscribe(session, &keys::leave(run, robot)).await?;
+    let (_alive_sub, mut alive) =
+        bus::watch(session, &keys::alive(run, Role::Agent, robot as u32)).await?;
+    // Its token says it is there and that our link to it is up (peers do not
+    // relay: the request must go to it directly).
+    loop {
+        tokio::select! {
+            Some((_, up)) = alive.recv() => if up { break },
+            _ = tokio::time::sleep_until(deadline) => bail!(
+                "agent {robot} of run `{run}` is not on the bus (no liveliness token within {} s): \
+                 it has left or died; `robot-agent --run {run} --id {robot} --rejoin` brings it back",
+                patience.as_secs()
+            ),
+        }
+    }
+    let request = encode(&protocol::LeaveRequest { robot });
+    let mut every = tokio::time::interval(Duration::from_secs(1));
+    loop {
+        tokio::select! {
+            _ = every.tick() => bus::put(session, keys::leave_request(run, robot), request.clone()).await?,
+            Some(sample) = notices.recv() => if let Some(l) = inbox.take::<protocol::Leaving>(&sample) {
+                return Ok(l);
+            },
+            _ = tokio::time::sleep_until(deadline) => bail!(
+                "agent {robot} of run `{run}` sent no leaving notice within {} s of being asked \
+                 (a secured run takes the request only from the coordinator's certificate)",
+                patience.as_secs()
+            ),
+        }
+    }
+}

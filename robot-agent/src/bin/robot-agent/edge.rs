@@ -166,6 +166,8 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
     let (_best_sub, mut bests) = bus::subscribe(&session, &pattern::bests(&run)).await?;
     let (_leave_sub, mut leaves) = bus::subscribe(&session, &pattern::leaves(&run)).await?;
     let (_join_sub, mut joins) = bus::subscribe(&session, &pattern::joins(&run)).await?;
+    // `coordinator leave --robot <id>`: a planned leave asked over the bus.
+    let (_asked_sub, mut asked) = bus::subscribe(&session, &keys::leave_request(&run, id)).await?;
     let (_state_sub, mut states) = bus::subscribe(&session, &pattern::states(&run)).await?;
     let (_alive_sub, mut alive) = bus::watch(&session, &pattern::alive(&run)).await?;
     let (_collected_sub, mut collected) = bus::subscribe(&session, &keys::collected(&run)).await?;
@@ -214,6 +216,9 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut started_token = None;
+    if args.rejoin {
+        linked_to_the_others(&session, &run, id, experiment.robots).await?;
+    }
     let edge = Edge {
         session: &session,
         run: &run,
@@ -252,6 +257,18 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
                 tracing::info!(robot = id, "SIGTERM: a planned leave; start this agent again with --rejoin to bring the robot back");
                 n.leave(clock.elapsed())
             }
+            Some(sample) = asked.recv() => match inbox.take::<protocol::LeaveRequest>(&sample) {
+                // The same planned leave as SIGTERM's, once: a request repeated
+                // while the notice is on its way changes nothing.
+                Some(_) if !node.lock().expect("not poisoned").has_left() => {
+                    if let Some(w) = wheels.as_mut() {
+                        w.stop();
+                    }
+                    tracing::info!(robot = id, "asked to leave (coordinator leave): a planned leave; start this agent again with --rejoin to bring the robot back");
+                    node.lock().expect("not poisoned").leave(clock.elapsed())
+                }
+                _ => Vec::new(),
+            },
             tick = pause.tick() => {
                 if let Err(gap) = tick {
                     anyhow::bail!(
@@ -383,6 +400,65 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
                 AgentEvent::Leave(Err(e)) => return Err(e.into()),
             }
         }
+    }
+}
+
+/// How long a rejoining agent waits to be linked to the other agents before its
+/// notice goes out (an agent that died never shows up).
+const REJOIN_LINKS_WAIT: Duration = Duration::from_secs(5);
+
+/// How long after it sees the others a rejoining agent gives them to take in its
+/// subscriptions (they cross the same new links the other way).
+const REJOIN_SETTLE: Duration = Duration::from_secs(1);
+
+/// Waits until this new process of robot `me` sees the liveliness token of
+/// every other agent of the run (or [`REJOIN_LINKS_WAIT`]), then
+/// [`REJOIN_SETTLE`]. Peers do not relay and this process reaches the others
+/// through gossip after it reaches the world: a record another agent publishes
+/// before it knows this process's subscriptions never arrives, and once the
+/// notice is out the world counts the others' records for it, so it would wait
+/// for that record for ever, and the world with it. Seeing a peer's token
+/// proves our end of the link, not theirs; the settle time covers theirs. It
+/// is a heuristic: it made the stall rarer in the tests, not impossible (a
+/// record can still go missing: README, "Known bug"); the robust way, a late
+/// record fetched again from its publisher, is not built.
+async fn linked_to_the_others(
+    session: &bus::zenoh::Session,
+    run: &str,
+    me: RobotId,
+    robots: RobotId,
+) -> anyhow::Result<()> {
+    let deadline = tokio::time::Instant::now() + REJOIN_LINKS_WAIT;
+    loop {
+        let seen: std::collections::BTreeSet<u32> = bus::tokens(
+            session,
+            &pattern::alive_of(run, Role::Agent),
+            Duration::from_millis(300),
+        )
+        .await?
+        .iter()
+        .filter_map(|k| match keys::parse(run, k) {
+            Some(keys::Key::Alive(Role::Agent, r)) if r != me as u32 => Some(r),
+            _ => None,
+        })
+        .collect();
+        if seen.len() + 1 >= robots as usize {
+            tokio::time::sleep(REJOIN_SETTLE).await;
+            return Ok(());
+        }
+        if tokio::time::Instant::now() >= deadline {
+            let missing: Vec<u32> = (0..robots as u32)
+                .filter(|r| *r != me as u32 && !seen.contains(r))
+                .collect();
+            tracing::warn!(
+                robot = me,
+                ?missing,
+                "rejoining without a link to these agents (dead, or not reachable)"
+            );
+            tokio::time::sleep(REJOIN_SETTLE).await;
+            return Ok(());
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }
 
