@@ -14,7 +14,7 @@ pub const DEFAULT_LEASE: Duration = Duration::from_millis(1000);
 /// and gone on without it, so it must not carry on as if nothing happened.
 /// (Twice, because a busy machine can hold a process's runtime for about one
 /// lease without anyone declaring it dead.) Pure: give it the time of each of a
-/// regular timer's ticks ([`PauseGuard`] is that timer).
+/// regular timer's ticks (`bus::PauseGuard` is that timer).
 #[derive(Debug, Clone)]
 pub struct PauseDetector {
     last: Option<Duration>,

@@ -3,7 +3,7 @@
 //! coordinator's [`Follower`], on an in-memory bus under a virtual clock.
 //!
 //! Every message is encoded, routed by its key ([`protocol::keys`]) to the
-//! processes that subscribe to it, and received through [`protocol::receive`],
+//! processes that subscribe to it, and received through [`protocol::receive()`],
 //! as `bus::Inbox` does; refused ones are counted. Liveliness tokens are events,
 //! given to a process that starts later as history. While messages are in
 //! flight the clock stands still (the bus has no latency); when none is, it

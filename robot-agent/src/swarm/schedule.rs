@@ -1,7 +1,7 @@
 //! The synchronous evaluation schedule (ARCHITECTURE.md): which particles an
 //! agent holds ([`block`]), the slots of an iteration ([`slots_per_phase`]), what
 //! each evaluation is of ([`JobKind`]), the jobs of the iteration under way
-//! ([`BySlot`]), and how a swarm lays them out.
+//! (`BySlot`), and how a swarm lays them out.
 //!
 //! An iteration has `(Nre + 1)` phases of `slots_per_phase` slots; the particle
 //! with local index j is evaluated in slot `phase · slots_per_phase + j`. In
