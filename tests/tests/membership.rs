@@ -63,6 +63,39 @@ fn membership(z: &Value) -> Vec<(String, u64, u64, Value)> {
         .collect()
 }
 
+/// `coordinator leave` for `robot` of `run`, run to its end.
+fn ask_to_leave(run: &str, robot: &str, endpoint: &str, patience: &str) -> std::process::Output {
+    Command::new(bin("coordinator"))
+        .args(strings(&[
+            "leave",
+            "--run",
+            run,
+            "--robot",
+            robot,
+            "--connect",
+            endpoint,
+            "--patience",
+            patience,
+        ]))
+        .output()
+        .unwrap()
+}
+
+/// The leaving notice `coordinator leave --robot 1` printed, checked: robot 1
+/// left with its block [2, 3], and the command said how to bring it back.
+fn robot_1_left(asked: &std::process::Output) -> Value {
+    let said = String::from_utf8_lossy(&asked.stderr);
+    assert!(asked.status.success(), "{said}");
+    let notice: Value = serde_json::from_slice(&asked.stdout).unwrap();
+    assert_eq!(
+        (notice["event"].as_str(), notice["robot"].as_u64()),
+        (Some("left"), Some(1))
+    );
+    assert_eq!(notice["particles"], serde_json::json!([2, 3]));
+    assert!(said.contains("--rejoin"), "{said}");
+    notice
+}
+
 #[test]
 fn a_scripted_leave_carried_out_by_real_processes_is_the_local_drivers_run_bit_for_bit() {
     let dir = temp("leave");
@@ -138,40 +171,15 @@ fn coordinator_leave_asks_a_robot_to_leave_and_the_others_adopt_its_particles() 
         .0
         .push(spawn("coordinator", "coordinator", &args, &dir));
     wait_for_event(&procs.get("world").out, "started", Duration::from_secs(60));
-    let ask = |run: &str, robot: &str, patience: &str| {
-        Command::new(bin("coordinator"))
-            .args(strings(&[
-                "leave",
-                "--run",
-                run,
-                "--robot",
-                robot,
-                "--connect",
-                &endpoint,
-                "--patience",
-                patience,
-            ]))
-            .output()
-            .unwrap()
-    };
     // A robot the run does not have: refused by name.
-    let wrong = ask("asked", "9", "20");
+    let wrong = ask_to_leave("asked", "9", &endpoint, "20");
     let said = String::from_utf8_lossy(&wrong.stderr);
     assert!(!wrong.status.success());
     assert!(
         said.contains("has 4 robots") && said.contains("no robot 9"),
         "{said}"
     );
-    let asked = ask("asked", "1", "30");
-    let said = String::from_utf8_lossy(&asked.stderr);
-    assert!(asked.status.success(), "{said}");
-    let notice: Value = serde_json::from_slice(&asked.stdout).unwrap();
-    assert_eq!(
-        (notice["event"].as_str(), notice["robot"].as_u64()),
-        (Some("left"), Some(1))
-    );
-    assert_eq!(notice["particles"], serde_json::json!([2, 3]));
-    assert!(said.contains("--rejoin"), "{said}");
+    let notice = robot_1_left(&ask_to_leave("asked", "1", &endpoint, "30"));
     let status = procs.get("agent-1").wait(Duration::from_secs(60));
     assert_eq!(status.code(), Some(3), "{status}");
     let left = procs.get("agent-1").events();
@@ -227,27 +235,7 @@ fn a_sigkilled_agent_restarted_and_one_asked_to_leave_take_their_particles_back(
     std::thread::sleep(Duration::from_millis(500));
     // Robot 1 asked over the bus: the command returns its leaving notice, the
     // agent ends with the status of a planned leave, a new one comes back.
-    let asked = Command::new(bin("coordinator"))
-        .args(strings(&[
-            "leave",
-            "--run",
-            "rejoin",
-            "--robot",
-            "1",
-            "--connect",
-            &endpoint,
-        ]))
-        .output()
-        .unwrap();
-    let said = String::from_utf8_lossy(&asked.stderr);
-    assert!(asked.status.success(), "{said}");
-    let notice: Value = serde_json::from_slice(&asked.stdout).unwrap();
-    assert_eq!(
-        (notice["event"].as_str(), notice["robot"].as_u64()),
-        (Some("left"), Some(1))
-    );
-    assert_eq!(notice["particles"], serde_json::json!([2, 3]));
-    assert!(said.contains("--rejoin"), "{said}");
+    let notice = robot_1_left(&ask_to_leave("rejoin", "1", &endpoint, "30"));
     let status = procs.get("agent-1").wait(Duration::from_secs(60));
     assert_eq!(status.code(), Some(3), "{status}");
     procs.get("agent-1").expect = Expect::Anything;
