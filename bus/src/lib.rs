@@ -538,6 +538,27 @@ pub async fn serve(
         .with_context(|| format!("declaring the queryable {key}"))
 }
 
+/// Serves queries on `key` (which may hold wildcards) by their parameters:
+/// `answer` gets a query's parameters (`a=1;b=2`) and gives the replies, each
+/// on its own key (one that the query's key expression includes).
+pub async fn serve_by(
+    session: &zenoh::Session,
+    key: String,
+    answer: impl Fn(&str) -> Vec<Received> + Send + Sync + 'static,
+) -> anyhow::Result<zenoh::query::Queryable<()>> {
+    session
+        .declare_queryable(&key)
+        .callback(move |query| {
+            use zenoh::Wait;
+            for (reply_key, payload) in answer(query.parameters().as_str()) {
+                let _ = query.reply(reply_key, payload).wait();
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("declaring the queryable {key}"))
+}
+
 /// Every reply to a query on `key` (which may hold wildcards) within `timeout`:
 /// (key of the reply, payload).
 pub async fn query_all(

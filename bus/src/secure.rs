@@ -13,7 +13,7 @@
 //! | from | may put | liveliness tokens | queryables and replies |
 //! |---|---|---|---|
 //! | `world` | every robot's observations, arena telemetry, faults | `alive/world/0` | none |
-//! | `agent-k` | robot k's commands, reports, final report, leave and join notices, status; any best or state; faults | `alive/agent/k`, `started/k` | the experiment, `history/k` |
+//! | `agent-k` | robot k's commands, reports, final report, leave and join notices, status; any best or state; faults | `alive/agent/k`, `started/k` | the experiment, `history/k`, bests and states (a record asked for again) |
 //! | `coordinator` | collected, curve rows, faults, requests to leave (`coordinator leave`) | `alive/coordinator/0` | the experiment |
 //! | `viewer` | nothing | none | none |
 //!
@@ -341,7 +341,13 @@ fn grants(run: &str, robots: u16) -> Vec<Grant> {
                 keys::alive(run, Role::Agent, k as u32),
                 keys::started(run, k),
             ],
-            vec![keys::config(run), keys::history(run, k)],
+            // The experiment, its history, and its records asked for again.
+            vec![
+                keys::config(run),
+                keys::history(run, k),
+                pattern::bests(run),
+                pattern::states(run),
+            ],
         ));
     }
     v.push(Grant {
@@ -468,6 +474,21 @@ mod tests {
             .map(|(_, _, k)| k)
             .collect();
         assert_eq!(tokens, ["swarm/r/alive/agent/3", "swarm/r/started/3"]);
+        // It serves the experiment, its history, and its records asked for again.
+        let serves: Vec<String> = allowed(&acl, "agent-3")
+            .into_iter()
+            .filter(|(f, m, _)| f == "ingress" && m == "declare_queryable")
+            .map(|(_, _, k)| k)
+            .collect();
+        assert_eq!(
+            serves,
+            [
+                "swarm/r/config",
+                "swarm/r/history/3",
+                "swarm/r/pso/best/*",
+                "swarm/r/pso/state/*"
+            ]
+        );
         assert!(puts(&acl, "coordinator").contains(&"swarm/r/collected".to_string()));
         assert!(!puts(&acl, "coordinator").iter().any(|k| k.contains("pso")));
         // Only the coordinator (`coordinator leave`) may ask a robot to leave.

@@ -215,3 +215,40 @@ fn a_rejoin_into_a_synchronous_run_is_refused_with_a_clear_error() {
         "{e}"
     );
 }
+
+#[test]
+fn a_record_the_bus_lost_is_asked_for_again_and_the_run_is_the_same_bit_for_bit() {
+    // A plain asynchronous run, and a leave and rejoin whose rejoiner loses a
+    // record on its way back (the case zenoh showed: its publisher did not know
+    // the new process's subscriptions yet).
+    let plain = small(4, 8);
+    let away = with_leave(small(4, 8), 1, 10.0, 8.0);
+    let back = ((10.0 + 8.0) / away.world.control_period).round() as u64 + 1;
+    let lose = |from, to, tick| Scripted::Lose { from, to, tick };
+    for (c, script, what) in [
+        (
+            &plain,
+            vec![lose(0, 1, 30), lose(2, 3, 200), lose(3, 0, 500)],
+            "plain",
+        ),
+        (
+            &away,
+            vec![lose(2, 1, back), lose(3, 1, back), lose(1, 0, back + 50)],
+            "leave and rejoin",
+        ),
+    ] {
+        let local = run_learning(c, &LocalOptions::default(), &Silent);
+        let mesh = run_mesh(c, &script).unwrap();
+        assert_eq!(mesh.lost, 3, "{what}: the script lost three records");
+        let (asked, answered) = mesh.fetched;
+        assert!(asked >= 3, "{what}: each lost record asked for: {asked}");
+        assert_eq!(answered, asked, "{what}: every one answered");
+        assert_same(&mesh.outcome.result, &local, what);
+        assert!(
+            mesh.outcome.faults.is_empty(),
+            "{what}: nobody declared dead: {:?}",
+            mesh.outcome.faults
+        );
+        assert_eq!(mesh.held(), (0..8).collect::<Vec<_>>(), "{what}");
+    }
+}

@@ -255,6 +255,29 @@ pub fn collected(run: &str) -> String {
     format!("swarm/{run}/collected")
 }
 
+/// A request for robot `from`'s record number `seq` of the asynchronous
+/// schedule (a best or a state) once more, for an agent whose bus lost it:
+/// the selector `swarm/<run>/pso/*/*?from=<from>;seq=<seq>`. Every agent's
+/// queryables on [`pattern::bests`] and [`pattern::states`] hear it; only
+/// the publisher answers, on the record's own key.
+pub fn record_request(run: &str, from: RobotId, seq: u32) -> String {
+    format!("swarm/{run}/pso/*/*?from={from};seq={seq}")
+}
+
+/// The (publisher, number) a record request's parameters (`from=3;seq=62`,
+/// as [`record_request`] writes them) ask for; `None` for any other.
+pub fn parse_record_request(parameters: &str) -> Option<(RobotId, u32)> {
+    let (mut from, mut seq) = (None, None);
+    for field in parameters.split(';') {
+        match field.split_once('=') {
+            Some(("from", v)) if from.is_none() => from = Some(v.parse().ok()?),
+            Some(("seq", v)) if seq.is_none() => seq = Some(v.parse().ok()?),
+            _ => return None,
+        }
+    }
+    Some((from?, seq?))
+}
+
 /// The telemetry keys: JSON for outside clients and the live view
 /// ([`crate::telemetry`]); the swarm never reads them.
 pub mod telemetry {
@@ -368,6 +391,26 @@ pub mod pattern {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_record_request_names_its_publisher_and_number_and_nothing_else_parses_as_one() {
+        let selector = record_request("r1", 3, 62);
+        let (key, params) = selector.split_once('?').unwrap();
+        assert_eq!(key, "swarm/r1/pso/*/*");
+        assert_eq!(parse_record_request(params), Some((3, 62)));
+        for bad in [
+            "",
+            "from=3",
+            "seq=62",
+            "from=3;seq=x",
+            "from=-1;seq=2",
+            "from=3;seq=62;x=1",
+            "from=3;from=4;seq=1",
+            "from=70000;seq=1",
+        ] {
+            assert_eq!(parse_record_request(bad), None, "{bad}");
+        }
+    }
 
     #[test]
     fn every_id_fills_its_own_chunk() {

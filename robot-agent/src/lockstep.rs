@@ -166,9 +166,41 @@ impl LockstepAgent {
         vec![self.learner.leave(tick)]
     }
 
+    /// Whether an observation waits for records that have not arrived
+    /// ([`LockstepAgent::missing`] lists them).
+    pub fn is_waiting(&self) -> bool {
+        self.gate.deferred.is_some() && !self.left
+    }
+
     /// Whether the agent has left the run (its last command was `Leave`).
     pub fn has_left(&self) -> bool {
         self.left
+    }
+
+    /// The records the observation waiting for its answer counts and that have
+    /// not arrived, by (publisher, number), of live agents only; empty when no
+    /// observation waits. The bus can lose one (a new process whose
+    /// subscriptions a publisher did not know yet): the edge then asks its
+    /// publisher for it again ([`crate::node::AgentEvent::Fetch`]).
+    pub fn missing(&self) -> Vec<(RobotId, u32)> {
+        let Some(obs) = self.gate.deferred.as_ref().filter(|_| !self.left) else {
+            return Vec::new();
+        };
+        let me = self.learner.config().robot as usize;
+        let taken = self.gate.taken.clone().unwrap_or_default();
+        let mut out = Vec::new();
+        for (r, count) in obs.records.iter().enumerate() {
+            if r == me || !self.learner.is_live(r as RobotId) {
+                continue;
+            }
+            let done = taken.get(r).copied().unwrap_or(0);
+            out.extend(
+                (done + 1..=*count)
+                    .filter(|seq| !self.gate.pending.contains_key(&(r as RobotId, *seq)))
+                    .map(|seq| (r as RobotId, seq)),
+            );
+        }
+        out
     }
 
     /// A personal best from another agent ([`LockstepAgent::on_record`]).

@@ -8,7 +8,7 @@
 
 use std::time::Duration;
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
 use protocol::{
     encode, Collected, History, IterationReport, Joining, Observation, Outage, ParticleBest,
@@ -133,7 +133,21 @@ pub enum AgentEvent {
     RunOver,
     /// The process may leave.
     Leave(Result<Leaving, AgentFailure>),
+    /// Ask the publishers of these records, by (publisher, number), for them
+    /// again: an observation has waited [`FETCH_AFTER`] for them (the bus lost
+    /// them). Their publishers answer from [`AgentNode::record`]; what comes
+    /// back goes in as [`AgentNode::on_best`] and [`AgentNode::on_state`].
+    Fetch(Vec<(RobotId, u32)>),
 }
+
+/// How long an observation waits for a record it counts before the agent asks
+/// the record's publisher for it again, and then how often it asks.
+pub const FETCH_AFTER: Duration = Duration::from_secs(1);
+
+/// How many of its own records of the asynchronous schedule an agent keeps to
+/// answer such a request (the oldest go first; a record is asked for seconds
+/// after it was published, so a few hundred would do).
+pub const RECORDS_KEPT: usize = 4096;
 
 /// The agent process's state machine, around its body.
 #[derive(Debug, Clone)]
@@ -158,6 +172,13 @@ pub struct AgentNode {
     left_at: Option<Duration>,
     /// Asked to leave at this time, waiting for the world's next observation.
     leave_asked_at: Option<Duration>,
+    /// This agent's own records of the asynchronous schedule (bests and
+    /// states), by number, the last [`RECORDS_KEPT`].
+    own_records: BTreeMap<u32, Outgoing>,
+    /// While an observation waits for records: when to ask for them again.
+    next_fetch: Option<Duration>,
+    /// Records asked for again so far.
+    fetched: u64,
 }
 
 impl AgentNode {
@@ -233,6 +254,9 @@ impl AgentNode {
             leaving: BTreeSet::new(),
             left_at: None,
             leave_asked_at: None,
+            own_records: BTreeMap::new(),
+            next_fetch: None,
+            fetched: 0,
         };
         let out = node.emit(first, now);
         (node, out)
@@ -373,6 +397,14 @@ impl AgentNode {
                     self.history.final_report = Some(f.clone());
                     Outgoing::Final(f)
                 }
+                Outgoing::Best(b) if b.seq > 0 => {
+                    self.keep(b.seq, Outgoing::Best(b.clone()));
+                    Outgoing::Best(b)
+                }
+                Outgoing::State(s) if s.seq > 0 => {
+                    self.keep(s.seq, Outgoing::State(s.clone()));
+                    Outgoing::State(s)
+                }
                 o => o,
             };
             events.push(AgentEvent::Send(o));
@@ -381,7 +413,52 @@ impl AgentNode {
             self.linger_until = Some(now + self.config.linger);
             events.push(AgentEvent::RunOver);
         }
+        let waiting = matches!(&self.body, Body::Lockstep(a) if a.is_waiting());
+        match (waiting, self.next_fetch) {
+            (true, None) => self.next_fetch = Some(now + FETCH_AFTER),
+            (false, Some(_)) => self.next_fetch = None,
+            _ => {}
+        }
         events
+    }
+
+    /// Keeps one of this agent's records, for a peer that asks for it again.
+    fn keep(&mut self, seq: u32, record: Outgoing) {
+        self.own_records.insert(seq, record);
+        while self.own_records.len() > RECORDS_KEPT {
+            self.own_records.pop_first();
+        }
+    }
+
+    /// This agent's record number `seq` of the asynchronous schedule (a
+    /// `Best` or a `State`), if it is among the last [`RECORDS_KEPT`]: the
+    /// answer to a peer that asks for it again ([`AgentEvent::Fetch`]).
+    pub fn record(&self, seq: u32) -> Option<&Outgoing> {
+        self.own_records.get(&seq)
+    }
+
+    /// How many records this agent has asked its peers for again.
+    pub fn fetched(&self) -> u64 {
+        self.fetched
+    }
+
+    /// The records to ask for again, when an observation has waited for them
+    /// long enough: once after [`FETCH_AFTER`], then every [`FETCH_AFTER`].
+    fn fetch_if_due(&mut self, now: Duration) -> Vec<AgentEvent> {
+        if self.next_fetch.is_none_or(|t| now < t) {
+            return Vec::new();
+        }
+        let missing = match &self.body {
+            Body::Lockstep(a) => a.missing(),
+            Body::Realtime(_) => Vec::new(),
+        };
+        if missing.is_empty() {
+            self.next_fetch = None;
+            return Vec::new();
+        }
+        self.next_fetch = Some(now + FETCH_AFTER);
+        self.fetched += missing.len() as u64;
+        vec![AgentEvent::Fetch(missing)]
     }
 
     /// Another agent's personal best.
@@ -500,7 +577,8 @@ impl AgentNode {
         Vec::new()
     }
 
-    /// The clock: abandonment by a live world, and the end of the linger time.
+    /// The clock: records to ask for again, abandonment by a live world, and
+    /// the end of the linger time.
     pub fn on_timer(&mut self, now: Duration) -> Vec<AgentEvent> {
         if let Some(at) = self.left_at {
             if now >= at + LEAVE_GRACE {
@@ -508,29 +586,34 @@ impl AgentNode {
             }
             return Vec::new();
         }
+        let mut events = self.fetch_if_due(now);
         if let Some(asked) = self.leave_asked_at {
             if now >= asked + LEAVE_WAIT {
                 if let Body::Lockstep(a) = &mut self.body {
                     let out = a.leave_now();
-                    return self.emit(out, now);
+                    events.extend(self.emit(out, now));
+                    return events;
                 }
             }
         }
         let silent = now.saturating_sub(self.last_observation);
         if self.may_be_abandoned() && silent > self.config.abandoned {
-            return vec![AgentEvent::Leave(Err(AgentFailure::Abandoned(
+            events.push(AgentEvent::Leave(Err(AgentFailure::Abandoned(
                 silent.as_secs_f64(),
-            )))];
+            ))));
+            return events;
         }
         match self.linger_until {
-            Some(until) if now >= until => vec![AgentEvent::Leave(Ok(Leaving::LingerOver))],
-            _ => Vec::new(),
+            Some(until) if now >= until => events.push(AgentEvent::Leave(Ok(Leaving::LingerOver))),
+            _ => {}
         }
+        events
     }
 
     /// The next moment [`AgentNode::on_timer`] has something to decide, if any:
-    /// the end of the linger time, or when a live world's silence would mean
-    /// that it has abandoned this agent. Nothing changes before it unless a
+    /// the end of the linger time, when a live world's silence would mean
+    /// that it has abandoned this agent, or when to ask again for records an
+    /// observation waits for. Nothing changes before it unless a
     /// message or a liveliness change comes in.
     pub fn poll_timeout(&self) -> Option<Duration> {
         if let Some(at) = self.left_at {
@@ -540,7 +623,7 @@ impl AgentNode {
         let abandoned = self
             .may_be_abandoned()
             .then(|| self.last_observation + self.config.abandoned + Duration::from_nanos(1));
-        [abandoned, self.linger_until, asked]
+        [abandoned, self.linger_until, asked, self.next_fetch]
             .into_iter()
             .flatten()
             .min()

@@ -28,23 +28,20 @@ fn held(z: &Value) -> Vec<u64> {
     all
 }
 
-fn rejoiner(run: &str, robot: usize, endpoint: &str, dir: &Path) -> Proc {
-    spawn(
-        "robot-agent",
-        &format!("agent-{robot}-again"),
-        &strings(&[
-            "--run",
-            run,
-            "--id",
-            &robot.to_string(),
-            "--connect",
-            endpoint,
-            "--patience",
-            "60",
-            "--rejoin",
-        ]),
-        dir,
-    )
+fn rejoiner(run: &str, robot: usize, endpoint: &str, dir: &Path, extra: &[&str]) -> Proc {
+    let mut args = strings(&[
+        "--run",
+        run,
+        "--id",
+        &robot.to_string(),
+        "--connect",
+        endpoint,
+        "--patience",
+        "60",
+        "--rejoin",
+    ]);
+    args.extend(strings(extra));
+    spawn("robot-agent", &format!("agent-{robot}-again"), &args, dir)
 }
 
 fn membership(z: &Value) -> Vec<(String, u64, u64, Value)> {
@@ -114,8 +111,20 @@ fn a_scripted_leave_carried_out_by_real_processes_is_the_local_drivers_run_bit_f
     let left = procs.get("agent-1").events();
     assert_eq!(left.last().unwrap()["reason"], "planned-leave", "{left:?}");
     procs.get("agent-1").expect = Expect::Anything;
-    procs.0.push(rejoiner("leave", 1, &endpoint, &dir));
+    // The bus loses one of robot 2's records on its way to the rejoiner (the
+    // hidden fault injection `--lose-record`): it asks robot 2 for it again,
+    // and the run is still the local driver's.
+    procs.0.push(rejoiner(
+        "leave",
+        1,
+        &endpoint,
+        &dir,
+        &["--lose-record", "2:3"],
+    ));
     procs.finish(Duration::from_secs(240));
+    let log = std::fs::read_to_string(dir.join("agent-1-again.log")).unwrap();
+    assert!(log.contains("--lose-record: dropped"), "{log}");
+    assert!(log.contains("asking their publishers again"), "{log}");
     let z = summary(&dir.join("out"));
     let mut args = run_args(4, 8, 5, 2.0, &dir.join("local"));
     args.extend(extra);
@@ -207,13 +216,12 @@ fn coordinator_leave_asks_a_robot_to_leave_and_the_others_adopt_its_particles() 
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Ignored: about 1 run in 25 here, a rejoiner over zenoh never receives one
-/// record a holder published for it after its notice, waits for it (the
-/// records gate of the asynchronous schedule), and the world with it, until
-/// the world declares the waiting agents lost 10 s later. Run it with
-/// `cargo test -p e2e --test membership -- --ignored`.
+/// A kill and a restart with the same id, and a planned leave asked over the
+/// bus and a rejoin, in one run of real processes. A record the bus loses on
+/// its way to a rejoiner (one in about 25 runs here before records were asked
+/// for again) is fetched from its publisher: no stall, no agent declared dead
+/// but the killed one.
 #[test]
-#[ignore = "a rejoiner over zenoh can miss one record and stall the run (README, Leaving and coming back)"]
 fn a_sigkilled_agent_restarted_and_one_asked_to_leave_take_their_particles_back() {
     let dir = temp("rejoin");
     let (mut procs, endpoint) = swarm("rejoin", 4, &dir);
@@ -239,11 +247,11 @@ fn a_sigkilled_agent_restarted_and_one_asked_to_leave_take_their_particles_back(
     let status = procs.get("agent-1").wait(Duration::from_secs(60));
     assert_eq!(status.code(), Some(3), "{status}");
     procs.get("agent-1").expect = Expect::Anything;
-    procs.0.push(rejoiner("rejoin", 1, &endpoint, &dir));
+    procs.0.push(rejoiner("rejoin", 1, &endpoint, &dir, &[]));
     // Robot 2 killed and restarted with the same id.
     procs.get("agent-2").kill();
     std::thread::sleep(Duration::from_millis(500));
-    procs.0.push(rejoiner("rejoin", 2, &endpoint, &dir));
+    procs.0.push(rejoiner("rejoin", 2, &endpoint, &dir, &[]));
     procs.finish(Duration::from_secs(300));
     let z = summary(&dir.join("out"));
     assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);

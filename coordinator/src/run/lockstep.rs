@@ -96,6 +96,18 @@ pub enum Scripted {
         /// The world tick.
         tick: u64,
     },
+    /// From tick `tick` on, the next record of the asynchronous schedule (a
+    /// best or a state) that `from` publishes never reaches `to`, as zenoh
+    /// loses one for a process whose subscriptions the publisher did not
+    /// know yet. `to` asks `from` for it again ([`AgentEvent::Fetch`]).
+    Lose {
+        /// The publisher.
+        from: RobotId,
+        /// The agent that never gets it.
+        to: RobotId,
+        /// The world tick.
+        tick: u64,
+    },
 }
 
 impl Scripted {
@@ -106,7 +118,8 @@ impl Scripted {
             | Scripted::WorldRestart { tick, .. }
             | Scripted::Attach { tick, .. }
             | Scripted::Leave { tick, .. }
-            | Scripted::Rejoin { tick, .. } => tick,
+            | Scripted::Rejoin { tick, .. }
+            | Scripted::Lose { tick, .. } => tick,
         }
     }
 }
@@ -127,6 +140,10 @@ pub struct MeshResult {
     pub alarms: Vec<String>,
     /// Messages the processes refused (decoding, validation, keys).
     pub dropped: u64,
+    /// Records the bus lost ([`Scripted::Lose`]).
+    pub lost: u64,
+    /// Records an agent asked their publisher for again, and the answers it got.
+    pub fetched: (u64, u64),
     /// The virtual time at the end.
     pub seconds: f64,
 }
@@ -151,6 +168,17 @@ enum Msg {
     Put { key: String, bytes: Vec<u8> },
     /// A liveliness token declared (`up`) or gone.
     Token { key: String, up: bool },
+}
+
+/// Who gets a message besides what its key says.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Route {
+    /// Every process that subscribes to its key.
+    All,
+    /// Every one but this agent: the bus lost it on the way ([`Scripted::Lose`]).
+    AllBut(RobotId),
+    /// This agent alone: a reply to its query.
+    Only(RobotId),
 }
 
 struct WorldProc {
@@ -185,7 +213,7 @@ pub struct Mesh {
     experiment: Experiment,
     limits: Limits,
     now: Duration,
-    queue: VecDeque<Msg>,
+    queue: VecDeque<(Msg, Route)>,
     /// Tokens declared now (their declaration may still be in flight).
     declared: BTreeSet<String>,
     /// Tokens whose declaration every process has seen: the liveliness history
@@ -204,6 +232,10 @@ pub struct Mesh {
     left: BTreeMap<RobotId, Result<Leaving, String>>,
     alarms: Vec<String>,
     dropped: u64,
+    /// Armed losses: (publisher, the agent that will not get its next record).
+    losing: Vec<(RobotId, RobotId)>,
+    lost: u64,
+    fetched: (u64, u64),
     /// Agent processes started with `--rejoin` so far (each one's number).
     processes: u64,
 }
@@ -249,6 +281,9 @@ impl Mesh {
             left: BTreeMap::new(),
             alarms: Vec::new(),
             dropped: 0,
+            losing: Vec::new(),
+            lost: 0,
+            fetched: (0, 0),
             processes: 0,
         })
     }
@@ -272,8 +307,8 @@ impl Mesh {
             * c.robots as u64;
         let mut steps = 0u64;
         loop {
-            while let Some(msg) = self.queue.pop_front() {
-                self.deliver(msg)?;
+            while let Some((msg, route)) = self.queue.pop_front() {
+                self.deliver(msg, route)?;
                 self.apply_script()?;
                 steps += 1;
                 if steps > limit {
@@ -302,6 +337,8 @@ impl Mesh {
             left: self.left,
             alarms: self.alarms,
             dropped: self.dropped,
+            lost: self.lost,
+            fetched: self.fetched,
             seconds: self.now.as_secs_f64(),
         })
     }
@@ -396,23 +433,30 @@ impl Mesh {
 
     fn declare(&mut self, key: String) {
         if self.declared.insert(key.clone()) {
-            self.queue.push_back(Msg::Token { key, up: true });
+            self.queue
+                .push_back((Msg::Token { key, up: true }, Route::All));
         }
     }
 
     fn undeclare(&mut self, key: String) {
         if self.declared.remove(&key) {
-            self.queue.push_back(Msg::Token { key, up: false });
+            self.queue
+                .push_back((Msg::Token { key, up: false }, Route::All));
         }
     }
 
     fn put(&mut self, key: String, bytes: Vec<u8>) {
-        self.queue.push_back(Msg::Put { key, bytes });
+        self.queue.push_back((Msg::Put { key, bytes }, Route::All));
     }
 
     /// A message to every process that subscribes to its key, in a fixed
     /// order: the world, the agents by id, the coordinator.
-    fn deliver(&mut self, msg: Msg) -> anyhow::Result<()> {
+    fn deliver(&mut self, msg: Msg, route: Route) -> anyhow::Result<()> {
+        let deaf = match route {
+            Route::Only(to) => return self.hand_agent(to, msg),
+            Route::AllBut(r) => Some(r),
+            Route::All => None,
+        };
         let key = match &msg {
             Msg::Put { key, .. } => key,
             Msg::Token { key, up } => {
@@ -442,7 +486,7 @@ impl Mesh {
         if world {
             self.hand_world(&msg)?;
         }
-        for r in agents {
+        for r in agents.filter(|r| Some(*r) != deaf) {
             self.hand_agent(r, msg.clone())?;
         }
         if coordinator {
@@ -587,8 +631,22 @@ impl Mesh {
             match e {
                 AgentEvent::Send(o) => match o {
                     Outgoing::Command(c) => self.put(keys::command(RUN, c.robot), encode(&c)),
-                    Outgoing::Best(b) => self.put(keys::best(RUN, b.particle), encode(&b)),
-                    Outgoing::State(s) => self.put(keys::state(RUN, s.particle), encode(&s)),
+                    Outgoing::Best(b) => {
+                        let route = self.route(robot, b.seq);
+                        let msg = Msg::Put {
+                            key: keys::best(RUN, b.particle),
+                            bytes: encode(&b),
+                        };
+                        self.queue.push_back((msg, route));
+                    }
+                    Outgoing::State(s) => {
+                        let route = self.route(robot, s.seq);
+                        let msg = Msg::Put {
+                            key: keys::state(RUN, s.particle),
+                            bytes: encode(&s),
+                        };
+                        self.queue.push_back((msg, route));
+                    }
                     Outgoing::Report(r) => self.put(keys::report(RUN, r.robot), encode(&r)),
                     Outgoing::Final(f) => self.put(keys::final_report(RUN, f.robot), encode(&f)),
                     Outgoing::Leaving(l) => self.put(keys::leave(RUN, l.robot), encode(&l)),
@@ -614,11 +672,50 @@ impl Mesh {
                     self.end_agent(robot, why.map_err(|e| e.to_string()));
                     return;
                 }
+                AgentEvent::Fetch(missing) => self.fetch(robot, &missing),
                 AgentEvent::AgentLost(_)
                 | AgentEvent::WorldLost
                 | AgentEvent::WorldBack(_)
                 | AgentEvent::RunOver => {}
             }
+        }
+    }
+
+    /// How record `seq` that `from` publishes travels: lost on the way to an
+    /// agent if the script armed a loss (records of the asynchronous schedule
+    /// only, numbered from 1).
+    fn route(&mut self, from: RobotId, seq: u32) -> Route {
+        let armed = self.losing.iter().position(|(f, _)| *f == from);
+        match armed {
+            Some(i) if seq > 0 => {
+                let (_, to) = self.losing.remove(i);
+                self.lost += 1;
+                Route::AllBut(to)
+            }
+            _ => Route::All,
+        }
+    }
+
+    /// Agent `to` asks for records again (`keys::record_request`): each
+    /// publisher alive and not stopped answers from what it keeps, to `to`
+    /// alone.
+    fn fetch(&mut self, to: RobotId, missing: &[(RobotId, u32)]) {
+        for &(from, seq) in missing {
+            self.fetched.0 += 1;
+            let Some(a) = self.agents[from as usize]
+                .as_ref()
+                .filter(|a| a.hung.is_none())
+            else {
+                continue;
+            };
+            let (key, bytes) = match a.node.record(seq) {
+                Some(Outgoing::Best(b)) => (keys::best(RUN, b.particle), encode(b)),
+                Some(Outgoing::State(s)) => (keys::state(RUN, s.particle), encode(s)),
+                _ => continue,
+            };
+            self.fetched.1 += 1;
+            self.queue
+                .push_back((Msg::Put { key, bytes }, Route::Only(to)));
         }
     }
 
@@ -763,6 +860,7 @@ impl Mesh {
                     }
                 }
                 Scripted::Rejoin { robot, .. } => self.start_rejoiner(robot)?,
+                Scripted::Lose { from, to, .. } => self.losing.push((from, to)),
             }
         }
         Ok(())

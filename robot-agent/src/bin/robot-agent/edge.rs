@@ -96,9 +96,45 @@ pub struct Args {
     /// once and goes on. Needs `pso.schedule = "asynchronous"`.
     #[arg(long)]
     pub rejoin: bool,
+    /// Fault injection for the tests: `R:N` drops the N-th record of the
+    /// asynchronous schedule (a best or a state) this process receives from
+    /// robot R, as the bus can lose one; the agent then asks R for it again.
+    #[arg(long, hide = true, value_name = "R:N", value_parser = lose_record)]
+    pub lose_record: Option<(RobotId, u32)>,
     /// The body.
     #[command(flatten)]
     pub body: crate::drive::BodyArgs,
+}
+
+fn lose_record(s: &str) -> Result<(RobotId, u32), String> {
+    let (r, n) = s.split_once(':').ok_or("expected R:N")?;
+    let r = r.parse().map_err(|e| format!("robot `{r}`: {e}"))?;
+    let n = n.parse().map_err(|e| format!("N `{n}`: {e}"))?;
+    Ok((r, n))
+}
+
+/// Drops the record `--lose-record` names, once.
+struct Loser {
+    target: Option<(RobotId, u32)>,
+    seen: u32,
+}
+
+impl Loser {
+    /// Whether to drop this record of `from` (numbered `seq`).
+    fn drops(&mut self, from: RobotId, seq: u32) -> bool {
+        match self.target {
+            Some((r, n)) if r == from && seq > 0 => {
+                self.seen += 1;
+                if self.seen == n {
+                    tracing::warn!(from, seq, "--lose-record: dropped this record");
+                    self.target = None;
+                    return true;
+                }
+                false
+            }
+            _ => false,
+        }
+    }
 }
 
 /// The exit status of an agent after a planned leave: a new process started
@@ -209,6 +245,35 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         served.lock().expect("not poisoned").history_chunks()
     })
     .await?;
+    // Our records of the asynchronous schedule, for a peer whose bus lost one
+    // and asks again (`keys::record_request`): answered on their own keys.
+    let mut record_qs = Vec::new();
+    for (pattern, bests) in [(pattern::bests(&run), true), (pattern::states(&run), false)] {
+        let served = node.clone();
+        let (run, me) = (run.clone(), id);
+        record_qs.push(
+            bus::serve_by(&session, pattern, move |params| {
+                let Some((from, seq)) = keys::parse_record_request(params) else {
+                    return Vec::new();
+                };
+                if from != me {
+                    return Vec::new();
+                }
+                match served.lock().expect("not poisoned").record(seq) {
+                    Some(Outgoing::Best(b)) if bests => {
+                        vec![(keys::best(&run, b.particle), encode(b))]
+                    }
+                    Some(Outgoing::State(s)) if !bests => {
+                        vec![(keys::state(&run, s.particle), encode(s))]
+                    }
+                    _ => Vec::new(),
+                }
+            })
+            .await?,
+        );
+    }
+    // Records asked for again come back here.
+    let (refetch, mut fetched) = tokio::sync::mpsc::unbounded_channel::<bus::Received>();
     // The token last: when others see it, our subscribers are in place.
     let _token = session
         .liveliness()
@@ -237,6 +302,10 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
     let mut feed = StatusFeed::declare(&session, &run, id, args.telemetry_hz).await?;
     feed.held = node.lock().expect("not poisoned").status().particles;
     let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
+    let mut loser = Loser {
+        target: args.lose_record,
+        seen: 0,
+    };
     let mut ticks = crate::drive::Deadlines::new(period);
     let mut signals = crate::drive::Signals::new()?;
     loop {
@@ -307,12 +376,25 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
                 None => Vec::new(),
             },
             Some(sample) = bests.recv() => match inbox.take::<ParticleBest>(&sample) {
+                Some(b) if loser.drops(b.from, b.seq) => Vec::new(),
                 Some(b) => node.lock().expect("not poisoned").on_best(b, clock.elapsed()),
                 None => Vec::new(),
             },
             Some(sample) = states.recv() => match inbox.take::<ParticleState>(&sample) {
+                Some(s) if loser.drops(s.from, s.seq) => Vec::new(),
                 Some(s) => node.lock().expect("not poisoned").on_state(s, clock.elapsed()),
                 None => Vec::new(),
+            },
+            Some(sample) = fetched.recv() => match keys::parse(&run, &sample.0) {
+                Some(keys::Key::Best(_)) => match inbox.take::<ParticleBest>(&sample) {
+                    Some(b) => node.lock().expect("not poisoned").on_best(b, clock.elapsed()),
+                    None => Vec::new(),
+                },
+                Some(keys::Key::State(_)) => match inbox.take::<ParticleState>(&sample) {
+                    Some(s) => node.lock().expect("not poisoned").on_state(s, clock.elapsed()),
+                    None => Vec::new(),
+                },
+                _ => Vec::new(),
             },
             Some(sample) = leaves.recv() => match inbox.take::<protocol::Leaving>(&sample) {
                 Some(l) => node.lock().expect("not poisoned").on_leaving(l, clock.elapsed()),
@@ -357,6 +439,25 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
                     );
                 }
                 AgentEvent::AgentLost(r) => tracing::warn!(robot = id, lost = r, "agent lost"),
+                AgentEvent::Fetch(missing) => {
+                    tracing::warn!(
+                        robot = id,
+                        ?missing,
+                        "records the world counts have not arrived: asking their publishers again"
+                    );
+                    let (session, run, back) = (session.clone(), run.clone(), refetch.clone());
+                    tokio::spawn(async move {
+                        for (from, seq) in missing {
+                            let request = keys::record_request(&run, from, seq);
+                            match bus::query_all(&session, &request, Duration::from_secs(1)).await {
+                                Ok(replies) => replies.into_iter().for_each(|r| {
+                                    let _ = back.send(r);
+                                }),
+                                Err(e) => tracing::warn!("{e:#}"),
+                            }
+                        }
+                    });
+                }
                 AgentEvent::WorldLost => {
                     tracing::warn!(robot = id, "world lost: pausing until it is back")
                 }
@@ -419,9 +520,8 @@ const REJOIN_SETTLE: Duration = Duration::from_secs(1);
 /// notice is out the world counts the others' records for it, so it would wait
 /// for that record for ever, and the world with it. Seeing a peer's token
 /// proves our end of the link, not theirs; the settle time covers theirs. It
-/// is a heuristic: it made the stall rarer in the tests, not impossible (a
-/// record can still go missing: README, "Known bug"); the robust way, a late
-/// record fetched again from its publisher, is not built.
+/// is a heuristic that makes a lost record rarer; one lost all the same is
+/// asked for again from its publisher ([`AgentEvent::Fetch`]).
 async fn linked_to_the_others(
     session: &bus::zenoh::Session,
     run: &str,
