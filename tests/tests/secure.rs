@@ -620,3 +620,70 @@ fn a_secured_run_equals_the_local_one_while_intruders_try_every_way_in() {
     assert_eq!(secured["faults"].as_array().unwrap().len(), 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A record the bus loses in a secured asynchronous run (the hidden fault
+/// injection `--lose-record`) is asked for again and answered through the
+/// access control (an agent may serve bests and states): the run is the local
+/// one bit for bit.
+#[test]
+fn a_record_lost_in_a_secured_asynchronous_run_is_fetched_through_the_access_control() {
+    let dir = temp("secure-fetch");
+    let (certs_dir, _) = certs("sf", &dir);
+    let (world, endpoint) = start_world("sf", &dir, Some(&certs_dir));
+    let mut procs = Procs(vec![world]);
+    for i in 0..ROBOTS {
+        let mut args = strings(&[
+            "--run",
+            "sf",
+            "--id",
+            &i.to_string(),
+            "--connect",
+            &endpoint,
+            "--patience",
+            "60",
+        ]);
+        args.extend(secure_flags(Some(&certs_dir)));
+        if i == 1 {
+            args.extend(strings(&["--lose-record", "2:3"]));
+        }
+        procs
+            .0
+            .push(spawn("robot-agent", &format!("agent-{i}"), &args, &dir));
+    }
+    let schedule = strings(&["--schedule", "asynchronous"]);
+    let mut args = run_args(ROBOTS, POPULATION, 5, 2.0, &dir.join("out"));
+    args.extend(schedule.iter().cloned());
+    args.extend(zenoh_args("sf", &endpoint));
+    args.extend(secure_flags(Some(&certs_dir)));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    procs.finish(Duration::from_secs(180));
+    let log = std::fs::read_to_string(dir.join("agent-1.log")).unwrap();
+    assert!(log.contains("--lose-record: dropped"), "{log}");
+    assert!(log.contains("asking their publishers again"), "{log}");
+    let z = summary(&dir.join("out"));
+    let mut args = run_args(ROBOTS, POPULATION, 5, 2.0, &dir.join("local"));
+    args.extend(schedule);
+    let status = std::process::Command::new(bin("coordinator"))
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let l = summary(&dir.join("local"));
+    for key in [
+        "best_weights",
+        "final_fitness_mean",
+        "evaluations",
+        "schedule",
+    ] {
+        assert_eq!(z[key], l[key], "{key}");
+    }
+    assert!(
+        z["faults"].as_array().unwrap().is_empty(),
+        "nobody waited long enough to be declared dead: {}",
+        z["faults"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

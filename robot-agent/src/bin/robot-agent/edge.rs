@@ -259,6 +259,7 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
                 if from != me {
                     return Vec::new();
                 }
+                tracing::info!(robot = me, seq, "a peer asks for our record again");
                 match served.lock().expect("not poisoned").record(seq) {
                     Some(Outgoing::Best(b)) if bests => {
                         vec![(keys::best(&run, b.particle), encode(b))]
