@@ -271,6 +271,192 @@ fn sigterm_mid_evaluation_is_a_planned_leave_that_stops_both_wheels() {
     }
 }
 
+/// Sends `signal` to `pid`.
+fn signal(signal: &str, pid: u32) {
+    assert!(Command::new("kill")
+        .args([signal, &pid.to_string()])
+        .status()
+        .unwrap()
+        .success());
+}
+
+/// How long until both of the Khepera IV's set points read 0 (at most 5 s).
+fn until_stopped(k4: &Khepera4) -> Duration {
+    let t0 = Instant::now();
+    while (k4.i16_at(0x18), k4.i16_at(0x1A)) != (0, 0) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "the wheels never stopped"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    t0.elapsed()
+}
+
+/// Waits until a wheel of the Khepera IV turns.
+fn until_driving(k4: &Khepera4) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while (k4.i16_at(0x18), k4.i16_at(0x1A)) == (0, 0) {
+        assert!(Instant::now() < deadline, "the wheels never turned");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// The processes whose command line holds `needle`.
+fn processes_with(needle: &str) -> Vec<u32> {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| {
+                    String::from_utf8_lossy(&c)
+                        .replace('\0', " ")
+                        .contains(needle)
+                })
+                .unwrap_or(false)
+        })
+        .collect()
+}
+
+/// Nothing on a Khepera IV stops its wheels when the program driving them
+/// dies: the agent drives its bus through its own watchdog child (`--watchdog`,
+/// on by default for a local bus), which stops them when the agent hangs
+/// (SIGSTOP) and when it is SIGKILLed, within half a second, and then exits.
+#[test]
+fn a_hung_or_sigkilled_khepera4_agent_has_its_wheels_stopped_by_its_watchdog() {
+    let dir = temp("k4-watchdog");
+    let (k4, i2c, stop) = Khepera4::serve([120, 300, 900, 2500, 900, 300, 120, 60]);
+    let cfg = config(
+        &dir,
+        "name = \"dog\"\nrobots = 1\neval_span_s = 5.0\n[pso]\npopulation = 2\niterations = 20\ndim = 22\n\
+         [world]\ncontrol_period = 0.008\n[body]\nkind = \"khepera4\"\nrecovery_s = 0.0\n",
+    );
+    // One learning run of the robot, its agent started with `--watchdog WHEN`.
+    let learn = |when: &str| {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let out = dir.join(format!("out-{when}"));
+        let mut procs = Procs(vec![coordinator("dog", &cfg, &endpoint, &out, &dir)]);
+        procs.0.push(spawn(
+            "robot-agent",
+            &format!("agent-{when}"),
+            &strings(&[
+                "--run",
+                "dog",
+                "--id",
+                "0",
+                "--body",
+                "khepera4",
+                "--i2c",
+                &i2c,
+                "--watchdog",
+                when,
+                "--connect",
+                &endpoint,
+                "--patience",
+                "60",
+            ]),
+            &dir,
+        ));
+        wait_for_event(
+            &dir.join(format!("agent-{when}.out")),
+            "ready",
+            Duration::from_secs(60),
+        );
+        until_driving(&k4);
+        procs
+    };
+    let watchdog = format!("relay --once --body khepera4 --i2c {i2c}");
+    let mut procs = learn("on");
+    assert_eq!(processes_with(&watchdog).len(), 1, "one watchdog child");
+    let agent = procs.0.last_mut().unwrap();
+    // Hung: the wheels stop; woken, it drives again.
+    signal("-STOP", agent.pid());
+    let hung = until_stopped(&k4);
+    std::thread::sleep(Duration::from_millis(300));
+    signal("-CONT", agent.pid());
+    until_driving(&k4);
+    // SIGKILLed: the wheels stop, and the watchdog ends.
+    let t0 = Instant::now();
+    agent.kill();
+    until_stopped(&k4);
+    let killed = t0.elapsed();
+    eprintln!("wheels stopped {hung:?} after SIGSTOP, {killed:?} after SIGKILL");
+    assert!(hung < Duration::from_millis(500), "{hung:?} after SIGSTOP");
+    assert!(
+        killed < Duration::from_millis(500),
+        "{killed:?} after SIGKILL"
+    );
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while !processes_with(&watchdog).is_empty() {
+        assert!(Instant::now() < deadline, "the watchdog outlived its agent");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for p in &mut procs.0 {
+        p.kill();
+    }
+    // The control: with no watchdog, a SIGKILLed agent leaves the wheels turning.
+    let mut procs = learn("off");
+    assert!(processes_with(&watchdog).is_empty(), "no watchdog child");
+    procs.0.last_mut().unwrap().kill();
+    std::thread::sleep(Duration::from_millis(500));
+    assert_ne!(
+        (k4.i16_at(0x18), k4.i16_at(0x1A)),
+        (0, 0),
+        "the control: nothing else stops the wheels"
+    );
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    for p in &mut procs.0 {
+        p.kill();
+    }
+}
+
+/// A measurement, not a check: the tick timing of a Khepera IV agent at its
+/// 8 ms period without and with the wheels' watchdog between it and the bus
+/// (`cargo test -p e2e --test bodies measure_the_watchdog -- --ignored
+/// --nocapture`).
+#[test]
+#[ignore]
+fn measure_the_watchdog_at_8_ms() {
+    let dir = temp("k4-measure");
+    let cfg = config(
+        &dir,
+        "name = \"m\"\nseed = 5\nrobots = 1\neval_span_s = 1.0\nfinal_evaluations = 2\n\
+         final_span_s = 1.0\n[pso]\npopulation = 3\niterations = 3\nreevals = 1\ndim = 22\n\
+         [world]\ncontrol_period = 0.008\n[body]\nkind = \"khepera4\"\nrecovery_s = 0.08\n",
+    );
+    for when in ["off", "on", "off", "on"] {
+        let (_k4, i2c, stop) = Khepera4::serve([120, 300, 900, 2500, 900, 300, 120, 60]);
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let out = dir.join(format!("out-{when}"));
+        let mut procs = Procs(vec![coordinator("m", &cfg, &endpoint, &out, &dir)]);
+        procs.0.push(spawn(
+            "robot-agent",
+            &format!("agent-{when}"),
+            &strings(&[
+                "--run",
+                "m",
+                "--id",
+                "0",
+                "--body",
+                "khepera4",
+                "--i2c",
+                &i2c,
+                "--watchdog",
+                when,
+                "--connect",
+                &endpoint,
+                "--patience",
+                "60",
+            ]),
+            &dir,
+        ));
+        procs.finish(Duration::from_secs(120));
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        eprintln!("watchdog {when}: {}", summary(&out)["tick_timing"]["0"]);
+    }
+}
+
 /// A measurement, not a check (run it by hand, with release binaries):
 /// `cargo build --release --workspace && E2E_BIN_DIR=target/release cargo test
 /// --release -p e2e --test bodies -- --ignored --nocapture`. Four Khepera III

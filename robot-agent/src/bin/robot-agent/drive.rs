@@ -43,6 +43,32 @@ pub struct BodyArgs {
     /// leaves (one failed tick reuses the last readings).
     #[arg(long, default_value_t = 10, value_name = "N")]
     pub max_bus_failures: u32,
+    /// The wheels' watchdog. Nothing on a Khepera stops its wheels when the
+    /// program driving them dies: with the watchdog the agent reaches the bus
+    /// through a child process (`robot-agent relay --once` on 127.0.0.1, in
+    /// its own process group) that stops the wheels when the agent is
+    /// SIGKILLed, hangs or goes silent for `--watchdog-ms`, and then exits.
+    /// `auto`: for a local bus (/dev/i2c-N); a `tcp:` relay has its own
+    /// watchdog. `on`: for a `tcp:` bus too. `off`: the agent drives the bus
+    /// itself (a SIGKILLed agent then leaves the wheels turning).
+    #[arg(long, value_enum, default_value_t = Watchdog::Auto, value_name = "WHEN")]
+    pub watchdog: Watchdog,
+    /// Milliseconds without a bus transaction after which the watchdog stops
+    /// the wheels (the agent reads its body every control period: 32 ms on a
+    /// Khepera III, 8 ms on a Khepera IV).
+    #[arg(long, default_value_t = 250, value_name = "MS")]
+    pub watchdog_ms: u64,
+}
+
+/// When the agent reaches its bus through a watchdog child (`--watchdog`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Watchdog {
+    /// For a local bus, not for a `tcp:` relay (which has its own).
+    Auto,
+    /// Always.
+    On,
+    /// Never: the agent drives the bus itself.
+    Off,
 }
 
 /// A body, whichever bus it is on.
@@ -86,6 +112,17 @@ pub fn open(args: &BodyArgs) -> anyhow::Result<DynBody> {
         );
     }
     let addresses = addresses(args.addresses.as_deref())?;
+    let guarded = match args.watchdog {
+        Watchdog::Auto => !bus.starts_with("tcp:"),
+        Watchdog::On => true,
+        Watchdog::Off => false,
+    };
+    if guarded {
+        let at = watchdog(args, bus)?;
+        let b = relay::RelayBus::connect(at, Duration::from_millis(500))
+            .with_context(|| format!("connecting to the wheels' watchdog at {at}"))?;
+        return start(args, b, &addresses);
+    }
     if let Some(addr) = bus.strip_prefix("tcp:") {
         let at = addr
             .to_socket_addrs()
@@ -98,6 +135,61 @@ pub fn open(args: &BodyArgs) -> anyhow::Result<DynBody> {
     } else {
         open_linux(args, bus, &addresses)
     }
+}
+
+/// Starts the wheels' watchdog for `bus`: this binary's `relay --once` on a
+/// free port of 127.0.0.1, in its own process group (a Ctrl-C for the agent
+/// must not kill it first: the agent stops the wheels through it). Returns
+/// where it listens. It ends after the agent's connection does, wheels stopped.
+fn watchdog(args: &BodyArgs, bus: &str) -> anyhow::Result<std::net::SocketAddr> {
+    use std::io::BufRead;
+    use std::os::unix::process::CommandExt;
+    if args.watchdog_ms == 0 {
+        bail!("`--watchdog-ms` must be at least 1");
+    }
+    let exe = std::env::current_exe().context("finding this binary to start the watchdog")?;
+    let mut command = std::process::Command::new(exe);
+    command.args([
+        "relay",
+        "--once",
+        "--body",
+        args.body.name(),
+        "--i2c",
+        bus,
+        "--listen",
+        "127.0.0.1:0",
+        "--silence-ms",
+        &args.watchdog_ms.to_string(),
+    ]);
+    if let Some(list) = &args.addresses {
+        command.args(["--addresses", list]);
+    }
+    let mut child = command
+        .process_group(0)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .context("starting the wheels' watchdog (robot-agent relay --once)")?;
+    let stdout = child.stdout.take().expect("piped");
+    let mut line = String::new();
+    std::io::BufReader::new(stdout)
+        .read_line(&mut line)
+        .context("reading the watchdog's first line")?;
+    let listen = serde_json::from_str::<serde_json::Value>(&line)
+        .ok()
+        .and_then(|v| v["listen"].as_str().map(str::to_string));
+    let Some(listen) = listen else {
+        let status = child.wait().ok();
+        bail!(
+            "the wheels' watchdog did not start (its status: {status:?}; its error is above);              `--watchdog off` drives the bus without it"
+        );
+    };
+    tracing::info!(%listen, pid = child.id(), "wheels' watchdog started");
+    // Reaped when it ends.
+    std::thread::spawn(move || child.wait());
+    listen
+        .parse()
+        .with_context(|| format!("the watchdog's address `{listen}`"))
 }
 
 #[cfg(target_os = "linux")]
@@ -368,9 +460,10 @@ pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
 /// Flags of `robot-agent relay`.
 #[derive(Debug, clap::Args)]
 pub struct RelayArgs {
-    /// The robot's I2C bus, such as /dev/i2c-0.
-    #[arg(long, value_name = "DEVICE")]
-    pub i2c: std::path::PathBuf,
+    /// The robot's I2C bus, such as /dev/i2c-0 (or `tcp:HOST:PORT` of another
+    /// relay).
+    #[arg(long, value_name = "BUS")]
+    pub i2c: String,
     /// Address to listen on (one agent at a time).
     #[arg(long, default_value = "0.0.0.0:7700", value_name = "HOST:PORT")]
     pub listen: String,
@@ -386,6 +479,10 @@ pub struct RelayArgs {
     /// agent ticks every 32 ms while it learns).
     #[arg(long, default_value_t = 500, value_name = "MS")]
     pub silence_ms: u64,
+    /// Serve one agent, then exit (the wheels' watchdog that an agent starts
+    /// for itself, `robot-agent --watchdog`).
+    #[arg(long)]
+    pub once: bool,
 }
 
 /// The writes (address, bytes) that stop a body's wheels.
@@ -407,50 +504,95 @@ fn stop_writes(body: Kind, addresses: &[u8]) -> anyhow::Result<Vec<(u8, Vec<u8>)
     })
 }
 
-/// Serves the robot's I2C bus over TCP, one connection at a time, stopping the
-/// wheels whenever the agent goes silent or away.
+/// Serves the robot's I2C bus over TCP, one connection at a time (one only
+/// with `--once`), stopping the wheels whenever the agent goes silent or away.
 pub async fn relay(a: RelayArgs) -> anyhow::Result<()> {
     let addresses = addresses(a.addresses.as_deref())?;
     let stops = stop_writes(a.body, &addresses)?;
     if a.silence_ms == 0 {
         bail!("`--silence-ms` must be at least 1");
     }
+    if let Some(addr) = a.i2c.strip_prefix("tcp:") {
+        let at = addr
+            .to_socket_addrs()
+            .with_context(|| format!("`--i2c {}`: not a HOST:PORT", a.i2c))?
+            .next()
+            .with_context(|| format!("`--i2c {}`: no address", a.i2c))?;
+        let bus = relay::RelayBus::connect(at, Duration::from_millis(500))
+            .with_context(|| format!("connecting to the I2C relay at {at}"))?;
+        return relay_on(&a, bus, &stops);
+    }
     #[cfg(target_os = "linux")]
     {
-        use embedded_hal::i2c::I2c;
-        let mut bus = robot_agent::body::linux::LinuxBus::open(&a.i2c)?;
-        let listener = std::net::TcpListener::bind(&a.listen)
-            .with_context(|| format!("listening on {}", a.listen))?;
-        println!(
-            "{}",
-            json!({"event": "relaying", "i2c": a.i2c.display().to_string(), "listen": listener.local_addr()?.to_string()})
-        );
-        let silence = Duration::from_millis(a.silence_ms);
-        let mut stop = |b: &mut robot_agent::body::linux::LinuxBus| {
-            for (address, bytes) in &stops {
-                if let Err(e) = b.write(*address, bytes) {
-                    tracing::error!("could not stop the wheels at {address:#04x}: {e}");
-                }
-            }
-        };
-        tokio::task::block_in_place(|| loop {
-            let (mut stream, peer) = listener.accept()?;
-            stream.set_nodelay(true)?;
-            tracing::info!(%peer, "agent connected");
-            match relay::serve_guarded(&mut stream, &mut bus, silence, &mut stop) {
-                Ok(n) => tracing::info!(%peer, transactions = n, "agent left; wheels stopped"),
-                Err(e) => tracing::warn!(%peer, "connection closed: {e}; wheels stopped"),
-            }
-        })
+        let bus = robot_agent::body::linux::LinuxBus::open(std::path::Path::new(&a.i2c))?;
+        relay_on(&a, bus, &stops)
     }
     #[cfg(not(target_os = "linux"))]
     {
         let _ = stops;
-        bail!(
-            "`relay --i2c {}`: a local I2C bus needs Linux",
-            a.i2c.display()
-        )
+        bail!("`relay --i2c {}`: a local I2C bus needs Linux", a.i2c)
     }
+}
+
+/// The first connection to `listener` within `limit`.
+fn accept_within(
+    listener: &std::net::TcpListener,
+    limit: Duration,
+) -> anyhow::Result<(std::net::TcpStream, std::net::SocketAddr)> {
+    listener.set_nonblocking(true)?;
+    let deadline = std::time::Instant::now() + limit;
+    loop {
+        match listener.accept() {
+            Ok((stream, peer)) => {
+                stream.set_nonblocking(false)?;
+                return Ok((stream, peer));
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                if std::time::Instant::now() >= deadline {
+                    bail!("no agent connected within {} s", limit.as_secs());
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+}
+
+fn relay_on<B: embedded_hal::i2c::I2c>(
+    a: &RelayArgs,
+    mut bus: B,
+    stops: &[(u8, Vec<u8>)],
+) -> anyhow::Result<()> {
+    let listener = std::net::TcpListener::bind(&a.listen)
+        .with_context(|| format!("listening on {}", a.listen))?;
+    println!(
+        "{}",
+        json!({"event": "relaying", "i2c": a.i2c, "listen": listener.local_addr()?.to_string()})
+    );
+    let silence = Duration::from_millis(a.silence_ms);
+    let mut stop = |b: &mut B| {
+        for (address, bytes) in stops {
+            if let Err(e) = b.write(*address, bytes) {
+                tracing::error!("could not stop the wheels at {address:#04x}: {e:?}");
+            }
+        }
+    };
+    tokio::task::block_in_place(|| loop {
+        let (mut stream, peer) = match a.once {
+            // The agent that started it connects at once, or is gone.
+            true => accept_within(&listener, Duration::from_secs(10))?,
+            false => listener.accept()?,
+        };
+        stream.set_nodelay(true)?;
+        tracing::info!(%peer, "agent connected");
+        match relay::serve_guarded(&mut stream, &mut bus, silence, &mut stop) {
+            Ok(n) => tracing::info!(%peer, transactions = n, "agent left; wheels stopped"),
+            Err(e) => tracing::warn!(%peer, "connection closed: {e}; wheels stopped"),
+        }
+        if a.once {
+            return Ok(());
+        }
+    })
 }
 
 #[cfg(test)]
