@@ -80,6 +80,11 @@ pub struct LockstepAgent {
     asked: Option<SlotId>,
     /// The last command sent and the (epoch, tick) it answered.
     last: Option<((u64, u64), Command)>,
+    /// The newest (epoch, tick) answered since the world was last seen to go:
+    /// an observation from before it (a late copy, or a forgery) is dropped.
+    newest: Option<(u64, u64)>,
+    /// Observations dropped for being older than `newest`.
+    stale: u64,
     gate: Gate,
     /// How the schedule goes, counted in the ticks this agent answered.
     stats: ScheduleStats,
@@ -123,6 +128,8 @@ impl LockstepAgent {
             current: None,
             asked: None,
             last: None,
+            newest: None,
+            stale: 0,
             gate: Gate::default(),
             stats: ScheduleStats::default(),
             ticks: 0,
@@ -164,6 +171,19 @@ impl LockstepAgent {
         self.left = true;
         let tick = self.last.as_ref().map_or(0, |((_, t), _)| *t);
         vec![self.learner.leave(tick)]
+    }
+
+    /// The world's liveliness went: the next world may be any epoch (its clock
+    /// need not be ahead of the last one's), so observations are no longer
+    /// held to the newest one answered until one of it is.
+    pub fn world_gone(&mut self) {
+        self.newest = None;
+    }
+
+    /// Observations dropped because they were older than the newest one
+    /// answered (a late copy, or a forgery in a run that is not secured).
+    pub fn stale_observations(&self) -> u64 {
+        self.stale
     }
 
     /// Whether an observation waits for records that have not arrived
@@ -282,6 +302,13 @@ impl LockstepAgent {
                 return vec![Outgoing::Command(cmd.clone())];
             }
         }
+        if self.newest.is_some_and(|n| (obs.epoch, obs.tick) < n) {
+            // A world's ticks only go forward, and a new world (a restart) takes
+            // a newer epoch after the old one's liveliness went
+            // ([`LockstepAgent::world_gone`]): this one is a late copy or forged.
+            self.stale += 1;
+            return Vec::new();
+        }
         let me = self.learner.config().robot as usize;
         if self.gate.taken.is_none() {
             // Back in a run in progress: the records counted so far are the
@@ -329,6 +356,7 @@ impl LockstepAgent {
                 self.count_tick(obs, &c);
             }
             self.last = Some(((obs.epoch, obs.tick), c));
+            self.newest = Some((obs.epoch, obs.tick));
         }
         out
     }
@@ -602,6 +630,60 @@ mod tests {
         assert_eq!(drive.intent, Intent::Drive);
         let again = core.on_observation(&obs(1, 1, Some(s)));
         assert_eq!(again, vec![Outgoing::Command(drive)]);
+    }
+
+    #[test]
+    fn an_observation_older_than_the_newest_answered_is_dropped_until_the_world_goes() {
+        // The stall a plain swarm showed under forgery: a forged tick-0
+        // observation between the world's made the agent drop its evaluation
+        // each time, so it never finished one.
+        let (mut a, _) = LockstepAgent::new(config(0, 1));
+        let (mut b, _) = LockstepAgent::new(config(0, 1));
+        let Intent::Place(s) = command(&a.on_observation(&obs(0, 9, None))).intent else {
+            panic!()
+        };
+        b.on_observation(&obs(0, 9, None));
+        for tick in 1..4 {
+            let driven = command(&a.on_observation(&obs(tick, 9, Some(s))));
+            assert_eq!(driven.intent, Intent::Drive);
+            b.on_observation(&obs(tick, 9, Some(s)));
+            // An older tick of this epoch, and an older epoch: no answer.
+            assert!(a.on_observation(&obs(0, 9, None)).is_empty());
+            assert!(a.on_observation(&obs(0, 1, None)).is_empty());
+        }
+        assert_eq!(a.stale_observations(), 6);
+        assert_eq!(a.assignment(), b.assignment(), "the evaluation went on");
+        let (_, out_a) = play_from(&mut a, 9, 4, Some(s));
+        let (_, out_b) = play_from(&mut b, 9, 4, Some(s));
+        assert_eq!(out_a, out_b, "the forgeries changed nothing");
+        // Once the world's liveliness went, a new world of any epoch is heard.
+        let (mut c, _) = LockstepAgent::new(config(0, 1));
+        c.on_observation(&obs(0, 9, None));
+        assert!(c.on_observation(&obs(0, 1, None)).is_empty());
+        c.world_gone();
+        assert_eq!(command(&c.on_observation(&obs(0, 1, None))).tick, 0);
+    }
+
+    /// [`play`] from tick `from` of epoch `epoch`, the slot `slot` placed.
+    fn play_from(
+        core: &mut LockstepAgent,
+        epoch: u64,
+        from: u64,
+        mut slot: Option<SlotId>,
+    ) -> (u64, Vec<Outgoing>) {
+        let (mut driven, mut all) = (0, Vec::new());
+        for tick in from..10_000 {
+            let out = core.on_observation(&obs(tick, epoch, slot));
+            let c = command(&out);
+            all.extend(out);
+            match c.intent {
+                Intent::Place(s) | Intent::Start(s) => slot = Some(s),
+                Intent::Drive => driven += 1,
+                Intent::Done => return (driven, all),
+                Intent::Wait { .. } | Intent::Leave => {}
+            }
+        }
+        panic!("no end");
     }
 
     #[test]

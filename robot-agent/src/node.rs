@@ -549,6 +549,11 @@ impl AgentNode {
             return Vec::new();
         }
         let mut events = Vec::new();
+        if !up {
+            if let Body::Lockstep(a) = &mut self.body {
+                a.world_gone();
+            }
+        }
         let learning = self.started && !self.body.learner().is_done();
         if !up && self.world_up && learning {
             self.outage = Some((now, self.body.learner().swarm().iteration_under_way()));

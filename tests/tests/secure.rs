@@ -184,9 +184,11 @@ struct Attack {
 ///   on robot 3's own command key and gives robot 3 a blind robot's readings on
 ///   its own observation key, whenever robot 3 gets an observation.
 ///
-/// Without `forge_robots`, only the bests and the tokens: a plain swarm given
-/// the forged observations and commands too stalled in a trial (no iteration
-/// in 4 minutes), so it would not end; which forgery stalls it is not known.
+/// Without `forge_robots`, only the bests and the tokens. (A plain swarm given
+/// the forged observations once stalled: each agent took the forged tick-0
+/// observation for a new one and dropped the evaluation in progress, so none
+/// ever finished. An agent now drops an observation older than the newest it
+/// answered, and the plain run below ends under every forgery.)
 fn attack(
     a: Attack,
     ready: impl FnOnce(),
@@ -459,7 +461,7 @@ fn attacked_run(
         ca: secure.map(|(d, _)| d.join("ca.pem")),
         outsider,
         impostor: secure.map(|(d, _)| d.to_path_buf()),
-        forge_robots: secure.is_some(),
+        forge_robots: true,
     };
     let stop = dir.join("stop-attack");
     let mut attacker = std::process::Command::new(std::env::current_exe().unwrap())

@@ -472,7 +472,17 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
                 ),
                 AgentEvent::Leave(Ok(why)) => {
                     let drops = inbox.drops();
-                    tracing::info!(robot = id, dropped = drops.total(), kinds = ?drops.snapshot(), "agent done");
+                    let stale = match node.lock().expect("not poisoned").body() {
+                        robot_agent::node::Body::Lockstep(a) => a.stale_observations(),
+                        robot_agent::node::Body::Realtime(_) => 0,
+                    };
+                    tracing::info!(
+                        robot = id,
+                        dropped = drops.total(),
+                        kinds = ?drops.snapshot(),
+                        stale_observations = stale,
+                        "agent done"
+                    );
                     drop(started_token);
                     return Ok(match why {
                         Leaving::Collected => {
