@@ -5,6 +5,12 @@ the faults, from the run's JSON telemetry (README.md, "Telemetry").
 
     pip install eclipse-zenoh==1.10.2     # the zenoh the binaries are built with
     python examples/watch.py --run NAME [--connect tcp/127.0.0.1:7447]
+    python examples/watch.py --run NAME --secure DIR [--connect tls/127.0.0.1:7447]
+
+--secure DIR joins a secured run (`launch/spawn.sh N --secure`, `coordinator certs`)
+with the folder's `viewer` certificate: TLS links only, both ends authenticated by
+the run's CA; the run's access control lets a viewer hear the telemetry and the
+liveliness tokens, nothing else.
 
 launch/spawn.sh prints the run's name and the world's endpoint. The zenoh command
 line does the same with `z_sub -k 'swarm/NAME/telemetry/**' -e tcp/127.0.0.1:7447`.
@@ -32,7 +38,41 @@ def parse_args():
     ap.add_argument("--until-done", action="store_true",
                     help="stop once the coordinator has left (the run is over)")
     ap.add_argument("--json", action="store_true", help="one JSON object per line")
+    ap.add_argument("--secure", metavar="DIR",
+                    help="join a secured run with DIR's viewer certificate (made by coordinator certs)")
     return ap.parse_args()
+
+
+def secure(conf, folder, run, endpoints):
+    """TLS with the viewer's certificate of `folder`, as the binaries' --secure
+    does (bus::secure::apply); the endpoints written tls/..., a tcp/ one refused."""
+    from pathlib import Path
+    d = Path(folder)
+    manifest = d / "swarm.json"
+    try:
+        m = json.loads(manifest.read_text())
+    except (OSError, ValueError) as e:
+        sys.exit(f"--secure {folder}: cannot read {manifest} ({e}); make the folder with "
+                 f"`coordinator certs --run {run} --robots N --out {folder}`")
+    if m.get("run") != run:
+        sys.exit(f"--secure {folder}: its certificates are for run `{m.get('run')}`, not `{run}`")
+    files = {"ca": d / "ca.pem", "cert": d / "viewer.pem", "key": d / "viewer.key"}
+    for what, f in files.items():
+        if not f.is_file():
+            sys.exit(f"--secure {folder}: {f} is missing (the run's {what})")
+    out = []
+    for e in endpoints:
+        if e.startswith("tcp/"):
+            sys.exit(f"--connect {e}: a secured run accepts only TLS links; write tls/{e[4:]}")
+        out.append(e)
+    conf.insert_json5("transport/link/protocols", '["tls"]')
+    conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(files["ca"])))
+    for side in ["listen", "connect"]:
+        conf.insert_json5(f"transport/link/tls/{side}_certificate", json.dumps(str(files["cert"])))
+        conf.insert_json5(f"transport/link/tls/{side}_private_key", json.dumps(str(files["key"])))
+    conf.insert_json5("transport/link/tls/enable_mtls", "true")
+    conf.insert_json5("transport/link/tls/verify_name_on_connect", "true")
+    return out
 
 
 def main():
@@ -40,10 +80,16 @@ def main():
     run = args.run
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(args.mode))
-    conf.insert_json5("connect/endpoints", json.dumps(args.connect or ["tcp/127.0.0.1:7447"]))
+    scheme = "tls" if args.secure else "tcp"
+    endpoints = args.connect or [f"{scheme}/127.0.0.1:7447"]
+    if args.secure:
+        if args.mode != "peer":
+            sys.exit("--secure works in peer mode only (a router would speak for everyone)")
+        endpoints = secure(conf, args.secure, run, endpoints)
+    conf.insert_json5("connect/endpoints", json.dumps(endpoints))
     if args.mode == "peer":
         # Peers do not relay: the agents must be able to reach us directly.
-        conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+        conf.insert_json5("listen/endpoints", json.dumps([f"{scheme}/127.0.0.1:0"]))
     conf.insert_json5("scouting/multicast/enabled", "false")
 
     lock = threading.Lock()

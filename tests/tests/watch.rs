@@ -42,18 +42,30 @@ fn repo() -> PathBuf {
 
 #[test]
 fn watch_py_sees_every_iteration_and_every_token_of_a_spawned_run() {
+    watch_a_spawned_run("watch1", false);
+}
+
+/// The same through a secured run (`launch/spawn.sh 4 --secure DIR`):
+/// `watch.py --secure DIR` joins with the viewer's certificate, which the
+/// run's access control lets hear the telemetry and the tokens.
+#[test]
+fn watch_py_secure_sees_every_iteration_and_every_token_of_a_secured_run() {
+    watch_a_spawned_run("watch2", true);
+}
+
+fn watch_a_spawned_run(run: &str, secured: bool) {
     let Some(python) = python() else {
         return;
     };
-    let dir = temp("watch");
-    let run = "watch1";
+    let dir = temp(run);
     let port = free_port().to_string();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let scheme = if secured { "tls" } else { "tcp" };
+    let endpoint = format!("{scheme}/127.0.0.1:{port}");
     let watch_out = dir.join("watch.out");
-    // The watcher first: it waits for the swarm (zenoh retries the connection).
-    let mut watch = Command::new(&python)
-        .arg(repo().join("examples/watch.py"))
-        .args([
+    let certs = dir.join("certs");
+    let watcher = || {
+        let mut c = Command::new(&python);
+        c.arg(repo().join("examples/watch.py")).args([
             "--run",
             run,
             "--connect",
@@ -62,18 +74,30 @@ fn watch_py_sees_every_iteration_and_every_token_of_a_spawned_run() {
             "--json",
             "--seconds",
             "300",
-        ])
-        .stdout(std::fs::File::create(&watch_out).unwrap())
-        .stderr(std::fs::File::create(dir.join("watch.log")).unwrap())
-        .spawn()
-        .unwrap();
+        ]);
+        if secured {
+            c.arg("--secure").arg(&certs);
+        }
+        c.stdout(std::fs::File::create(&watch_out).unwrap())
+            .stderr(std::fs::File::create(dir.join("watch.log")).unwrap())
+            .spawn()
+            .unwrap()
+    };
+    // The watcher first (it waits for the swarm: zenoh retries the
+    // connection), unless it needs the certificates spawn.sh makes.
+    let mut watch = (!secured).then(&watcher);
     std::thread::sleep(Duration::from_millis(500));
     let out = dir.join("out");
     let bin_dir = bin("coordinator").parent().unwrap().to_path_buf();
-    let mut spawned = Command::new(repo().join("launch/spawn.sh"))
+    let mut spawn = Command::new(repo().join("launch/spawn.sh"));
+    spawn
         .args(["4", "--run", run, "--port", &port])
         .arg("--out")
-        .arg(&out)
+        .arg(&out);
+    if secured {
+        spawn.arg("--secure").arg(&certs);
+    }
+    let mut spawned = spawn
         .args([
             "--population",
             "8",
@@ -90,6 +114,16 @@ fn watch_py_sees_every_iteration_and_every_token_of_a_spawned_run() {
         .stderr(std::fs::File::create(dir.join("spawn.log")).unwrap())
         .spawn()
         .unwrap();
+    if secured {
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        while !certs.join("swarm.json").exists() {
+            assert!(std::time::Instant::now() < deadline, "no certificates");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        watch = Some(watcher());
+    }
+    let mut watch = watch.unwrap();
     let status = wait(&mut spawned, Duration::from_secs(240)).expect("spawn.sh ended");
     let log = std::fs::read_to_string(dir.join("spawn.log")).unwrap_or_default();
     assert!(status.success(), "spawn.sh: {status}\n{log}");
