@@ -293,6 +293,53 @@ fn a_killed_world_restarted_resumes_the_run_and_changes_nothing() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A killed world that nobody restarts: the agents pause and wait for it,
+/// and the run would wait for ever. The coordinator ends it once no report
+/// came for `--stall-after` seconds, with an error that says what it waited
+/// for, also in OUT/stalled.json.
+#[test]
+fn a_run_whose_world_never_comes_back_ends_as_a_stall_that_says_what_it_waited_for() {
+    let dir = temp("stall");
+    let (mut procs, endpoint) = swarm("stall", 3, &dir);
+    let out = dir.join("out");
+    let mut args = run_args(3, 6, 20, 2.0, &out);
+    args.extend(zenoh_args("stall", &endpoint));
+    args.extend(strings(&["--stall-after", "4"]));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    started(&procs.get("world").out);
+    std::thread::sleep(Duration::from_millis(1500));
+    procs.get("world").kill();
+    let t0 = std::time::Instant::now();
+    let status = procs.get("coordinator").wait(Duration::from_secs(60));
+    let waited = t0.elapsed();
+    assert!(!status.success(), "{status}");
+    let log = std::fs::read_to_string(dir.join("coordinator.log")).unwrap();
+    assert!(log.contains("no progress for"), "{log}");
+    assert!(log.contains("the world is gone"), "{log}");
+    let stalled: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stalled.json")).unwrap()).unwrap();
+    assert_eq!(stalled["world_up"], false, "{stalled}");
+    assert_eq!(
+        stalled["waiting_for"],
+        serde_json::json!([0, 1, 2]),
+        "{stalled}"
+    );
+    assert!(stalled["iteration"].as_u64().unwrap() >= 1, "{stalled}");
+    assert!(stalled["waited_s"].as_f64().unwrap() >= 4.0, "{stalled}");
+    assert!(
+        !out.join("summary.json").exists(),
+        "a stalled run has no summary"
+    );
+    // It ended after the bound, not long after.
+    assert!(waited < Duration::from_secs(30), "{waited:?}");
+    for p in &mut procs.0 {
+        p.kill();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_hostile_peer_changes_nothing_and_its_messages_are_counted() {
     let dir = temp("hostile");

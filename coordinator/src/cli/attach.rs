@@ -19,6 +19,11 @@ pub struct AttachArgs {
     /// Seconds to wait for an agent of the run to answer.
     #[arg(long, default_value_t = 30)]
     pub patience: u64,
+    /// Seconds with no report after which the run is a stall (as for `run`):
+    /// the error says what it waited for. [default: ten times the simulated
+    /// time one iteration takes an agent, at least 60; 0: never]
+    #[arg(long, value_name = "SECONDS")]
+    pub stall_after: Option<f64>,
     /// Zenoh session flags (connect to the run's world, tcp/127.0.0.1:7447 by default).
     #[command(flatten)]
     pub zenoh: bus::ZenohArgs,
@@ -38,6 +43,7 @@ impl AttachArgs {
                 &session,
                 &self.bus_run,
                 std::time::Duration::from_secs(self.patience),
+                crate::run::zenoh::StallAfter::from_flag(self.stall_after)?,
                 &progress,
                 &|config, outcome| {
                     let out = self

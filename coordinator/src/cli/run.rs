@@ -44,6 +44,13 @@ pub struct RunArgs {
     /// Seconds to wait for the world and the agents (zenoh).
     #[arg(long, default_value_t = 60)]
     pub patience: u64,
+    /// Seconds with no report from any agent after which a run over zenoh is a
+    /// stall: it ends with an error that says what it waited for (which
+    /// iteration, which agents, whether the world is up), written to
+    /// DIR/stalled.json. [default: ten times the simulated time one iteration
+    /// takes an agent, at least 60; 0: never]
+    #[arg(long, value_name = "SECONDS")]
+    pub stall_after: Option<f64>,
     /// Serve the live view of this run on ADDR (e.g. 127.0.0.1:8080; port 0
     /// picks a free one), as `coordinator view` does, for a local or a zenoh
     /// run; the page stays up after the run until Ctrl-C.
@@ -180,8 +187,15 @@ impl RunArgs {
                 None => Vec::new(),
             };
             let patience = std::time::Duration::from_secs(self.patience);
-            let learning =
-                crate::run::zenoh::run_zenoh(&session, config, &run, patience, progress, &save);
+            let stall = crate::run::zenoh::StallAfter::from_flag(self.stall_after)?;
+            let learning = async {
+                let r = crate::run::zenoh::run_zenoh(
+                    &session, config, &run, patience, stall, progress, &save,
+                )
+                .await;
+                save_stall(out, &r);
+                r
+            };
             match (self.view, hub) {
                 (Some(addr), Some(hub)) => {
                     let (bound, serve) = crate::view::server::bind(hub, addr).await?;
@@ -197,6 +211,27 @@ impl RunArgs {
                 _ => learning.await.map(|_| ()),
             }
         })
+    }
+}
+
+/// Writes a stalled run's [`crate::run::follower::Stall`] to `OUT/stalled.json`
+/// (a stalled run has no `summary.json`: that file means a finished run to
+/// every reader).
+pub(super) fn save_stall<T>(out: &Path, result: &anyhow::Result<T>) {
+    let Err(e) = result else {
+        return;
+    };
+    let Some(stall) = e.downcast_ref::<crate::run::follower::Stall>() else {
+        return;
+    };
+    let path = out.join("stalled.json");
+    let written = std::fs::create_dir_all(out).and_then(|()| {
+        let mut v = serde_json::to_value(stall).expect("a stall encodes");
+        v["error"] = serde_json::Value::String(stall.to_string());
+        std::fs::write(&path, serde_json::to_string_pretty(&v).expect("JSON"))
+    });
+    if let Err(w) = written {
+        eprintln!("could not write {}: {w}", path.display());
     }
 }
 

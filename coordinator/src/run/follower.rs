@@ -54,6 +54,59 @@ pub enum Note {
     RejoinRefused(usize, String),
 }
 
+/// A run that has made no progress for too long: no agent reported an
+/// iteration or its end ([`Follower::stall`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, thiserror::Error)]
+#[error("{}", self.describe())]
+pub struct Stall {
+    /// Wall seconds since the last report.
+    pub waited_s: f64,
+    /// The bound it passed (`--stall-after`).
+    pub bound_s: f64,
+    /// The iteration waited for; `None`: the final reports.
+    pub iteration: Option<u32>,
+    /// The live agents it waited for.
+    pub waiting_for: Vec<usize>,
+    /// Whether the world was up (`None`: real bodies, no world).
+    pub world_up: Option<bool>,
+    /// Agents declared dead or gone so far.
+    pub gone: Vec<usize>,
+}
+
+impl Stall {
+    fn describe(&self) -> String {
+        let what = match self.iteration {
+            Some(k) => format!("the reports of iteration {k}"),
+            None => "the final reports".into(),
+        };
+        let world = match self.world_up {
+            Some(true) => "; the world is up",
+            Some(false) => {
+                "; the world is gone (restart it: sim-world --run NAME picks the run up)"
+            }
+            None => "",
+        };
+        format!(
+            "no progress for {:.0} s (the bound is {:.0} s, `--stall-after`): waiting for {what}              from agents {:?}{world}; agents gone: {:?}",
+            self.waited_s, self.bound_s, self.waiting_for, self.gone
+        )
+    }
+}
+
+/// How long a run may go without a report before it is a stall
+/// (`--stall-after`): ten times the simulated time one iteration takes an
+/// agent (its slots, each an evaluation and the largest pause before it; or the
+/// final test, if longer), and at least a minute. A simulation runs at least as
+/// fast as real time unless the machine is overloaded; real bodies run at it.
+pub fn default_stall_after(config: &RunConfig) -> Duration {
+    let slots = config.pso.population.div_ceil(config.robots as u32) as f64
+        * (config.pso.reevals as f64 + 1.0);
+    let pause = config.world.robot.pause_s[1].max(0.0);
+    let iteration = slots * (config.eval_span_s + pause);
+    let finals = config.final_evaluations as f64 * (config.final_span_s + pause);
+    Duration::from_secs_f64((10.0 * iteration.max(finals)).max(60.0))
+}
+
 /// The books of one run.
 #[derive(Debug, Clone)]
 pub struct Follower {
@@ -209,6 +262,46 @@ impl Follower {
     /// Takes an agent's final report.
     pub fn on_final(&mut self, f: FinalReport) {
         self.finals.insert(f.robot, f);
+    }
+
+    /// How far the run has come, in reports taken (iterations and ends): a
+    /// number that grows while the run makes progress.
+    pub fn progress(&self) -> usize {
+        self.reports.len() + self.finals.len()
+    }
+
+    /// What a run that has made no progress for `waited` (over the bound
+    /// `bound`) waits for: the live agents that have not reported the
+    /// iteration under way, or their end once every iteration is in.
+    pub fn stall(&self, waited: Duration, bound: Duration) -> Stall {
+        let k = self.iteration_under_way();
+        let live = (0..self.robots).filter(|r| self.agents[*r] && !self.dead[*r]);
+        let (iteration, waiting_for) = if k > self.iterations {
+            let w = live
+                .filter(|r| !self.finals.contains_key(&(*r as RobotId)))
+                .collect();
+            (None, w)
+        } else {
+            let w = live
+                .filter(|r| {
+                    !self
+                        .reports
+                        .iter()
+                        .any(|p| p.robot as usize == *r && p.iteration >= k)
+                })
+                .collect();
+            (Some(k), w)
+        };
+        Stall {
+            waited_s: waited.as_secs_f64(),
+            bound_s: bound.as_secs_f64(),
+            iteration,
+            waiting_for,
+            world_up: (!self.worldless).then_some(self.world),
+            gone: (0..self.robots)
+                .filter(|r| self.dead[*r] || (self.left[*r] && !self.agents[*r]))
+                .collect(),
+        }
     }
 
     /// The first iteration not yet reported by everybody.
@@ -591,6 +684,54 @@ mod tests {
         for r in 0..3 {
             f.on_alive(Role::Agent, r, true, s(0.0));
         }
+    }
+
+    #[test]
+    fn a_stall_names_the_iteration_the_agents_it_waits_for_and_the_world() {
+        let c = config();
+        let mut f = Follower::new(&c, s(0.0));
+        everyone(&mut f);
+        let p0 = f.progress();
+        f.on_report(report(0, 1, &[0, 1]));
+        f.on_report(report(2, 1, &[4, 5]));
+        assert_eq!(f.progress(), p0 + 2);
+        f.on_alive(Role::World, 0, false, s(5.0));
+        let st = f.stall(s(70.0), s(60.0));
+        assert_eq!(st.iteration, Some(1));
+        assert_eq!(st.waiting_for, vec![1]);
+        assert_eq!(st.world_up, Some(false));
+        let text = st.to_string();
+        assert!(
+            text.contains("iteration 1") && text.contains("[1]"),
+            "{text}"
+        );
+        assert!(text.contains("the world is gone"), "{text}");
+        // Every iteration in: it waits for the final reports of those without one.
+        f.on_report(report(1, 1, &[2, 3]));
+        for r in 0..3u16 {
+            let own = [2 * r as u32, 2 * r as u32 + 1];
+            f.on_report(report(r, 2, &own));
+        }
+        f.on_final(fin(1, vec![2, 3]));
+        f.on_alive(Role::Agent, 2, false, s(80.0));
+        let st = f.stall(s(70.0), s(60.0));
+        assert_eq!(st.iteration, None);
+        assert_eq!(st.waiting_for, vec![0]);
+        assert_eq!(st.gone, vec![2]);
+        assert!(st.to_string().contains("the final reports"), "{st}");
+    }
+
+    #[test]
+    fn the_default_stall_bound_is_ten_iterations_of_simulated_time_and_at_least_a_minute() {
+        let mut c = config();
+        // 6 particles on 3 robots, 2 slots each with a re-evaluation: 4 of 30 s.
+        c.eval_span_s = 30.0;
+        assert_eq!(default_stall_after(&c), s(10.0 * 4.0 * 30.0));
+        c.eval_span_s = 0.5;
+        c.final_span_s = 0.5;
+        assert_eq!(default_stall_after(&c), s(60.0));
+        c.world.robot.pause_s = [0.0, 10.0];
+        assert_eq!(default_stall_after(&c), s(10.0 * 4.0 * 10.5));
     }
 
     #[test]

@@ -59,14 +59,51 @@ pub async fn open_attach(run: &str, zargs: &bus::ZenohArgs) -> anyhow::Result<bu
     bus::open(zargs, &["tcp/127.0.0.1:0"], &[bus::WORLD_ENDPOINT]).await
 }
 
+/// How long a run may go without a report before it ends as a stall
+/// ([`crate::run::follower::Stall`], the error then): `Default` is
+/// [`crate::run::follower::default_stall_after`] of the run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StallAfter {
+    /// Ten times an iteration's simulated time, at least a minute.
+    Default,
+    /// Never: the run waits as long as it takes.
+    Never,
+    /// After this long.
+    After(Duration),
+}
+
+impl StallAfter {
+    /// `--stall-after SECONDS`: none given, the default; 0, never.
+    pub fn from_flag(seconds: Option<f64>) -> anyhow::Result<StallAfter> {
+        match seconds {
+            None => Ok(StallAfter::Default),
+            Some(0.0) => Ok(StallAfter::Never),
+            Some(s) if s.is_finite() && s > 0.0 => {
+                Ok(StallAfter::After(Duration::from_secs_f64(s)))
+            }
+            Some(s) => bail!("`--stall-after` must be a number of seconds ≥ 0 (0: never), got {s}"),
+        }
+    }
+
+    fn bound(self, config: &RunConfig) -> Option<Duration> {
+        match self {
+            StallAfter::Default => Some(crate::run::follower::default_stall_after(config)),
+            StallAfter::Never => None,
+            StallAfter::After(d) => Some(d),
+        }
+    }
+}
+
 /// Runs `config` (validated) over `session` (from [`open`]) as run `run`;
 /// `save` writes the results. The caller may feed the same session to a live
-/// view.
+/// view. A run with no report for `stall` ends with the error
+/// [`crate::run::follower::Stall`], which says what it waited for.
 pub async fn run_zenoh(
     session: &bus::zenoh::Session,
     config: &RunConfig,
     run: &str,
     patience: Duration,
+    stall: StallAfter,
     progress: &dyn Progress,
     save: Save<'_>,
 ) -> anyhow::Result<Outcome> {
@@ -89,7 +126,8 @@ pub async fn run_zenoh(
             },
         }
     }
-    edge.follow(&mut follower, progress).await?;
+    edge.follow(&mut follower, progress, stall.bound(config))
+        .await?;
     let outcome = edge.outcome(&follower, config)?;
     save(config, &outcome)?;
     edge.release(&mut follower).await;
@@ -104,6 +142,7 @@ pub async fn attach_zenoh(
     session: &bus::zenoh::Session,
     run: &str,
     patience: Duration,
+    stall: StallAfter,
     progress: &dyn Progress,
     save: Save<'_>,
 ) -> anyhow::Result<(RunConfig, Outcome)> {
@@ -145,7 +184,8 @@ pub async fn attach_zenoh(
         reports = follower.reports().len(),
         "attached"
     );
-    edge.follow(&mut follower, progress).await?;
+    edge.follow(&mut follower, progress, stall.bound(&config))
+        .await?;
     let outcome = edge.outcome(&follower, &config)?;
     save(&config, &outcome)?;
     edge.release(&mut follower).await;
@@ -292,14 +332,28 @@ impl<'a> Edge<'a> {
         &mut self,
         follower: &mut Follower,
         progress: &dyn Progress,
+        stall: Option<Duration>,
     ) -> anyhow::Result<()> {
         progress.start(follower.total_slots(), "slots");
         self.catch_up(follower, progress).await;
+        // The last progress: how far, and when.
+        let mut last = (follower.progress(), self.now());
         while !follower.is_over() {
             if follower.all_gone() {
                 bail!("every agent is gone before the end of the run");
             }
+            if follower.progress() != last.0 {
+                last = (follower.progress(), self.now());
+            }
+            let stalled = stall.map(|d| self.clock + last.1 + d);
+            let sleep = tokio::time::sleep_until(stalled.unwrap_or_else(tokio::time::Instant::now));
             tokio::select! {
+                _ = sleep, if stalled.is_some() => {
+                    let bound = stall.expect("checked");
+                    let s = follower.stall(self.now().saturating_sub(last.1), bound);
+                    progress.finish();
+                    return Err(s.into());
+                }
                 Some(sample) = self.reports.recv() => {
                     if let Some(r) = self.inbox.take::<IterationReport>(&sample) {
                         follower.on_report(r);
