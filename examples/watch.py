@@ -5,10 +5,10 @@ the faults, from the run's JSON telemetry (README.md, "Telemetry").
 
     pip install eclipse-zenoh==1.10.2     # the zenoh the binaries are built with
     python examples/watch.py --run NAME [--connect tcp/127.0.0.1:7447]
-    python examples/watch.py --run NAME --secure DIR [--connect tls/127.0.0.1:7447]
+    python examples/watch.py --run NAME --secure DIR [--connect quic/127.0.0.1:7447]
 
 --secure DIR joins a secured run (`launch/spawn.sh N --secure`, `coordinator certs`)
-with the folder's `viewer` certificate: TLS links only, both ends authenticated by
+with the folder's `viewer` certificate: QUIC links only (TLS 1.3), both ends authenticated by
 the run's CA; the run's access control lets a viewer hear the telemetry and the
 liveliness tokens, nothing else.
 
@@ -45,7 +45,7 @@ def parse_args():
 
 def secure(conf, folder, run, endpoints):
     """TLS with the viewer's certificate of `folder`, as the binaries' --secure
-    does (bus::secure::apply); the endpoints written tls/..., a tcp/ one refused."""
+    does (bus::secure::apply); the endpoints written quic/..., a tcp/ one refused."""
     from pathlib import Path
     d = Path(folder)
     manifest = d / "swarm.json"
@@ -63,9 +63,9 @@ def secure(conf, folder, run, endpoints):
     out = []
     for e in endpoints:
         if e.startswith("tcp/"):
-            sys.exit(f"--connect {e}: a secured run accepts only TLS links; write tls/{e[4:]}")
+            sys.exit(f"--connect {e}: a secured run accepts only QUIC links; write quic/{e[4:]}")
         out.append(e)
-    conf.insert_json5("transport/link/protocols", '["tls"]')
+    conf.insert_json5("transport/link/protocols", '["quic"]')
     conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(files["ca"])))
     for side in ["listen", "connect"]:
         conf.insert_json5(f"transport/link/tls/{side}_certificate", json.dumps(str(files["cert"])))
@@ -80,7 +80,7 @@ def main():
     run = args.run
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(args.mode))
-    scheme = "tls" if args.secure else "tcp"
+    scheme = "quic" if args.secure else "tcp"
     endpoints = args.connect or [f"{scheme}/127.0.0.1:7447"]
     if args.secure:
         if args.mode != "peer":

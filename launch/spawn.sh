@@ -19,7 +19,7 @@
 # address; examples/watch.py --run NAME --connect ENDPOINT reads the same
 # telemetry. --port fixes the world's port (default: a free one). --secure makes
 # the run's certificates in DIR (default OUT/certs; `coordinator certs`) and runs
-# every process with --secure DIR: TLS links only, mutual authentication, and the
+# every process with --secure DIR: QUIC links only (TLS 1.3), mutual authentication, and the
 # run's deny-by-default access control. A battery swap (SPEC §9.3, the
 # asynchronous schedule: --schedule asynchronous): `kill -TERM PID` of an agent,
 # or `coordinator leave --run NAME --robot K` from any host of the bus, is
@@ -76,7 +76,7 @@ secure_flags=()
 if [[ -n "$secure" ]]; then
   [[ "$secure" == auto ]] && secure="$out/certs"
   "$bin/coordinator" certs --run "$run" --robots "$n" --out "$secure" >&2
-  scheme=tls
+  scheme=quic
   secure_flags=(--secure "$secure")
 fi
 endpoint="$scheme/127.0.0.1:$port"

@@ -44,10 +44,10 @@ pub struct ZenohArgs {
     /// zenoh's `zenohd`), for networks where peers cannot reach each other.
     #[arg(long, value_enum, default_value = "peer")]
     pub mode: Mode,
-    /// A run's certificate folder from `coordinator certs`: TLS links only, both
+    /// A run's certificate folder from `coordinator certs`: QUIC links only (TLS 1.3), both
     /// ends showing a certificate of the run's CA, and the run's access control
     /// (each process may put only what its role says; anyone else gets nothing).
-    /// Endpoints are then tls/HOST:PORT.
+    /// Endpoints are then quic/HOST:PORT.
     #[arg(long, value_name = "DIR")]
     pub secure: Option<PathBuf>,
     /// Who this process is in a secured run (set by the binary, not a flag).

@@ -1,4 +1,4 @@
-//! A secured swarm (`--secure DIR`): TLS links only, both ends showing a
+//! A secured swarm (`--secure DIR`): QUIC links only (TLS 1.3), both ends showing a
 //! certificate of the run's own CA (mutual TLS), and zenoh's access control,
 //! deny by default, generated here from the run's name and robot count so that
 //! each process may say only what its role says.
@@ -190,20 +190,21 @@ fn check_owner_only(_key: &Path) -> anyhow::Result<()> {
 }
 
 /// The endpoint `e` for a secured session: `tcp/…` given as a default becomes
-/// `tls/…`; anything given by the user must be `tls/…` already.
+/// `quic/…`; anything given by the user must be `quic/…` already.
 pub fn endpoint(e: &str, default: bool) -> anyhow::Result<String> {
-    if e.starts_with("tls/") {
+    if e.starts_with("quic/") {
         return Ok(e.to_string());
     }
     match e.strip_prefix("tcp/") {
-        Some(rest) if default => Ok(format!("tls/{rest}")),
+        Some(rest) if default => Ok(format!("quic/{rest}")),
         _ => anyhow::bail!(
-            "`{e}`: a secured session (--secure) opens and accepts only TLS links; write the endpoint as tls/HOST:PORT"
+            "`{e}`: a secured session (--secure) opens and accepts only QUIC links (TLS 1.3 inside, \
+             mutual authentication); write the endpoint as quic/HOST:PORT"
         ),
     }
 }
 
-/// Sets the TLS, the message size limit and the access control of `member` on
+/// Sets QUIC with its TLS, the message size limit and the access control of `member` on
 /// `c` (after [`check`]).
 pub fn apply(c: &mut zenoh::Config, member: &Member, manifest: &Manifest) -> anyhow::Result<()> {
     let set = |c: &mut zenoh::Config, key: &str, value: String| {
@@ -214,7 +215,11 @@ pub fn apply(c: &mut zenoh::Config, member: &Member, manifest: &Manifest) -> any
         |p: PathBuf| serde_json::to_string(&p.display().to_string()).expect("strings encode");
     let name = member.identity.name();
     let dir = &member.dir;
-    set(c, "transport/link/protocols", r#"["tls"]"#.into())?;
+    // QUIC, not zenoh's TLS-over-TCP link: that one (1.10.2) shares one rustls
+    // stream between its reader and writer through an `UnsafeCell`
+    // (eclipse-zenoh/zenoh#2557), and crashed here; quinn keeps the two
+    // apart. The QUIC link reads the same `tls` settings.
+    set(c, "transport/link/protocols", r#"["quic"]"#.into())?;
     set(
         c,
         "transport/link/tls/root_ca_certificate",
@@ -543,17 +548,17 @@ mod tests {
     }
 
     #[test]
-    fn defaults_become_tls_and_a_plain_endpoint_given_by_hand_is_refused() {
+    fn defaults_become_quic_and_a_plain_endpoint_given_by_hand_is_refused() {
         assert_eq!(
             endpoint("tcp/127.0.0.1:7447", true).unwrap(),
-            "tls/127.0.0.1:7447"
+            "quic/127.0.0.1:7447"
         );
         assert_eq!(
-            endpoint("tls/10.0.0.1:7447", false).unwrap(),
-            "tls/10.0.0.1:7447"
+            endpoint("quic/10.0.0.1:7447", false).unwrap(),
+            "quic/10.0.0.1:7447"
         );
         let e = endpoint("tcp/10.0.0.1:7447", false).unwrap_err();
-        assert!(e.to_string().contains("tls/HOST:PORT"), "{e}");
+        assert!(e.to_string().contains("quic/HOST:PORT"), "{e}");
     }
 
     #[test]

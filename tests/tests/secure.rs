@@ -1,4 +1,4 @@
-//! A secured swarm (`--secure`): TLS links only, mutual authentication with the
+//! A secured swarm (`--secure`): QUIC links only (TLS 1.3), mutual authentication with the
 //! run's CA, and the deny-by-default access control generated from the run. The
 //! real binaries on loopback; intruders are zenoh sessions of this test.
 //!
@@ -45,7 +45,7 @@ fn secure_flags(secure: Option<&Path>) -> Vec<String> {
 /// The world of a small run, secured with `secure` if given; returns it and its
 /// endpoint.
 fn start_world(run: &str, dir: &Path, secure: Option<&Path>) -> (Proc, String) {
-    let scheme = if secure.is_some() { "tls" } else { "tcp" };
+    let scheme = if secure.is_some() { "quic" } else { "tcp" };
     let endpoint = format!("{scheme}/127.0.0.1:{}", free_port());
     let mut args = strings(&["--run", run, "--listen", &endpoint, "--patience", "60"]);
     args.extend(secure_flags(secure));
@@ -91,11 +91,11 @@ fn runtime() -> tokio::runtime::Runtime {
 }
 
 /// A peer's session configuration: the swarm's own (gossip, so it meets every
-/// peer), plus TLS with `ca` trusted and `identity` (certificate, key) shown if
+/// peer), plus QUIC (TLS 1.3) with `ca` trusted and `identity` (certificate, key) shown if
 /// given, giving up with an error if the first link fails.
 fn intruder_config(endpoint: &str, tls: Option<(&Path, Option<(&Path, &Path)>)>) -> zenoh::Config {
-    let scheme = if tls.is_some() { "tls" } else { "tcp" };
-    // A TLS listener needs a certificate: a peer without one only dials.
+    let scheme = if tls.is_some() { "quic" } else { "tcp" };
+    // A QUIC listener needs a certificate: a peer without one only dials.
     let listen = match tls {
         Some((_, None)) => vec![],
         _ => vec![format!("{scheme}/127.0.0.1:0")],
@@ -132,7 +132,7 @@ fn intruder_config(endpoint: &str, tls: Option<(&Path, Option<(&Path, &Path)>)>)
 struct Seen {
     /// Messages the forging peers sent.
     sent: u64,
-    /// Samples of the run the outsider (valid TLS, name not in the ACL) received.
+    /// Samples of the run the outsider (a valid certificate, its name not in the ACL) received.
     outsider_heard: u64,
     /// Samples of the run the impostor (agent 1's certificate) received.
     impostor_heard: u64,
@@ -358,7 +358,7 @@ fn refused(config: zenoh::Config) -> Option<String> {
 }
 
 /// Not a test: the attackers of [`attacked_run`], in a process of their own
-/// (zenoh's TLS link can crash the client of a failing link, see [`knock`]),
+/// (as the knocks, see [`knock`]),
 /// configured by `ATTACK` (JSON) and stopped when the file `ATTACK_STOP` exists.
 /// Prints `ATTACK ready`, then `ATTACK seen {…}` as it goes and at the end.
 #[test]
@@ -399,11 +399,12 @@ fn knock_once() {
     }
 }
 
-/// Knocks at `endpoint` from a child process (TLS with `ca` trusted and the
+/// Knocks at `endpoint` from a child process (QUIC with `ca` trusted and the
 /// identity shown, if given): why it was refused, or None if it got in. In its
-/// own process because zenoh's TLS link (1.10.2) can crash the client whose
-/// handshake the server rejected (SIGILL in `rustls::Error::clone`, from its
-/// concurrent read and write of one TLS stream); a crash is a refusal too.
+/// own process because zenoh's TLS-over-TCP link (1.10.2, no longer built)
+/// crashed the client whose handshake the server rejected (SIGILL in
+/// `rustls::Error::clone`, from its concurrent read and write of one TLS
+/// stream); over QUIC the process must end cleanly, refused.
 fn knock(endpoint: &str, tls: Option<(&Path, Option<(&Path, &Path)>)>) -> Option<String> {
     let mut c = std::process::Command::new(std::env::current_exe().unwrap());
     c.args(["knock_once", "--exact", "--ignored", "--nocapture"])
@@ -421,11 +422,11 @@ fn knock(endpoint: &str, tls: Option<(&Path, Option<(&Path, &Path)>)>) -> Option
     if let Some(line) = text.lines().find(|l| l.starts_with("KNOCK ")) {
         return line.strip_prefix("KNOCK refused: ").map(str::to_string);
     }
-    assert!(
-        !out.status.success(),
-        "the knocking process said nothing: {text}"
+    panic!(
+        "the knocking process said nothing and ended with {}: a refused QUIC peer must end cleanly \
+         ({text})",
+        out.status
     );
-    Some(format!("the intruder's own process died ({})", out.status))
 }
 
 /// Runs the attack during a run (secured with the certificate folder and CA if
@@ -505,11 +506,12 @@ fn attacked_run(
         .last()
         .expect("the attackers reported nothing");
     let seen: Seen = serde_json::from_str(&last).unwrap();
-    if !ended.success() {
-        // zenoh's TLS link (1.10.2) can crash a client whose link fails while it
-        // writes (see `knock`): what it saw until then still counts.
-        eprintln!("the attackers' process died ({ended}); their last report: {seen:?}");
-    }
+    // zenoh's TLS-over-TCP link crashed a client whose link failed while it
+    // wrote (see `knock`); over QUIC the attackers end cleanly.
+    assert!(
+        ended.success(),
+        "the attackers' process died ({ended}); their last report: {seen:?}"
+    );
     assert!(
         status.success(),
         "the coordinator failed: {}",
@@ -563,7 +565,7 @@ fn a_secured_run_equals_the_local_one_while_intruders_try_every_way_in() {
             );
             let endpoint = std::fs::read_to_string(run_dir.join("endpoint")).unwrap();
             let ca = certs_dir.join("ca.pem");
-            let plain = endpoint.replace("tls/", "tcp/");
+            let plain = endpoint.replace("quic/", "tcp/");
             let other = (
                 other_ca_dir.join("agent-0.pem"),
                 other_ca_dir.join("agent-0.key"),
@@ -571,7 +573,7 @@ fn a_secured_run_equals_the_local_one_while_intruders_try_every_way_in() {
             [
                 ("a plain TCP peer", knock(&plain, None)),
                 (
-                    "a TLS peer with no certificate",
+                    "a QUIC peer with no certificate",
                     knock(&endpoint, Some((&ca, None))),
                 ),
                 (

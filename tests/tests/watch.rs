@@ -59,7 +59,7 @@ fn watch_a_spawned_run(run: &str, secured: bool) {
     };
     let dir = temp(run);
     let port = free_port().to_string();
-    let scheme = if secured { "tls" } else { "tcp" };
+    let scheme = if secured { "quic" } else { "tcp" };
     let endpoint = format!("{scheme}/127.0.0.1:{port}");
     let watch_out = dir.join("watch.out");
     let certs = dir.join("certs");

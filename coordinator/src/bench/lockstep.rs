@@ -32,7 +32,7 @@ pub struct Row {
     pub ratio: f64,
     /// Ticks of the real run.
     pub real_ticks: u64,
-    /// Ticks per second of the same real run secured (`--secure`: TLS, mutual
+    /// Ticks per second of the same real run secured (`--secure`: QUIC with TLS 1.3, mutual
     /// authentication, access control), measured right after the plain one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub secured_ticks_per_s: Option<f64>,
@@ -250,7 +250,7 @@ pub fn real(
         };
         crate::certs::write(&plan, &dir)?;
         secure_flags = strings(&["--secure", &dir.display().to_string()]);
-        ep = ep.replace("tcp/", "tls/");
+        ep = ep.replace("tcp/", "quic/");
     }
     let telemetry_flags = match r.telemetry {
         Telemetry::Off => strings(&["--telemetry-hz", "0"]),

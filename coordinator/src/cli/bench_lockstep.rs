@@ -28,7 +28,7 @@ pub struct BenchLockstepArgs {
     /// run, nobody subscribed) or `watched` (a `coordinator view` subscribed).
     #[arg(long, value_enum, default_value = "idle")]
     pub telemetry: crate::bench::lockstep::Telemetry,
-    /// Also run each real run secured (`--secure`: TLS, mutual authentication,
+    /// Also run each real run secured (`--secure`: QUIC with TLS 1.3, mutual authentication,
     /// access control; certificates made in the logs folder), right after the
     /// plain one, and print its ticks/s beside.
     #[arg(long)]

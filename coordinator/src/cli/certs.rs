@@ -56,7 +56,7 @@ impl CertsArgs {
             m.robots - 1
         );
         println!(
-            "  give each `--secure {dir}` and tls/ endpoints, e.g. sim-world --run {} --secure {dir} --listen tls/0.0.0.0:7447",
+            "  give each `--secure {dir}` and quic/ endpoints, e.g. sim-world --run {} --secure {dir} --listen quic/0.0.0.0:7447",
             m.run
         );
         Ok(())
