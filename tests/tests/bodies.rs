@@ -577,8 +577,8 @@ fn a_killed_real_body_agent_has_its_particles_adopted_by_the_survivors() {
             Duration::from_secs(60),
         );
     }
-    // SIGKILL agent 1 mid-run (no chance to stop its wheels: a real robot would
-    // need its own watchdog, see the README).
+    // SIGKILL agent 1 mid-run (its `tcp:` bus has no watchdog here, so nothing
+    // stops its wheels; on a robot the relay's or the agent's own would).
     std::thread::sleep(Duration::from_secs(3));
     procs.get("agent-1").kill();
     procs.finish(Duration::from_secs(120));
