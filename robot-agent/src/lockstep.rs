@@ -579,8 +579,18 @@ mod tests {
     /// Plays a world for a lone agent: places each slot it asks for, counts the
     /// ticks it drives, until it says Done.
     fn play(core: &mut LockstepAgent, epoch: u64) -> (u64, Vec<Outgoing>) {
-        let (mut slot, mut driven, mut all) = (None, 0, Vec::new());
-        for tick in 0..10_000 {
+        play_from(core, epoch, 0, None)
+    }
+
+    /// [`play`] from tick `from` of epoch `epoch`, the slot `slot` placed.
+    fn play_from(
+        core: &mut LockstepAgent,
+        epoch: u64,
+        from: u64,
+        mut slot: Option<SlotId>,
+    ) -> (u64, Vec<Outgoing>) {
+        let (mut driven, mut all) = (0, Vec::new());
+        for tick in from..10_000 {
             let out = core.on_observation(&obs(tick, epoch, slot));
             let c = command(&out);
             assert_eq!(c.tick, tick);
@@ -662,28 +672,6 @@ mod tests {
         assert!(c.on_observation(&obs(0, 1, None)).is_empty());
         c.world_gone();
         assert_eq!(command(&c.on_observation(&obs(0, 1, None))).tick, 0);
-    }
-
-    /// [`play`] from tick `from` of epoch `epoch`, the slot `slot` placed.
-    fn play_from(
-        core: &mut LockstepAgent,
-        epoch: u64,
-        from: u64,
-        mut slot: Option<SlotId>,
-    ) -> (u64, Vec<Outgoing>) {
-        let (mut driven, mut all) = (0, Vec::new());
-        for tick in from..10_000 {
-            let out = core.on_observation(&obs(tick, epoch, slot));
-            let c = command(&out);
-            all.extend(out);
-            match c.intent {
-                Intent::Place(s) | Intent::Start(s) => slot = Some(s),
-                Intent::Drive => driven += 1,
-                Intent::Done => return (driven, all),
-                Intent::Wait { .. } | Intent::Leave => {}
-            }
-        }
-        panic!("no end");
     }
 
     #[test]

@@ -322,8 +322,21 @@ pub fn local(
     span: f64,
     out: &Path,
 ) -> serde_json::Value {
+    local_with(robots, population, iterations, span, out, &[])
+}
+
+/// [`local`] with more `coordinator run` flags (`extra`).
+pub fn local_with(
+    robots: usize,
+    population: u32,
+    iterations: u32,
+    span: f64,
+    out: &Path,
+    extra: &[String],
+) -> serde_json::Value {
     let status = Command::new(bin("coordinator"))
         .args(run_args(robots, population, iterations, span, out))
+        .args(extra)
         .stdout(Stdio::null())
         .status()
         .unwrap();

@@ -43,25 +43,27 @@ fn coordinator(run: &str, config: &str, endpoint: &str, out: &Path, dir: &Path) 
 }
 
 fn agent(run: &str, id: usize, body: &str, i2c: &str, endpoint: &str, dir: &Path) -> e2e::Proc {
-    spawn(
-        "robot-agent",
-        &format!("agent-{id}"),
-        &strings(&[
-            "--run",
-            run,
-            "--id",
-            &id.to_string(),
-            "--body",
-            body,
-            "--i2c",
-            i2c,
-            "--connect",
-            endpoint,
-            "--patience",
-            "60",
-        ]),
-        dir,
-    )
+    let args = agent_args(run, id, body, i2c, endpoint);
+    spawn("robot-agent", &format!("agent-{id}"), &args, dir)
+}
+
+/// The flags of robot `id`'s agent of `run` on `body` at `i2c`, meeting at
+/// `endpoint`.
+fn agent_args(run: &str, id: usize, body: &str, i2c: &str, endpoint: &str) -> Vec<String> {
+    strings(&[
+        "--run",
+        run,
+        "--id",
+        &id.to_string(),
+        "--body",
+        body,
+        "--i2c",
+        i2c,
+        "--connect",
+        endpoint,
+        "--patience",
+        "60",
+    ])
 }
 
 /// A worldless run `run` of the configuration `toml`: the coordinator listening
@@ -337,27 +339,11 @@ fn a_hung_or_sigkilled_khepera4_agent_has_its_wheels_stopped_by_its_watchdog() {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
         let out = dir.join(format!("out-{when}"));
         let mut procs = Procs(vec![coordinator("dog", &cfg, &endpoint, &out, &dir)]);
-        procs.0.push(spawn(
-            "robot-agent",
-            &format!("agent-{when}"),
-            &strings(&[
-                "--run",
-                "dog",
-                "--id",
-                "0",
-                "--body",
-                "khepera4",
-                "--i2c",
-                &i2c,
-                "--watchdog",
-                when,
-                "--connect",
-                &endpoint,
-                "--patience",
-                "60",
-            ]),
-            &dir,
-        ));
+        let mut args = agent_args("dog", 0, "khepera4", &i2c, &endpoint);
+        args.extend(strings(&["--watchdog", when]));
+        procs
+            .0
+            .push(spawn("robot-agent", &format!("agent-{when}"), &args, &dir));
         wait_for_event(
             &dir.join(format!("agent-{when}.out")),
             "ready",
@@ -430,27 +416,11 @@ fn measure_the_watchdog_at_8_ms() {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
         let out = dir.join(format!("out-{when}"));
         let mut procs = Procs(vec![coordinator("m", &cfg, &endpoint, &out, &dir)]);
-        procs.0.push(spawn(
-            "robot-agent",
-            &format!("agent-{when}"),
-            &strings(&[
-                "--run",
-                "m",
-                "--id",
-                "0",
-                "--body",
-                "khepera4",
-                "--i2c",
-                &i2c,
-                "--watchdog",
-                when,
-                "--connect",
-                &endpoint,
-                "--patience",
-                "60",
-            ]),
-            &dir,
-        ));
+        let mut args = agent_args("m", 0, "khepera4", &i2c, &endpoint);
+        args.extend(strings(&["--watchdog", when]));
+        procs
+            .0
+            .push(spawn("robot-agent", &format!("agent-{when}"), &args, &dir));
         procs.finish(Duration::from_secs(120));
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
         eprintln!("watchdog {when}: {}", summary(&out)["tick_timing"]["0"]);

@@ -126,15 +126,7 @@ fn a_scripted_leave_carried_out_by_real_processes_is_the_local_drivers_run_bit_f
     assert!(log.contains("--lose-record: dropped"), "{log}");
     assert!(log.contains("asking their publishers again"), "{log}");
     let z = summary(&dir.join("out"));
-    let mut args = run_args(4, 8, 5, 2.0, &dir.join("local"));
-    args.extend(extra);
-    let status = Command::new(bin("coordinator"))
-        .args(&args)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let l = summary(&dir.join("local"));
+    let l = local_with(4, 8, 5, 2.0, &dir.join("local"), &extra);
     for key in [
         "best_weights",
         "final_fitness_mean",

@@ -667,15 +667,7 @@ fn a_record_lost_in_a_secured_asynchronous_run_is_fetched_through_the_access_con
     assert!(log.contains("--lose-record: dropped"), "{log}");
     assert!(log.contains("asking their publishers again"), "{log}");
     let z = summary(&dir.join("out"));
-    let mut args = run_args(ROBOTS, POPULATION, 5, 2.0, &dir.join("local"));
-    args.extend(schedule);
-    let status = std::process::Command::new(bin("coordinator"))
-        .args(&args)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let l = summary(&dir.join("local"));
+    let l = local_with(ROBOTS, POPULATION, 5, 2.0, &dir.join("local"), &schedule);
     for key in [
         "best_weights",
         "final_fitness_mean",
