@@ -177,8 +177,6 @@ pub struct AgentNode {
     own_records: BTreeMap<u32, Outgoing>,
     /// While an observation waits for records: when to ask for them again.
     next_fetch: Option<Duration>,
-    /// Records asked for again so far.
-    fetched: u64,
 }
 
 impl AgentNode {
@@ -256,7 +254,6 @@ impl AgentNode {
             leave_asked_at: None,
             own_records: BTreeMap::new(),
             next_fetch: None,
-            fetched: 0,
         };
         let out = node.emit(first, now);
         (node, out)
@@ -437,11 +434,6 @@ impl AgentNode {
         self.own_records.get(&seq)
     }
 
-    /// How many records this agent has asked its peers for again.
-    pub fn fetched(&self) -> u64 {
-        self.fetched
-    }
-
     /// The records to ask for again, when an observation has waited for them
     /// long enough: once after [`FETCH_AFTER`], then every [`FETCH_AFTER`].
     fn fetch_if_due(&mut self, now: Duration) -> Vec<AgentEvent> {
@@ -457,7 +449,6 @@ impl AgentNode {
             return Vec::new();
         }
         self.next_fetch = Some(now + FETCH_AFTER);
-        self.fetched += missing.len() as u64;
         vec![AgentEvent::Fetch(missing)]
     }
 

@@ -325,6 +325,19 @@ pub fn local(
     local_with(robots, population, iterations, span, out, &[])
 }
 
+/// Two summaries learned the same, bit for bit: the weights, the final
+/// fitness, the evaluation count and the schedule's statistics.
+pub fn assert_same_learning(a: &serde_json::Value, b: &serde_json::Value) {
+    for key in [
+        "best_weights",
+        "final_fitness_mean",
+        "evaluations",
+        "schedule",
+    ] {
+        assert_eq!(a[key], b[key], "{key}");
+    }
+}
+
 /// [`local`] with more `coordinator run` flags (`extra`).
 pub fn local_with(
     robots: usize,

@@ -127,14 +127,7 @@ fn a_scripted_leave_carried_out_by_real_processes_is_the_local_drivers_run_bit_f
     assert!(log.contains("asking their publishers again"), "{log}");
     let z = summary(&dir.join("out"));
     let l = local_with(4, 8, 5, 2.0, &dir.join("local"), &extra);
-    for key in [
-        "best_weights",
-        "final_fitness_mean",
-        "evaluations",
-        "schedule",
-    ] {
-        assert_eq!(z[key], l[key], "{key}");
-    }
+    assert_same_learning(&z, &l);
     assert_eq!(membership(&z), membership(&l));
     let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
     let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();

@@ -668,14 +668,7 @@ fn a_record_lost_in_a_secured_asynchronous_run_is_fetched_through_the_access_con
     assert!(log.contains("asking their publishers again"), "{log}");
     let z = summary(&dir.join("out"));
     let l = local_with(ROBOTS, POPULATION, 5, 2.0, &dir.join("local"), &schedule);
-    for key in [
-        "best_weights",
-        "final_fitness_mean",
-        "evaluations",
-        "schedule",
-    ] {
-        assert_eq!(z[key], l[key], "{key}");
-    }
+    assert_same_learning(&z, &l);
     assert!(
         z["faults"].as_array().unwrap().is_empty(),
         "nobody waited long enough to be declared dead: {}",
