@@ -357,9 +357,12 @@ impl Inbox {
 }
 
 /// Logs to stderr at the level of `RUST_LOG` (default `default_level`); call once
-/// from `main`.
+/// from `main`. Colour only on a terminal: a log file that a person reads after a
+/// long run (`launch/spawn.sh` writes one per process) carries no escape codes.
 pub fn init_tracing(default_level: &str) {
+    use std::io::IsTerminal;
     tracing_subscriber::fmt()
+        .with_ansi(std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none())
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_level)),

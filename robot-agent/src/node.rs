@@ -68,6 +68,10 @@ pub struct NodeConfig {
     /// A live world sends a live agent an observation at least every 200 ms: one
     /// that has sent nothing for this long has declared this agent dead.
     pub abandoned: Duration,
+    /// How long a process started to bring its robot back (`--rejoin`) waits
+    /// for the world's first observation before it gives up: the run is over,
+    /// or its world is down.
+    pub rejoin_patience: Duration,
 }
 
 impl Default for NodeConfig {
@@ -75,6 +79,7 @@ impl Default for NodeConfig {
         NodeConfig {
             linger: Duration::from_secs(600),
             abandoned: Duration::from_secs(10),
+            rejoin_patience: Duration::from_secs(60),
         }
     }
 }
@@ -109,6 +114,12 @@ pub enum AgentFailure {
          this agent dead (and the others adopted its particles); leaving"
     )]
     Abandoned(f64),
+    /// A process started to bring its robot back heard from no world.
+    #[error(
+        "this agent came back to its run, but no world has sent it anything for {0:.0} s: the run \
+         is over, or its world is down; leaving (start it again with --rejoin once the world is up)"
+    )]
+    NothingToRejoin(f64),
     /// The body failed too many ticks in a row.
     #[error("{0}; leaving (the others adopt this agent's particles)")]
     Body(#[from] crate::realtime::BodyFailure),
@@ -149,6 +160,12 @@ pub const FETCH_AFTER: Duration = Duration::from_secs(1);
 /// after it was published, so a few hundred would do).
 pub const RECORDS_KEPT: usize = 4096;
 
+/// How long a robot the world says is back may go without this agent hearing
+/// its process's liveliness token before it counts as lost again: its
+/// process died before this agent heard of it, and the particles handed back
+/// to it would otherwise be lost to the run. Well over a lease (1 s).
+pub const JOIN_CONFIRM: Duration = Duration::from_secs(3);
+
 /// The agent process's state machine, around its body.
 #[derive(Debug, Clone)]
 pub struct AgentNode {
@@ -177,6 +194,12 @@ pub struct AgentNode {
     own_records: BTreeMap<u32, Outgoing>,
     /// While an observation waits for records: when to ask for them again.
     next_fetch: Option<Duration>,
+    /// The last liveliness seen of each other agent's token (up or down).
+    tokens: BTreeMap<RobotId, bool>,
+    /// Robots back in the run (or about to be) whose process this agent has
+    /// not heard alive since: by when it must be, or they count as lost again
+    /// once their return counts here (see [`JOIN_CONFIRM`]).
+    doubtful: BTreeMap<RobotId, Duration>,
 }
 
 impl AgentNode {
@@ -254,6 +277,8 @@ impl AgentNode {
             leave_asked_at: None,
             own_records: BTreeMap::new(),
             next_fetch: None,
+            tokens: BTreeMap::new(),
+            doubtful: BTreeMap::new(),
         };
         let out = node.emit(first, now);
         (node, out)
@@ -277,6 +302,9 @@ impl AgentNode {
         }
         for r in &obs.joined {
             self.leaving.remove(r);
+            if self.tokens.get(r) != Some(&true) {
+                self.doubtful.entry(*r).or_insert(now + JOIN_CONFIRM);
+            }
         }
         let out = agent.on_observation(obs);
         events.extend(self.emit(out, now));
@@ -290,6 +318,12 @@ impl AgentNode {
     /// `Leave(Ok(Planned))`. An agent whose run is over just leaves.
     pub fn leave(&mut self, now: Duration) -> Vec<AgentEvent> {
         if self.learner().is_done() {
+            return vec![AgentEvent::Leave(Ok(Leaving::Planned))];
+        }
+        if self.learner().is_rejoining() && !self.started {
+            // Not back yet: it holds nothing and has published nothing that
+            // counts, and a notice numbered before its predecessor's records
+            // would be void. Its token going tells the others.
             return vec![AgentEvent::Leave(Ok(Leaving::Planned))];
         }
         match &mut self.body {
@@ -416,6 +450,32 @@ impl AgentNode {
             (false, Some(_)) => self.next_fetch = None,
             _ => {}
         }
+        events.extend(self.settle_doubts(now));
+        events
+    }
+
+    /// A robot back in the run whose process this agent has not heard alive
+    /// by its [`JOIN_CONFIRM`] deadline (or heard go before its return
+    /// counted here) is lost again, once its return counts here.
+    fn settle_doubts(&mut self, now: Duration) -> Vec<AgentEvent> {
+        let due: Vec<RobotId> = self
+            .doubtful
+            .iter()
+            .filter(|(r, by)| {
+                **by <= now && self.tokens.get(r) != Some(&true) && self.body.learner().is_live(**r)
+            })
+            .map(|(r, _)| *r)
+            .collect();
+        let mut events = Vec::new();
+        for r in due {
+            self.doubtful.remove(&r);
+            if self.leaving.contains(&r) {
+                continue;
+            }
+            events.push(AgentEvent::AgentLost(r));
+            let out = self.body.learner_mut().on_agent_lost(r);
+            events.extend(self.emit(out, now));
+        }
         events
     }
 
@@ -510,6 +570,9 @@ impl AgentNode {
             return self.emit(vec![Outgoing::Alarm(alarm)], now);
         }
         self.leaving.remove(&j.robot);
+        if self.tokens.get(&j.robot) != Some(&true) {
+            self.doubtful.entry(j.robot).or_insert(now + JOIN_CONFIRM);
+        }
         let out = a.learner_mut().on_joined(j.robot, 0);
         self.emit(out, now)
     }
@@ -524,7 +587,22 @@ impl AgentNode {
 
     /// Another agent's liveliness changed.
     pub fn on_agent(&mut self, robot: RobotId, up: bool, now: Duration) -> Vec<AgentEvent> {
-        if up || robot == self.robot() || self.leaving.contains(&robot) {
+        if robot == self.robot() {
+            return Vec::new();
+        }
+        self.tokens.insert(robot, up);
+        if up {
+            self.doubtful.remove(&robot);
+            return Vec::new();
+        }
+        if self.leaving.contains(&robot) {
+            return Vec::new();
+        }
+        if !self.body.learner().is_live(robot) {
+            // A process of a robot out of the run went: a rejoiner, gone
+            // before its return counts here. Lost again once it does (a
+            // second loss of one already out changes nothing).
+            self.doubtful.insert(robot, now);
             return Vec::new();
         }
         let out = self.body.learner_mut().on_agent_lost(robot);
@@ -583,6 +661,7 @@ impl AgentNode {
             return Vec::new();
         }
         let mut events = self.fetch_if_due(now);
+        events.extend(self.settle_doubts(now));
         if let Some(asked) = self.leave_asked_at {
             if now >= asked + LEAVE_WAIT {
                 if let Body::Lockstep(a) = &mut self.body {
@@ -593,6 +672,12 @@ impl AgentNode {
             }
         }
         let silent = now.saturating_sub(self.last_observation);
+        if self.waits_to_rejoin() && silent > self.config.rejoin_patience {
+            events.push(AgentEvent::Leave(Err(AgentFailure::NothingToRejoin(
+                silent.as_secs_f64(),
+            ))));
+            return events;
+        }
         if self.may_be_abandoned() && silent > self.config.abandoned {
             events.push(AgentEvent::Leave(Err(AgentFailure::Abandoned(
                 silent.as_secs_f64(),
@@ -619,16 +704,43 @@ impl AgentNode {
         let abandoned = self
             .may_be_abandoned()
             .then(|| self.last_observation + self.config.abandoned + Duration::from_nanos(1));
-        [abandoned, self.linger_until, asked, self.next_fetch]
-            .into_iter()
-            .flatten()
-            .min()
+        // A doubt about a robot whose return does not count here yet is
+        // settled when it does (an observation or a record), not by the clock.
+        let doubt = self
+            .doubtful
+            .iter()
+            .filter(|(r, _)| self.body.learner().is_live(**r) && self.tokens.get(r) != Some(&true))
+            .map(|(_, by)| *by)
+            .min();
+        let rejoin = self
+            .waits_to_rejoin()
+            .then(|| self.last_observation + self.config.rejoin_patience + Duration::from_nanos(1));
+        [
+            abandoned,
+            self.linger_until,
+            asked,
+            self.next_fetch,
+            doubt,
+            rejoin,
+        ]
+        .into_iter()
+        .flatten()
+        .min()
     }
 
     /// Whether a silent world would mean that it declared this agent dead: it
     /// is up, the run has started and this agent is still learning.
     fn may_be_abandoned(&self) -> bool {
         self.world_up && self.started && !self.body.learner().is_done() && self.left_at.is_none()
+    }
+
+    /// Whether this is a process of a simulated robot coming back that no
+    /// world has sent anything yet.
+    fn waits_to_rejoin(&self) -> bool {
+        matches!(self.body, Body::Lockstep(_))
+            && !self.started
+            && self.body.learner().is_rejoining()
+            && self.left_at.is_none()
     }
 
     /// Whether this agent has left the run (a planned leave) and waits out
@@ -857,6 +969,105 @@ mod tests {
         // It adopted robot 1's two particles and queued their evaluations.
         assert_eq!(n.learner().swarm().particles().count(), 4);
         assert!(n.on_agent(1, true, s(2)).is_empty());
+    }
+
+    /// The soak's finding: a rejoiner killed (or gone) before its return
+    /// counts here. Its token went while its robot was out of the run; when
+    /// the world's word that it is back counts, it is lost again, and its
+    /// particles stay with the living instead of being handed to the dead.
+    #[test]
+    fn a_rejoiner_gone_before_its_return_counts_is_lost_again_and_keeps_nothing() {
+        let mut cfg = config(0, 2);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        let (mut n, _) = AgentNode::new(cfg, NodeConfig::default(), s(0));
+        n.on_agent(1, true, s(0));
+        assert_eq!(n.on_agent(1, false, s(1))[0], AgentEvent::AgentLost(1));
+        assert_eq!(
+            n.learner().swarm().particles().count(),
+            4,
+            "adopted 2 and 3"
+        );
+        // Its rejoiner comes up and goes before the world's word arrives.
+        assert!(n.on_agent(1, true, s(2)).is_empty());
+        assert!(
+            n.on_agent(1, false, s(3)).is_empty(),
+            "out already: no loss yet"
+        );
+        let mut back = obs(0, None);
+        back.joined = vec![1];
+        let events = n.on_observation(&back, s(4));
+        assert!(events.contains(&AgentEvent::AgentLost(1)), "{events:?}");
+        assert!(!n.learner().is_live(1));
+        assert_eq!(
+            n.learner().swarm().particles().count(),
+            4,
+            "nothing handed to the dead"
+        );
+        assert_eq!(n.poll_timeout().filter(|t| *t <= s(4)), None, "no spin");
+    }
+
+    /// A robot the world says is back whose process this agent never hears:
+    /// lost again after [`JOIN_CONFIRM`]; one heard in time stays.
+    #[test]
+    fn a_return_whose_process_is_never_heard_is_a_loss_after_the_confirmation_time() {
+        for heard in [false, true] {
+            let mut cfg = config(0, 2);
+            cfg.pso.schedule = crate::Schedule::Asynchronous;
+            let (mut n, _) = AgentNode::new(cfg, NodeConfig::default(), s(0));
+            n.on_agent(1, true, s(0));
+            n.on_agent(1, false, s(1));
+            let mut back = obs(0, None);
+            back.joined = vec![1];
+            let events = n.on_observation(&back, s(2));
+            assert!(!events.contains(&AgentEvent::AgentLost(1)), "{events:?}");
+            assert!(n.learner().is_live(1));
+            assert!(n.poll_timeout().unwrap() <= s(2) + JOIN_CONFIRM);
+            if heard {
+                n.on_agent(1, true, s(3));
+            }
+            let events = n.on_timer(s(2) + JOIN_CONFIRM);
+            assert_eq!(
+                events.contains(&AgentEvent::AgentLost(1)),
+                !heard,
+                "{events:?}"
+            );
+            assert_eq!(n.learner().is_live(1), heard);
+        }
+    }
+
+    /// A rejoiner asked to leave before the world has sent it anything leaves
+    /// at once and sends no notice: it holds nothing, and its notice would be
+    /// numbered before its predecessor's records (void).
+    #[test]
+    fn a_rejoiner_asked_to_leave_before_its_first_observation_just_goes() {
+        let mut cfg = config(1, 2);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        let (mut n, _) = AgentNode::rejoining(cfg, None, 7, NodeConfig::default(), s(0)).unwrap();
+        n.on_world(true, s(0));
+        assert_eq!(n.leave(s(1)), vec![AgentEvent::Leave(Ok(Leaving::Planned))]);
+    }
+
+    /// A process that comes back after its run ended (or while its world is
+    /// down for good) does not wait for ever.
+    #[test]
+    fn a_rejoiner_that_no_world_ever_answers_gives_up_after_its_patience() {
+        let mut cfg = config(1, 2);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        let config = NodeConfig {
+            rejoin_patience: s(20),
+            ..NodeConfig::default()
+        };
+        let (mut n, _) = AgentNode::rejoining(cfg, None, 7, config, s(0)).unwrap();
+        assert_eq!(n.poll_timeout(), Some(s(20) + Duration::from_nanos(1)));
+        assert!(n.on_timer(s(20)).is_empty());
+        let events = n.on_timer(s(21));
+        assert!(
+            matches!(
+                &events[..],
+                [AgentEvent::Leave(Err(AgentFailure::NothingToRejoin(_)))]
+            ),
+            "{events:?}"
+        );
     }
 
     #[test]

@@ -69,7 +69,9 @@ pub struct Args {
     /// Run name: the key prefix `swarm/<run>/`.
     #[arg(long, default_value = "swarm")]
     pub run: String,
-    /// Seconds to wait for the coordinator's experiment.
+    /// Seconds to wait for the coordinator's experiment, and with `--rejoin`
+    /// for the world's first observation (none: the run is over, or its world
+    /// is down).
     #[arg(long, default_value_t = 60)]
     pub patience: u64,
     /// Seconds a finished agent waits for a coordinator to collect its final
@@ -163,6 +165,64 @@ pub async fn run(args: Args) -> anyhow::Result<bool> {
     result.map(|reason| reason == "planned-leave")
 }
 
+/// The error of a process that was stopped past its lease.
+fn stopped(gap: Duration) -> anyhow::Error {
+    anyhow::anyhow!(
+        "this agent was stopped for {:.1} s, longer than its lease: the others have declared it \
+         dead and adopted its particles; leaving",
+        gap.as_secs_f64()
+    )
+}
+
+/// Watches, from a task of its own, for a stop past the lease while the agent
+/// joins (the waits on the bus before its loop, which has its own guard). A
+/// process stopped meanwhile finds its links gone, and every token with them,
+/// when it wakes: it must leave, not take that for the deaths of all the others.
+struct JoinWatch {
+    detector: std::sync::Arc<std::sync::Mutex<(bus::PauseDetector, Option<Duration>)>>,
+    start: std::time::Instant,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl JoinWatch {
+    fn start(lease_ms: u64) -> JoinWatch {
+        let start = std::time::Instant::now();
+        let detector = std::sync::Arc::new(std::sync::Mutex::new((
+            bus::PauseDetector::new(lease_ms),
+            None,
+        )));
+        let shared = detector.clone();
+        let task = tokio::spawn(async move {
+            let mut every = tokio::time::interval(Duration::from_millis(100));
+            every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                every.tick().await;
+                let mut d = shared.lock().expect("not poisoned");
+                if let Err(gap) = d.0.tick(start.elapsed()) {
+                    d.1.get_or_insert(gap);
+                }
+            }
+        });
+        JoinWatch {
+            detector,
+            start,
+            task,
+        }
+    }
+
+    /// Whether the process was stopped past its lease since [`JoinWatch::start`]
+    /// (the last stretch too: the task may not have run since a wake).
+    fn check(self) -> anyhow::Result<()> {
+        self.task.abort();
+        let mut d = self.detector.lock().expect("not poisoned");
+        let now = d.0.tick(self.start.elapsed());
+        match d.1.or(now.err()) {
+            Some(gap) => Err(stopped(gap)),
+            None => Ok(()),
+        }
+    }
+}
+
 async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
     if !(args.telemetry_hz.is_finite() && args.telemetry_hz >= 0.0) {
         anyhow::bail!(
@@ -176,6 +236,9 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         Kind::Sim => None,
         _ => Some(crate::drive::open(&args.body)?),
     };
+    let run = args.run.clone();
+    // Watched from here to the loop (which has its own guard): see JoinWatch.
+    let watch = JoinWatch::start(args.zenoh.lease_ms);
     let session = bus::open(
         &args
             .zenoh
@@ -185,7 +248,6 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         &[bus::WORLD_ENDPOINT],
     )
     .await?;
-    let run = args.run.clone();
     let experiment =
         bus::fetch_experiment(&session, &run, Duration::from_secs(args.patience)).await?;
     let cfg = AgentConfig::for_body(id, &experiment, kind)?;
@@ -214,6 +276,7 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
     let clock = tokio::time::Instant::now();
     let node_config = NodeConfig {
         linger: Duration::from_secs(args.linger),
+        rejoin_patience: Duration::from_secs(args.patience),
         ..NodeConfig::default()
     };
     let rt = body.as_ref().map(|_| RealtimeConfig {
@@ -302,6 +365,7 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
     );
     let mut feed = StatusFeed::declare(&session, &run, id, args.telemetry_hz).await?;
     feed.held = node.lock().expect("not poisoned").status().particles;
+    watch.check()?;
     let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
     let mut loser = Loser {
         target: args.lose_record,
@@ -341,11 +405,7 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
             },
             tick = pause.tick() => {
                 if let Err(gap) = tick {
-                    anyhow::bail!(
-                        "this agent was stopped for {:.1} s, longer than its lease: the others have declared it \
-                         dead and adopted its particles; leaving",
-                        gap.as_secs_f64()
-                    );
+                    return Err(stopped(gap));
                 }
                 node.lock().expect("not poisoned").on_timer(clock.elapsed())
             }
