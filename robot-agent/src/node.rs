@@ -287,6 +287,7 @@ impl AgentNode {
     /// An observation for this robot (checked against its key and the limits);
     /// a real body hears no world, and ignores it.
     pub fn on_observation(&mut self, obs: &Observation, now: Duration) -> Vec<AgentEvent> {
+        let me = self.robot();
         let Body::Lockstep(agent) = &mut self.body else {
             return Vec::new();
         };
@@ -302,7 +303,7 @@ impl AgentNode {
         }
         for r in &obs.joined {
             self.leaving.remove(r);
-            if self.tokens.get(r) != Some(&true) {
+            if *r != me && self.tokens.get(r) != Some(&true) {
                 self.doubtful.entry(*r).or_insert(now + JOIN_CONFIRM);
             }
         }
@@ -997,6 +998,13 @@ mod tests {
         back.joined = vec![1];
         let events = n.on_observation(&back, s(4));
         assert!(events.contains(&AgentEvent::AgentLost(1)), "{events:?}");
+        // Its own return is no doubt to an agent.
+        let mut me_back = obs(1, None);
+        me_back.joined = vec![0];
+        n.on_observation(&me_back, s(5));
+        assert!(!n
+            .on_timer(s(5) + JOIN_CONFIRM)
+            .contains(&AgentEvent::AgentLost(0)));
         assert!(!n.learner().is_live(1));
         assert_eq!(
             n.learner().swarm().particles().count(),
