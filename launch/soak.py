@@ -436,6 +436,15 @@ class Soak:
                 fault["survived"] = False
             else:
                 run["pending"].append((time.monotonic() + 2, "knocked", robot, fault))
+
+    def calm(self, run):
+        """Whether a fault may come now: nothing pending, the run going on."""
+        return (
+            not run["pending"]
+            and run["procs"]["coordinator"].poll() is None
+            and self.world_running(run)
+        )
+
     def world_running(self, run):
         """Whether the current world process is up and has started (or resumed) the run."""
         world = run["procs"]["world"]
@@ -635,12 +644,7 @@ class Soak:
             over = self.step(run)
             if over:
                 break
-            calm = (
-                not run["pending"]
-                and run["procs"]["coordinator"].poll() is None
-                and self.world_running(run)
-            )
-            if now >= self.next_fault and calm and self.left() > 0:
+            if now >= self.next_fault and self.left() > 0 and self.calm(run):
                 self.inject(run)
                 self.next_fault = time.monotonic() + self.rng.expovariate(1 / self.a.every)
             c = run["procs"]["coordinator"]
