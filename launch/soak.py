@@ -40,7 +40,6 @@ import math
 import os
 import random
 import resource
-import shutil
 import signal
 import socket
 import subprocess
