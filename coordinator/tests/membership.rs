@@ -252,3 +252,99 @@ fn a_record_the_bus_lost_is_asked_for_again_and_the_run_is_the_same_bit_for_bit(
         assert_eq!(mesh.held(), (0..8).collect::<Vec<_>>(), "{what}");
     }
 }
+
+#[test]
+fn a_robot_brought_back_into_a_restarted_world_rejoins_and_the_run_ends() {
+    // The world dies just after an agent did and a new world starts without
+    // it (the soak's run: the new world never had the robot live). The new
+    // process with --rejoin must come back through the rejoin, not be taken
+    // for an agent of the run reconnecting late (it holds nothing, and the
+    // run stalled in its final test waiting for bests nobody would send).
+    let c = small(4, 8);
+    for tick in [40, 300] {
+        let script = [
+            Scripted::Kill { robot: 2, tick },
+            Scripted::WorldRestart {
+                tick,
+                down: std::time::Duration::from_millis(500),
+            },
+            // Ticks count from 0 in each world: this one is the new world's.
+            Scripted::Rejoin {
+                robot: 2,
+                tick: tick + 30,
+            },
+        ];
+        let mesh = run_mesh(&c, &script).unwrap();
+        assert_eq!(mesh.left[&2], Ok(Leaving::Collected), "{:?}", mesh.left);
+        assert_invariants(
+            &c,
+            &mesh,
+            2,
+            &format!("killed at tick {tick}, world restarted"),
+        );
+    }
+}
+
+#[test]
+fn a_world_restarted_while_a_robot_is_coming_back_takes_it_back() {
+    // A planned leave, the new process starts, and the world dies before it
+    // has taken the robot back: the new world does not count it as an agent of
+    // the run (it has no `started` token), and its notice reaches the new world.
+    let c = small(4, 8);
+    for tick in [40, 300] {
+        let script = [
+            Scripted::Leave { robot: 1, tick },
+            Scripted::Rejoin {
+                robot: 1,
+                tick: tick + 20,
+            },
+            Scripted::WorldRestart {
+                tick: tick + 20,
+                down: std::time::Duration::from_millis(500),
+            },
+        ];
+        let mesh = run_mesh(&c, &script).unwrap();
+        assert_eq!(mesh.left[&1], Ok(Leaving::Collected), "{:?}", mesh.left);
+        assert_invariants(
+            &c,
+            &mesh,
+            1,
+            &format!("left at tick {tick}, world restarted"),
+        );
+    }
+}
+
+#[test]
+fn a_world_that_dies_at_any_moment_of_a_rejoin_leaves_every_invariant() {
+    // The soak's finding, swept: a leave or a kill, the new process, and the
+    // world killed and started again at its notice, at its return, or later.
+    let c = small(4, 8);
+    for tick in [50, 800] {
+        for delay in [0, 100] {
+            for after in [0, 1, 20] {
+                for kill in [false, true] {
+                    let first = if kill {
+                        Scripted::Kill { robot: 1, tick }
+                    } else {
+                        Scripted::Leave { robot: 1, tick }
+                    };
+                    let back = tick + delay + 1;
+                    let script = [
+                        first,
+                        Scripted::Rejoin {
+                            robot: 1,
+                            tick: back,
+                        },
+                        Scripted::WorldRestart {
+                            tick: back + after,
+                            down: std::time::Duration::from_millis(300),
+                        },
+                    ];
+                    let what = format!("{script:?}");
+                    let mesh = run_mesh(&c, &script).expect(&what);
+                    assert_invariants(&c, &mesh, 1, &what);
+                }
+            }
+        }
+    }
+}

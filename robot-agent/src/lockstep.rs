@@ -320,12 +320,23 @@ impl LockstepAgent {
             self.gate.taken = Some(taken);
         }
         // A robot back in the run: what its earlier process published and
-        // nobody took is void.
+        // nobody took is void, and its new process numbers its records from
+        // the world's count (as it does, above). A world restarted after the
+        // earlier process died never had its count: it says fewer than were
+        // taken here, and the new process's records start from there.
         for r in &obs.joined {
             let counted = obs.records.get(*r as usize).copied().unwrap_or(0);
             self.gate
                 .pending
                 .retain(|(from, seq), _| from != r || *seq <= counted);
+            if let Some(t) = self
+                .gate
+                .taken
+                .as_mut()
+                .and_then(|t| t.get_mut(*r as usize))
+            {
+                *t = (*t).min(counted);
+            }
         }
         let mut out = match self.take_records(obs) {
             Some(out) => out,

@@ -200,6 +200,9 @@ pub struct AgentNode {
     /// not heard alive since: by when it must be, or they count as lost again
     /// once their return counts here (see [`JOIN_CONFIRM`]).
     doubtful: BTreeMap<RobotId, Duration>,
+    /// A rejoiner's notice, and whether a world it may have gone to has gone
+    /// since (before taking the robot back): the next world gets it again.
+    notice: Option<(Joining, bool)>,
 }
 
 impl AgentNode {
@@ -279,6 +282,7 @@ impl AgentNode {
             next_fetch: None,
             tokens: BTreeMap::new(),
             doubtful: BTreeMap::new(),
+            notice: None,
         };
         let out = node.emit(first, now);
         (node, out)
@@ -291,6 +295,12 @@ impl AgentNode {
         let Body::Lockstep(agent) = &mut self.body else {
             return Vec::new();
         };
+        if agent.learner().is_rejoining() && !self.started && !obs.joined.contains(&me) {
+            // Not taken back yet: an observation for the process before this
+            // one (the world sends a late agent's again until it declares it
+            // lost), or from a world that has gone. Ours starts at our return.
+            return Vec::new();
+        }
         self.last_observation = now;
         let mut events = Vec::new();
         if agent.has_left() {
@@ -419,6 +429,10 @@ impl AgentNode {
                 Outgoing::Leaving(l) => {
                     self.left_at.get_or_insert(now);
                     Outgoing::Leaving(l)
+                }
+                Outgoing::Joining(j) => {
+                    self.notice = Some((j.clone(), false));
+                    Outgoing::Joining(j)
                 }
                 Outgoing::Report(r) => {
                     self.history.reports.push(r.clone());
@@ -622,6 +636,19 @@ impl AgentNode {
         if !up {
             if let Body::Lockstep(a) = &mut self.body {
                 a.world_gone();
+            }
+        }
+        let coming_back = self.body.learner().is_rejoining() && !self.started;
+        if let Some((notice, world_went)) = self.notice.as_mut().filter(|_| coming_back) {
+            if !up && self.world_up {
+                // It may have had the notice, and taken it with it.
+                *world_went = true;
+            } else if up && *world_went {
+                // A restarted world has not heard it: it would never take the
+                // robot back (it does not count this process as an agent of
+                // the run, having had no observation).
+                *world_went = false;
+                events.push(AgentEvent::Send(Outgoing::Joining(notice.clone())));
             }
         }
         let learning = self.started && !self.body.learner().is_done();
@@ -1053,6 +1080,50 @@ mod tests {
         let (mut n, _) = AgentNode::rejoining(cfg, None, 7, NodeConfig::default(), s(0)).unwrap();
         n.on_world(true, s(0));
         assert_eq!(n.leave(s(1)), vec![AgentEvent::Leave(Ok(Leaving::Planned))]);
+    }
+
+    /// A rejoiner whose world went before taking the robot back sends its
+    /// notice again to the next world (which would not count it otherwise),
+    /// once per world gone, and not once it is back.
+    #[test]
+    fn a_rejoiner_sends_its_notice_again_to_a_restarted_world_until_it_is_back() {
+        let mut cfg = config(1, 2);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        let (mut n, first) =
+            AgentNode::rejoining(cfg, None, 7, NodeConfig::default(), s(0)).unwrap();
+        let notice = first
+            .iter()
+            .find_map(|e| match e {
+                AgentEvent::Send(Outgoing::Joining(j)) => Some(j.clone()),
+                _ => None,
+            })
+            .expect("a notice");
+        let again = |events: &[AgentEvent]| {
+            events
+                .iter()
+                .filter(|e| **e == AgentEvent::Send(Outgoing::Joining(notice.clone())))
+                .count()
+        };
+        assert_eq!(again(&n.on_world(true, s(0))), 0, "the first world has it");
+        assert_eq!(again(&n.on_world(false, s(1))), 0);
+        assert_eq!(again(&n.on_world(true, s(2))), 1, "a new world");
+        assert_eq!(again(&n.on_world(true, s(3))), 0, "once");
+        // Taken back: its first observation; a world restarting now resumes
+        // it by its `started` token, with no notice.
+        let obs = Observation {
+            tick: 5,
+            robot: 1,
+            epoch: 2,
+            slot: None,
+            readings: [0.0; protocol::NUM_SENSORS],
+            wheel_speeds: [0.0; 2],
+            pausing: false,
+            records: vec![0, 0],
+            joined: vec![1],
+        };
+        n.on_observation(&obs, s(4));
+        assert_eq!(again(&n.on_world(false, s(5))), 0);
+        assert_eq!(again(&n.on_world(true, s(6))), 0);
     }
 
     /// A process that comes back after its run ended (or while its world is

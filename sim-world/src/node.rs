@@ -159,8 +159,14 @@ pub struct WorldNode {
     config: NodeConfig,
     phase: Phase,
     restart: bool,
-    /// Robots whose agent left while this world ran: they never come back.
+    /// Robots whose agent left while this world ran: they come back only
+    /// through a rejoin ([`WorldNode::on_joining`]).
     gone: Vec<bool>,
+    /// Robots whose agent's liveliness token is up.
+    alive: Vec<bool>,
+    /// Robots whose agent holds its `started` token: it has had an
+    /// observation of this run, from this world or one before.
+    started: Vec<bool>,
     /// The intent of each robot's last accepted command.
     last_intents: Vec<Option<Intent>>,
     last_publish: Duration,
@@ -169,6 +175,9 @@ pub struct WorldNode {
     awaiting: Option<(usize, Duration)>,
     /// The dimension of the run's controllers, for a robot coming back.
     dim: Option<usize>,
+    /// Notices of robots coming back heard while this restarted world
+    /// waited: taken when it starts.
+    early_joins: Vec<protocol::Joining>,
 }
 
 impl WorldNode {
@@ -184,11 +193,14 @@ impl WorldNode {
             },
             restart: false,
             gone: vec![false; n],
+            alive: vec![false; n],
+            started: vec![false; n],
             last_intents: vec![None; n],
             last_publish: now,
             started_at: now,
             awaiting: None,
             dim: None,
+            early_joins: Vec::new(),
         }
     }
 
@@ -224,10 +236,11 @@ impl WorldNode {
         if robot >= self.robots() {
             return Vec::new();
         }
+        self.alive[robot] = up;
         let tick = self.lockstep.tick();
         match self.phase {
             Phase::Waiting { .. } => {
-                self.lockstep.set_live(robot, up);
+                self.sync_waiting(robot);
                 if up {
                     self.phase = Phase::Waiting {
                         last_arrival: now,
@@ -250,12 +263,8 @@ impl WorldNode {
                         out.extend(self.advance_while_ready(now));
                     }
                     out
-                } else if up && !live && !self.gone[robot] {
-                    // Reconnected after a restart of this world had begun.
-                    self.lockstep.set_live(robot, true);
-                    let mut out = vec![WorldEvent::AgentBack { robot, tick }];
-                    out.extend(self.lockstep.observation(robot).map(WorldEvent::Publish));
-                    out
+                } else if up {
+                    self.reconnected(robot)
                 } else {
                     Vec::new()
                 }
@@ -274,13 +283,61 @@ impl WorldNode {
         }
     }
 
-    /// An agent of the run holds its `started` token: this world is a restart.
-    pub fn on_started_token(&mut self, now: Duration) -> Vec<WorldEvent> {
-        if let Phase::Waiting { .. } = self.phase {
-            self.restart = true;
-            return self.try_start(now);
+    /// Robot `robot`'s agent's `started` token appeared (`up`) or went. One
+    /// while this world waits makes it a restart: it resumes the run with the
+    /// robots whose agents hold both their tokens. A new process of a robot
+    /// (`--rejoin`) holds only its liveliness token until a world takes it
+    /// back: it is not an agent of the run reconnecting, and comes back
+    /// through its notice ([`WorldNode::on_joining`]).
+    pub fn on_started_token(&mut self, robot: usize, up: bool, now: Duration) -> Vec<WorldEvent> {
+        if robot >= self.robots() {
+            return Vec::new();
         }
-        Vec::new()
+        self.started[robot] = up;
+        match self.phase {
+            Phase::Waiting { last_arrival, .. } if up => {
+                self.restart = true;
+                for r in 0..self.robots() {
+                    self.sync_waiting(r);
+                }
+                // The restart settles from the last agent that counts.
+                self.phase = Phase::Waiting {
+                    last_arrival: last_arrival.max(now),
+                    all_seen: None,
+                };
+                self.try_start(now)
+            }
+            Phase::Waiting { .. } => {
+                self.sync_waiting(robot);
+                self.try_start(now)
+            }
+            Phase::Running if up && self.alive[robot] => self.reconnected(robot),
+            _ => Vec::new(),
+        }
+    }
+
+    /// Before the start: a robot is live when its agent is there, and, in a
+    /// restart, has had an observation of the run.
+    fn sync_waiting(&mut self, robot: usize) {
+        let live = self.alive[robot] && (!self.restart || self.started[robot]);
+        self.lockstep.set_live(robot, live);
+    }
+
+    /// An agent of the run reconnected to this restarted world after it had
+    /// started (both its tokens are up): live again, with its observation.
+    fn reconnected(&mut self, robot: usize) -> Vec<WorldEvent> {
+        let back = self.alive[robot]
+            && self.started[robot]
+            && !self.gone[robot]
+            && !self.lockstep.is_live(robot);
+        if !back {
+            return Vec::new();
+        }
+        self.lockstep.set_live(robot, true);
+        let tick = self.lockstep.tick();
+        let mut out = vec![WorldEvent::AgentBack { robot, tick }];
+        out.extend(self.lockstep.observation(robot).map(WorldEvent::Publish));
+        out
     }
 
     /// A robot's command (already checked against its key and the limits).
@@ -386,6 +443,9 @@ impl WorldNode {
             live,
             restart: self.restart,
         }];
+        for j in std::mem::take(&mut self.early_joins) {
+            out.extend(self.join(&j).err());
+        }
         out.extend(self.publish_all(now));
         out
     }
@@ -466,12 +526,35 @@ impl WorldNode {
     /// tick `at_tick` (or at the next), and gets observations from then on.
     /// A robot coming back with another body kind (a real robot into a
     /// simulated world) or another controller's dimension is refused.
+    /// A notice heard while this world waits to start (a restart settling: a
+    /// robot whose new process was coming back when the world before went) is
+    /// taken when it starts.
     pub fn on_joining(&mut self, j: &protocol::Joining, now: Duration) -> Vec<WorldEvent> {
-        let robot = j.robot as usize;
-        if self.phase != Phase::Running || robot >= self.robots() || self.lockstep.is_live(robot) {
+        if let Phase::Waiting { .. } = self.phase {
+            if (j.robot as usize) < self.robots() {
+                self.early_joins.retain(|e| e.robot != j.robot);
+                self.early_joins.push(j.clone());
+            }
             return Vec::new();
         }
-        let refuse = |why: String| vec![WorldEvent::JoinRefused { robot, why }];
+        if self.phase != Phase::Running {
+            return Vec::new();
+        }
+        match self.join(j) {
+            Ok(true) => self.advance_while_ready(now),
+            Ok(false) => Vec::new(),
+            Err(refused) => vec![refused],
+        }
+    }
+
+    /// Takes robot `j.robot` back at its tick, if it is out of the arena and
+    /// of this run (`Ok(false)`: nothing to do).
+    fn join(&mut self, j: &protocol::Joining) -> Result<bool, WorldEvent> {
+        let robot = j.robot as usize;
+        if robot >= self.robots() || self.lockstep.is_live(robot) {
+            return Ok(false);
+        }
+        let refuse = |why: String| Err(WorldEvent::JoinRefused { robot, why });
         if j.body != "sim" {
             return refuse(format!(
                 "agent {robot} came back with body `{}`, but this world simulates its robots: \
@@ -486,10 +569,7 @@ impl WorldNode {
                 j.dim
             ));
         }
-        if !self.lockstep.take_back(robot, j.at_tick) {
-            return Vec::new();
-        }
-        self.advance_while_ready(now)
+        Ok(self.lockstep.take_back(robot, j.at_tick))
     }
 }
 
@@ -577,12 +657,13 @@ mod tests {
     fn a_restart_starts_with_the_agents_that_came_back_once_they_settle() {
         let mut n = node(3);
         n.on_agent(0, true, ms(10));
-        assert!(n.on_started_token(ms(15)).is_empty());
+        assert!(n.on_started_token(0, true, ms(15)).is_empty());
         n.on_agent(2, true, ms(500));
+        assert!(n.on_started_token(2, true, ms(510)).is_empty());
         // The next deadline is the settle time from the last arrival.
-        assert_eq!(n.poll_timeout(), Some(ms(2500)));
-        assert!(n.on_timer(ms(2400)).is_empty(), "settling from 500 ms");
-        let out = n.on_timer(ms(2500));
+        assert_eq!(n.poll_timeout(), Some(ms(2510)));
+        assert!(n.on_timer(ms(2400)).is_empty(), "settling from 510 ms");
+        let out = n.on_timer(ms(2510));
         assert_eq!(
             out[0],
             WorldEvent::Started {
@@ -591,10 +672,83 @@ mod tests {
             }
         );
         assert_eq!(published(&out), vec![0, 2]);
-        // Robot 1's agent reconnects late: it is live again and gets its observation.
-        let out = n.on_agent(1, true, ms(2600));
+        // Robot 1's agent reconnects late (its liveliness token, then its
+        // `started` one): it is live again and gets its observation.
+        assert!(n.on_agent(1, true, ms(2600)).is_empty());
+        let out = n.on_started_token(1, true, ms(2601));
         assert_eq!(out[0], WorldEvent::AgentBack { robot: 1, tick: 0 });
         assert_eq!(published(&out), vec![1]);
+    }
+
+    #[test]
+    fn a_restart_leaves_out_a_new_process_coming_back_and_takes_it_back_by_its_notice() {
+        // Robot 1's new process (`--rejoin`) is up but was never taken back:
+        // it holds no `started` token, so it is not an agent of the run
+        // reconnecting, before the start or after it.
+        let mut n = node(3).expecting_dim(3);
+        for r in [0, 1, 2] {
+            n.on_agent(r, true, ms(10));
+        }
+        n.on_started_token(0, true, ms(20));
+        n.on_started_token(2, true, ms(20));
+        assert_eq!(n.poll_timeout(), Some(ms(2020)));
+        let out = n.on_timer(ms(2020));
+        assert_eq!(
+            out[0],
+            WorldEvent::Started {
+                live: vec![0, 2],
+                restart: true
+            }
+        );
+        assert!(!n.lockstep().is_live(1));
+        // Its token going and coming changes nothing: it is not back.
+        assert!(n.on_agent(1, false, ms(2100)).is_empty());
+        assert!(n.on_agent(1, true, ms(2200)).is_empty());
+        assert!(!n.lockstep().is_live(1));
+        // Its notice takes it back at the next tick.
+        assert!(n.on_joining(&joining(1, "sim", 3), ms(2300)).is_empty());
+        answer(&mut n, 0, Intent::Drive, ms(2310));
+        let out = answer(&mut n, 2, Intent::Drive, ms(2320));
+        assert!(
+            out.contains(&WorldEvent::AgentJoined { robot: 1, tick: 1 }),
+            "{out:?}"
+        );
+        assert_eq!(published(&out), vec![0, 1, 2]);
+        // Then its first observation makes it declare `started`: nothing more.
+        assert!(n.on_started_token(1, true, ms(2330)).is_empty());
+    }
+
+    #[test]
+    fn a_notice_heard_while_a_restart_settles_is_taken_when_it_starts() {
+        let mut n = node(2).expecting_dim(3);
+        n.on_agent(0, true, ms(10));
+        n.on_started_token(0, true, ms(10));
+        n.on_agent(1, true, ms(20));
+        assert!(n.on_joining(&joining(1, "sim", 3), ms(30)).is_empty());
+        // It settles from the last arrival, robot 1's process at 20 ms.
+        let out = n.on_timer(ms(2020));
+        assert_eq!(
+            out[0],
+            WorldEvent::Started {
+                live: vec![0],
+                restart: true
+            }
+        );
+        let out = answer(&mut n, 0, Intent::Drive, ms(2020));
+        assert!(
+            out.contains(&WorldEvent::AgentJoined { robot: 1, tick: 1 }),
+            "{out:?}"
+        );
+        // One refused while it settles is refused when it starts.
+        let mut n = node(2).expecting_dim(3);
+        n.on_agent(0, true, ms(10));
+        n.on_started_token(0, true, ms(10));
+        n.on_joining(&joining(1, "khepera4", 3), ms(30));
+        let out = n.on_timer(ms(2010));
+        assert!(
+            matches!(out[1], WorldEvent::JoinRefused { robot: 1, .. }),
+            "{out:?}"
+        );
     }
 
     #[test]

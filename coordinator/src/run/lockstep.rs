@@ -405,7 +405,12 @@ impl Mesh {
             robot_agent::node::NodeConfig::default(),
             self.now,
         )?;
-        self.launch_agent(robot, node, first)
+        // The binary declares its token, then waits to be linked to the
+        // others before its notice goes out: a world sees the new process
+        // before its notice.
+        self.launch_agent(robot, node, Vec::new())?;
+        self.agent_events(robot, first);
+        Ok(())
     }
 
     fn launch_agent(
@@ -526,7 +531,7 @@ impl Mesh {
             },
             Msg::Token { key, up } => match keys::parse(RUN, key) {
                 Some(Key::Alive(Role::Agent, r)) => self.world_mut().on_agent(r as usize, *up, now),
-                Some(Key::Started(_)) if *up => self.world_mut().on_started_token(now),
+                Some(Key::Started(r)) => self.world_mut().on_started_token(r as usize, *up, now),
                 _ => Vec::new(),
             },
         };

@@ -180,7 +180,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 None => Vec::new(),
             },
             Some((key, up)) = started.recv() => match inbox.alive(&key) {
-                Some(_) if up => node.on_started_token(clock.elapsed()),
+                Some((Role::Agent, r)) => node.on_started_token(r as usize, up, clock.elapsed()),
                 _ => Vec::new(),
             },
             _ = timer => node.on_timer(clock.elapsed()),
