@@ -444,7 +444,10 @@ impl WorldNode {
             restart: self.restart,
         }];
         for j in std::mem::take(&mut self.early_joins) {
-            out.extend(self.join(&j).err());
+            if let Err(why) = self.join(&j) {
+                let robot = j.robot as usize;
+                out.push(WorldEvent::JoinRefused { robot, why });
+            }
         }
         out.extend(self.publish_all(now));
         out
@@ -543,18 +546,21 @@ impl WorldNode {
         match self.join(j) {
             Ok(true) => self.advance_while_ready(now),
             Ok(false) => Vec::new(),
-            Err(refused) => vec![refused],
+            Err(why) => vec![WorldEvent::JoinRefused {
+                robot: j.robot as usize,
+                why,
+            }],
         }
     }
 
     /// Takes robot `j.robot` back at its tick, if it is out of the arena and
-    /// of this run (`Ok(false)`: nothing to do).
-    fn join(&mut self, j: &protocol::Joining) -> Result<bool, WorldEvent> {
+    /// of this run (`Ok(false)`: nothing to do; `Err`: why it is refused).
+    fn join(&mut self, j: &protocol::Joining) -> Result<bool, String> {
         let robot = j.robot as usize;
         if robot >= self.robots() || self.lockstep.is_live(robot) {
             return Ok(false);
         }
-        let refuse = |why: String| Err(WorldEvent::JoinRefused { robot, why });
+        let refuse = Err;
         if j.body != "sim" {
             return refuse(format!(
                 "agent {robot} came back with body `{}`, but this world simulates its robots: \
