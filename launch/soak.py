@@ -332,8 +332,6 @@ class Soak:
         p = Proc(self, "agent", self.again(run, role), cmd, Path(run["folder"]), robot=i)
         p.role = role
         p.rejoiner = rejoin
-        world = run["procs"].get("world")
-        p.world_log_at = world.log.stat().st_size if world and world.log.exists() else 0
         self.add(run, role, p)
 
     def inject(self, run):
@@ -348,14 +346,6 @@ class Soak:
         if not alive:
             return
         kind = self.rng.choice(kinds)
-        if kind == "world-kill" and self.rejoin_in_flight(run):
-            # A known bug (README, "Hours without a failure"): a world restarted
-            # while a process that brings a robot back has not been taken back
-            # yet resumes that robot as if it had never left, with no record
-            # counts, and the run stalls. Not injected then; counted.
-            self.faults[kind]["held"] = self.faults[kind].get("held", 0) + 1
-            self.say("  world-kill held: a robot is being brought back (known bug, see README)")
-            return
         robot = self.rng.choice(alive)
         now = time.monotonic()
         self.faults[kind]["injected"] += 1
@@ -451,20 +441,6 @@ class Soak:
             return False
         return b"agents alive: starting" in world.log.read_bytes()
 
-    def rejoin_in_flight(self, run):
-        """Whether a process started to bring a robot back has not been taken
-        back by the world yet (the world's log says when it is)."""
-        world = run["procs"]["world"]
-        text = world.log.read_bytes() if world.log.exists() else b""
-        for p in run["all"]:
-            if p.kind != "agent" or not p.rejoiner or p.poll() is not None:
-                continue
-            if p.started < world.started:
-                continue
-            if f"robot back in the arena robot={p.robot} ".encode() not in text[p.world_log_at:]:
-                return True
-        return False
-
     def survived(self, fault):
         if fault["survived"] is None:
             fault["survived"] = True
@@ -482,10 +458,6 @@ class Soak:
                 # The run ended before the restart was due: nothing to come back to.
                 self.say(f"  no restart of {action} {'' if robot is None else robot}: the run is over")
                 self.survived(fault)
-            elif action == "agent" and not self.world_running(run):
-                # The known bug again (README): a rejoiner must not be there when
-                # a restarted world resumes. It comes once the world runs.
-                run["pending"].append((now + 0.5, action, robot, fault))
             elif action == "agent":
                 self.start_agent(run, robot, rejoin=True)
                 run["rejoins"] += 1
@@ -738,10 +710,10 @@ class Soak:
                          f"{len(r['faults']):>6} {r['rejoins']:>7} {s.get('evaluations', '-'):>6} "
                          f"{'-' if fit is None else f'{fit:.4f}':>13}  {r['folder']}/logs/")
         lines.append("")
-        lines.append(f"{'fault':<17} {'injected':>8} {'survived':>8} {'held':>5}")
+        lines.append(f"{'fault':<17} {'injected':>8} {'survived':>8}")
         for k, v in self.faults.items():
-            if v["injected"] or v.get("held"):
-                lines.append(f"{k:<17} {v['injected']:>8} {v['survived']:>8} {v.get('held', 0):>5}")
+            if v["injected"]:
+                lines.append(f"{k:<17} {v['injected']:>8} {v['survived']:>8}")
         lines.append("")
         lines.append(f"{'process':<12} {'count':>5} {'peak RSS MiB':>12} {'largest growth MiB':>18}  exits")
         for kind, m in memory.items():

@@ -348,3 +348,31 @@ fn a_world_that_dies_at_any_moment_of_a_rejoin_leaves_every_invariant() {
         }
     }
 }
+
+#[test]
+fn a_leave_just_after_a_robot_came_back_is_adopted_once() {
+    // The soak's second finding: robot 6 back, then its ring neighbour 5
+    // leaves before every holder has handed 6's block over. The holders and
+    // the rejoiner chose different adopters, and 5's block was held twice.
+    let c = small(8, 24);
+    for kill in [false, true] {
+        for after in [0, 1, 2, 10, 40] {
+            let first = if kill {
+                Scripted::Kill { robot: 6, tick: 50 }
+            } else {
+                Scripted::Leave { robot: 6, tick: 50 }
+            };
+            let script = [
+                first,
+                Scripted::Rejoin { robot: 6, tick: 81 },
+                Scripted::Leave {
+                    robot: 5,
+                    tick: 81 + after,
+                },
+            ];
+            let what = format!("{script:?}");
+            let mesh = run_mesh(&c, &script).expect(&what);
+            assert_invariants(&c, &mesh, 6, &what);
+        }
+    }
+}

@@ -96,6 +96,9 @@ pub struct Learner {
     /// Which robot holds each particle.
     holder: Vec<RobotId>,
     live: Vec<bool>,
+    /// Robots that came back into the run (SPEC §9.3), this one included if
+    /// it did: they adopt only when no other live agent can.
+    back: Vec<bool>,
     best: Option<ParticleBest>,
     final_values: Vec<f64>,
     reported: bool,
@@ -175,6 +178,9 @@ impl Learner {
             live: vec![true; cfg.robots as usize],
             swarm: Swarm::new(cfg.pso.clone(), cfg.seed, held, k),
             holder: (0..np).map(|p| (p / k) as RobotId).collect(),
+            back: (0..cfg.robots)
+                .map(|r| rejoin.is_some() && r == cfg.robot)
+                .collect(),
             cfg,
             queue: BTreeMap::new(),
             bests: BTreeMap::new(),
@@ -425,6 +431,7 @@ impl Learner {
             return Vec::new();
         }
         self.live[r as usize] = true;
+        self.back[r as usize] = true;
         let np = self.cfg.pso.population;
         let n = self.cfg.robots as u32;
         let theirs: Vec<ParticleId> = block(np, n, r as u32).collect();
@@ -455,15 +462,23 @@ impl Learner {
             return Vec::new();
         }
         self.live[r] = false;
+        self.back[r] = false;
         let n = self.live.len();
         // The next live agent in ring order that holds particles: its block is the
         // ring neighbour of the dead one's, so it is at most one iteration apart.
-        // (An agent holding none has raced through its empty iterations.)
+        // (An agent holding none has raced through its empty iterations.) One
+        // that came back is passed over while another can adopt: it knows the
+        // run only from its return (not who died or adopted before, nor whether
+        // its block is all handed back yet), so its choice and the others'
+        // could differ, and a block would be adopted twice or by nobody.
         let holds = |a: usize| self.holder.iter().any(|h| *h as usize == a);
         let ring = (1..n).map(|i| (r + i) % n).filter(|a| self.live[*a]);
-        let Some(adopter) = ring
+        let settled = ring.clone().filter(|a| !self.back[*a]);
+        let Some(adopter) = settled
             .clone()
             .find(|a| holds(*a))
+            .or_else(|| settled.clone().next())
+            .or_else(|| ring.clone().find(|a| holds(*a)))
             .or_else(|| ring.clone().next())
         else {
             return Vec::new();
