@@ -151,9 +151,14 @@ def main():
         if deadline is not None and time.monotonic() > deadline:
             break
         done.wait(0.1)
-    for s in subs:
-        s.undeclare()
-    session.close()
+    try:
+        for s in subs:
+            s.undeclare()
+        session.close()
+    except zenoh.ZError as e:
+        # Everything was seen; closing can time out when the run's processes
+        # went first (a QUIC link's close waits for a peer that is gone).
+        print(f"watch.py: closing the session: {e}", file=sys.stderr)
     return 0
 
 
