@@ -82,6 +82,18 @@ pub struct ScheduleStats {
     /// steps behind the moving particle (SPEC §9.1; always 0 in the
     /// synchronous schedule).
     pub staleness: Vec<u64>,
+    /// Moves of its particles, and the sum of their neighbourhoods' sizes
+    /// (the moving particle counted): the mean neighbourhood size is their
+    /// ratio.
+    pub moves: u64,
+    /// See `moves`.
+    pub neighbourhood_sum: u64,
+    /// Other robots' personal-best records that came its way (in simulation:
+    /// that the world counted for it), and of those the ones its radio heard
+    /// (all of them unless `pso.topology = "range"`).
+    pub records_counted: u64,
+    /// See `records_counted`.
+    pub records_heard: u64,
 }
 
 /// How an agent's control ticks kept time on the wall clock, and how its body

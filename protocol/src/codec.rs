@@ -8,7 +8,7 @@
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the wire format; bump it on any change of a message type.
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;
 
 /// Upper bound on a decoded message, so hostile input cannot make us allocate much.
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
@@ -100,7 +100,7 @@ mod tests {
                                    slot in prop::option::of((any::<u32>(), any::<u32>())),
                                    pausing: bool, records in prop::collection::vec(any::<u32>(), 0..9)) {
             round_trips(Observation { tick, robot, epoch, readings: r, wheel_speeds: w,
-                slot: slot.map(|(iteration, slot)| SlotId { iteration, slot }), pausing, records , joined: Vec::new()});
+                slot: slot.map(|(iteration, slot)| SlotId { iteration, slot }), pausing, records , joined: Vec::new(), hears: Vec::new()});
         }
 
         #[test]
@@ -127,7 +127,8 @@ mod tests {
             let timing = timed.then_some(crate::TickTiming { period_s: 0.032, ticks, mean_late_s: late,
                 max_late_s: late, over_period: ticks / 2, skipped: 1, bus_errors: 2, recovery_ticks: 3 });
             let schedule = crate::ScheduleStats { learning_ticks: ticks, idle_ticks: ticks / 3,
-                pause_ticks: ticks / 5, staleness };
+                pause_ticks: ticks / 5, staleness, moves: ticks / 7, neighbourhood_sum: ticks / 2,
+                records_counted: ticks / 11, records_heard: ticks / 13 };
             round_trips(FinalReport { robot, best_particle, best_fitness, best_evaluations, best_weights,
                 final_fitness, particles, evaluations, bests_used, dropped, timing, schedule , rejoined: None});
         }
@@ -139,7 +140,7 @@ mod tests {
                                   coordinator in ".{0,100}") {
             let limits = Limits { robots, population, dim, iterations, max_wheel_speed: speed };
             round_trips(Experiment { run, seed, robots, limits, eval_ticks, final_evaluations,
-                                     final_ticks, world, agent, coordinator });
+                                     final_ticks, world, agent, coordinator, radio_range_m: None });
         }
 
         #[test]
@@ -205,6 +206,7 @@ mod tests {
             pausing: false,
             records: Vec::new(),
             joined: Vec::new(),
+            hears: Vec::new(),
         });
         bytes[0] ^= 0xff;
         assert!(matches!(
@@ -225,6 +227,7 @@ mod tests {
             pausing: false,
             records: Vec::new(),
             joined: Vec::new(),
+            hears: Vec::new(),
         });
         bytes.push(0);
         assert_eq!(
@@ -245,6 +248,7 @@ mod tests {
             pausing: false,
             records: Vec::new(),
             joined: Vec::new(),
+            hears: Vec::new(),
         });
         assert!(matches!(
             decode::<Observation>(&bytes[..bytes.len() - 3]),

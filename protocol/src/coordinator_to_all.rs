@@ -40,6 +40,10 @@ pub struct Experiment {
     pub agent: String,
     /// The coordinator's section (TOML), parsed by `coordinator`.
     pub coordinator: String,
+    /// The radio's range, m, when neighbours are those in radio range
+    /// (`pso.topology = "range"`, SPEC §9.2): the world, which knows where the
+    /// robots are, tells each robot whom it hears. `None`: no radio.
+    pub radio_range_m: Option<f64>,
 }
 
 /// The coordinator has the final reports of these robots (and written the

@@ -120,7 +120,7 @@ impl Validate for Observation {
         if self.records.len() > limits.robots as usize {
             return Err(Invalid::Range("record counts"));
         }
-        for r in &self.joined {
+        for r in self.joined.iter().chain(&self.hears) {
             robot(*r, limits)?;
         }
         Ok(())
@@ -293,6 +293,12 @@ impl Validate for Experiment {
         if self.eval_ticks == 0 || self.final_ticks == 0 {
             return Err(Invalid::Range("evaluation ticks"));
         }
+        if self
+            .radio_range_m
+            .is_some_and(|r| !(r.is_finite() && r >= 0.0))
+        {
+            return Err(Invalid::Range("radio range"));
+        }
         Ok(())
     }
 }
@@ -402,6 +408,7 @@ mod tests {
             world: String::new(),
             agent: String::new(),
             coordinator: String::new(),
+            radio_range_m: None,
         }
     }
 
@@ -442,6 +449,7 @@ mod tests {
             pausing: false,
             records: Vec::new(),
             joined: Vec::new(),
+            hears: Vec::new(),
         };
         // Within the encoders' tolerance of 5 %.
         assert_eq!(o.validate(&LIMITS), Ok(()));
@@ -465,6 +473,7 @@ mod tests {
             pausing: false,
             records: Vec::new(),
             joined: Vec::new(),
+            hears: Vec::new(),
         };
         assert_eq!(o.validate(&LIMITS), Ok(()));
         o.readings[2] = 5000.0;

@@ -33,4 +33,9 @@ pub struct Observation {
     /// Robots the world took back into the arena at this tick (a robot that
     /// came back, SPEC §9.3): their particles go back to them now.
     pub joined: Vec<RobotId>,
+    /// The robots this robot's radio hears at this tick (SPEC §9.2: their
+    /// centres within the run's radio range of its own), by id; empty when the
+    /// run has no radio (`pso.topology` other than `range`). A record a robot
+    /// published at this tick reaches exactly these robots.
+    pub hears: Vec<RobotId>,
 }

@@ -43,6 +43,16 @@ pub struct AgentConfig {
     pub leaves: Vec<(u64, u64)>,
 }
 
+impl AgentConfig {
+    /// How long a heard record stays in a neighbourhood (`topology = "range"`),
+    /// s: `pso.record_ttl_s`, by default twice the evaluation span (SPEC §9.2).
+    pub fn record_ttl_s(&self) -> f64 {
+        self.pso
+            .record_ttl_s
+            .unwrap_or(2.0 * self.eval_ticks as f64 * self.control_period_s)
+    }
+}
+
 /// The agents' section of an experiment ([`protocol::Experiment::agent`]): what
 /// learning needs beyond the typed fields of the contract.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -118,6 +128,19 @@ impl LearningConfig {
                 format!(
                     "must be a positive number of seconds, got {}",
                     self.control_period_s
+                ),
+            );
+        }
+        if self.pso.topology == crate::swarm::Topology::Range
+            && self.body.kind != crate::body::Kind::Sim
+        {
+            return bad(
+                "pso.topology",
+                format!(
+                    "is `range`, but a `{}` body has no radio to tell who hears whom yet \
+                     (in simulation the world is the radio): `range` runs only in simulation; \
+                     use `ring` or `global` on a robot",
+                    self.body.kind
                 ),
             );
         }

@@ -176,7 +176,8 @@ impl Learner {
         let k = slots_per_phase(np, cfg.robots as u32);
         Learner {
             live: vec![true; cfg.robots as usize],
-            swarm: Swarm::new(cfg.pso.clone(), cfg.seed, held, k),
+            swarm: Swarm::new(cfg.pso.clone(), cfg.seed, held, k)
+                .with_record_ttl(cfg.record_ttl_s()),
             holder: (0..np).map(|p| (p / k) as RobotId).collect(),
             back: (0..cfg.robots)
                 .map(|r| rejoin.is_some() && r == cfg.robot)
@@ -236,6 +237,11 @@ impl Learner {
     /// The swarm share this agent holds.
     pub fn swarm(&self) -> &Swarm {
         &self.swarm
+    }
+
+    /// Tells the swarm the simulated time, s ([`Swarm::set_clock`]).
+    pub fn set_clock(&mut self, now_s: f64) {
+        self.swarm.set_clock(now_s);
     }
 
     /// Whether the agent has finished the run and sent its final report.
@@ -358,6 +364,19 @@ impl Learner {
 
     /// A personal best from another agent.
     pub fn on_best(&mut self, best: ParticleBest) -> Vec<Outgoing> {
+        self.keep_best(&best);
+        self.feed(Input::PeerBest(best))
+    }
+
+    /// A personal best from another agent that this robot's radio did not
+    /// hear (`topology = "range"`): the run's books take it (the final test
+    /// runs the best of the whole population, whoever heard it), the swarm's
+    /// moves do not.
+    pub fn on_unheard_best(&mut self, best: ParticleBest) {
+        self.keep_best(&best);
+    }
+
+    fn keep_best(&mut self, best: &ParticleBest) {
         let newer = self
             .bests
             .get(&best.particle)
@@ -365,7 +384,6 @@ impl Learner {
         if newer {
             self.bests.insert(best.particle, best.clone());
         }
-        self.feed(Input::PeerBest(best))
     }
 
     /// A particle state from another agent: kept if it is the newest (by

@@ -19,7 +19,7 @@ use protocol::{
 use crate::config::{AgentConfig, ExperimentError};
 use crate::evaluation::Evaluation;
 use crate::learner::{Assignment, Learner, Next, Outgoing};
-use crate::swarm::Schedule;
+use crate::swarm::{Schedule, Topology};
 
 #[derive(Debug, Clone)]
 struct Running {
@@ -67,6 +67,11 @@ struct Gate {
     taken: Option<Vec<u32>>,
     /// An observation that counts records not arrived yet.
     deferred: Option<Observation>,
+    /// Whom this robot's radio heard at the last tick answered
+    /// ([`Observation::hears`]), when the run's neighbours are by radio
+    /// range: the records counted at this tick were published at that one,
+    /// and only the bests of these robots reach this one.
+    hears: Option<Vec<RobotId>>,
 }
 
 /// One agent in the lockstep of `sim-world`: the body adapter that maps a
@@ -338,6 +343,10 @@ impl LockstepAgent {
                 *t = (*t).min(counted);
             }
         }
+        // Records taken now are heard now; moves now drop those heard more
+        // than the time to live before (`topology = "range"`).
+        let period = self.learner.config().control_period_s;
+        self.learner.set_clock(obs.tick as f64 * period);
         let mut out = match self.take_records(obs) {
             Some(out) => out,
             None => {
@@ -345,6 +354,7 @@ impl LockstepAgent {
                 return Vec::new();
             }
         };
+        self.gate.hears = Some(obs.hears.clone());
         for r in obs.joined.clone() {
             out.extend(self.learner.on_joined(r, obs.tick));
         }
@@ -414,10 +424,17 @@ impl LockstepAgent {
             return None;
         }
         let mut out = Vec::new();
+        let radio = self.learner.config().pso.topology == Topology::Range;
         for (r, count) in obs.records.iter().enumerate() {
             if r == me || r >= taken.len() {
                 continue;
             }
+            let heard = !radio
+                || self
+                    .gate
+                    .hears
+                    .as_ref()
+                    .is_some_and(|h| h.contains(&(r as RobotId)));
             let upto = (*count).max(taken[r]);
             let ready: Vec<(RobotId, u32)> = self
                 .gate
@@ -429,6 +446,18 @@ impl LockstepAgent {
                 let record = self.gate.pending.remove(&key).expect("listed");
                 if let Some(t) = self.gate.taken.as_mut() {
                     t[r] = t[r].max(key.1);
+                }
+                if let Record::Best(best) = &record {
+                    // The radio's rule (SPEC §9.2): a best reaches the swarms
+                    // of the robots that heard its sender when it was
+                    // published; the run's books (the final test's best)
+                    // take every one.
+                    self.stats.records_counted += 1;
+                    if !heard {
+                        self.learner.on_unheard_best(best.clone());
+                        continue;
+                    }
+                    self.stats.records_heard += 1;
                 }
                 out.extend(self.take(record));
             }
@@ -460,6 +489,7 @@ impl LockstepAgent {
             s.learning_ticks = self.ticks;
         }
         s.staleness = self.learner.swarm().staleness().to_vec();
+        (s.moves, s.neighbourhood_sum) = self.learner.swarm().neighbourhoods();
         s
     }
 
@@ -575,6 +605,7 @@ mod tests {
             pausing: false,
             records: Vec::new(),
             joined: Vec::new(),
+            hears: Vec::new(),
         }
     }
 
@@ -741,5 +772,52 @@ mod tests {
         assert_eq!(held(&a0), (0..6).collect::<Vec<_>>());
         // A death heard twice changes nothing.
         assert!(a0.learner_mut().on_agent_lost(2).is_empty());
+    }
+
+    #[test]
+    fn over_the_radio_only_the_bests_of_robots_heard_at_their_tick_reach_the_swarm() {
+        let mut cfg = config(0, 3);
+        cfg.pso.schedule = Schedule::Asynchronous;
+        cfg.pso.topology = Topology::Range;
+        cfg.pso.radio_range_m = Some(0.3);
+        let (mut agent, _) = LockstepAgent::new(cfg);
+        let best = |from: RobotId, particle| ParticleBest {
+            iteration: 1,
+            from,
+            seq: 1,
+            epoch: 0,
+            particle,
+            position: vec![1.0; 24],
+            fitness: 5.0,
+            evaluations: 1,
+        };
+        // At tick 0 the world says robot 0 hears robot 1 only; robots 1 and 2
+        // each publish a best (robot 2's could as well be a forgery in its
+        // name: it is judged by where robot 2 was).
+        let mut o = obs(0, 1, None);
+        o.hears = vec![1];
+        agent.on_observation(&o);
+        agent.on_best(best(1, 2));
+        agent.on_best(best(2, 4));
+        // At tick 1 the world counts both: both are taken, one reaches the
+        // swarm, the other only the run's books.
+        let mut o = obs(1, 1, None);
+        o.records = vec![0, 1, 1];
+        o.hears = vec![2];
+        agent.on_observation(&o);
+        let s = agent.schedule_stats();
+        assert_eq!((s.records_counted, s.records_heard), (2, 1));
+        assert_eq!(agent.learner().swarm().bests_used(), 1);
+        assert!(agent.missing().is_empty());
+        // At tick 2, robot 2's next best is heard (robot 0 heard it at tick 1).
+        let mut b = best(2, 4);
+        b.seq = 2;
+        agent.on_best(b);
+        let mut o = obs(2, 1, None);
+        o.records = vec![0, 1, 2];
+        agent.on_observation(&o);
+        let s = agent.schedule_stats();
+        assert_eq!((s.records_counted, s.records_heard), (3, 2));
+        assert_eq!(agent.learner().swarm().bests_used(), 2);
     }
 }

@@ -853,6 +853,7 @@ mod tests {
             pausing: false,
             records: Vec::new(),
             joined: Vec::new(),
+            hears: Vec::new(),
         }
     }
 
@@ -1120,6 +1121,7 @@ mod tests {
             pausing: false,
             records: vec![0, 0],
             joined: vec![1],
+            hears: Vec::new(),
         };
         n.on_observation(&obs, s(4));
         assert_eq!(again(&n.on_world(false, s(5))), 0);

@@ -312,6 +312,8 @@ impl RealtimeAgent {
                     Next::Done => {
                         let mut schedule = self.schedule.clone();
                         schedule.staleness = self.learner.swarm().staleness().to_vec();
+                        (schedule.moves, schedule.neighbourhood_sum) =
+                            self.learner.swarm().neighbourhoods();
                         if let Some(Outgoing::Final(mut f)) = self.learner.report(schedule) {
                             f.timing = Some(self.timing());
                             out.push(Outgoing::Final(f));

@@ -191,6 +191,12 @@ pub struct WorldConfig {
     /// same whichever process comes back how fast.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub leaves: Vec<protocol::ScriptedLeave>,
+    /// The radio's range, m, when the swarm's neighbours are those in range
+    /// (`pso.radio_range_m` with `pso.topology = "range"`, set from the
+    /// experiment, not from the world's section): observations say whom each
+    /// robot hears. `None`: no radio.
+    #[serde(skip)]
+    pub radio_range_m: Option<f64>,
 }
 
 impl Default for WorldConfig {
@@ -206,6 +212,7 @@ impl Default for WorldConfig {
             wall_ir_reflectance: 1.0,
             robot: KheperaConfig::default(),
             leaves: Vec::new(),
+            radio_range_m: None,
         }
     }
 }

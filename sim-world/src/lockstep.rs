@@ -34,6 +34,7 @@ use crate::world::{Wheels, World};
 pub fn world_from_experiment(e: &protocol::Experiment) -> Result<(WorldConfig, u64), ConfigError> {
     let mut c = WorldConfig::from_section(&e.world)?;
     c.robots = e.robots as usize;
+    c.radio_range_m = e.radio_range_m;
     c.validate()?;
     if c.robot.max_wheel_speed != e.limits.max_wheel_speed {
         return Err(ConfigError {
@@ -182,7 +183,27 @@ impl Lockstep {
                 pausing: self.pausing(r),
                 records: records.clone(),
                 joined: self.joined.clone(),
+                hears: self.hears(r),
             })
+            .collect()
+    }
+
+    /// The robots robot `r`'s radio hears now (SPEC §9.2): every other robot in
+    /// the arena whose centre is within the radio range of its own; none
+    /// without a radio.
+    pub fn hears(&self, r: usize) -> Vec<RobotId> {
+        let Some(range) = self.world.config().radio_range_m else {
+            return Vec::new();
+        };
+        let poses = self.world.poses();
+        let me = poses[r];
+        (0..poses.len())
+            .filter(|&q| q != r && !self.world.is_away(q))
+            .filter(|&q| {
+                let (dx, dy) = (poses[q].x - me.x, poses[q].y - me.y);
+                dx * dx + dy * dy <= range * range
+            })
+            .map(|q| q as RobotId)
             .collect()
     }
 
@@ -504,5 +525,66 @@ mod tests {
         assert!(l.ready());
         assert_eq!(l.advance(), Advance::Stepped);
         assert_eq!(l.observations().len(), 1);
+    }
+
+    #[test]
+    fn the_world_tells_each_robot_the_robots_within_its_radio_range() {
+        use crate::world::Pose;
+        let config = WorldConfig {
+            robots: 4,
+            radio_range_m: Some(0.3),
+            ..WorldConfig::default()
+        };
+        let mut world = World::new(config, 1).unwrap();
+        let at = |x, y| Pose { x, y, theta: 0.0 };
+        // 0-1: 0.2 m; 0-2: 0.4 m; 1-2: 0.45 m; 3 far from all; 2-3: 0.63 m.
+        for (r, p) in [at(0.2, 0.2), at(0.4, 0.2), at(0.2, 0.6), at(0.8, 0.8)]
+            .into_iter()
+            .enumerate()
+        {
+            world.set_pose(r, p);
+        }
+        let mut lockstep = Lockstep::new(world, 1);
+        for r in 0..4 {
+            lockstep.set_live(r, true);
+        }
+        let hears: Vec<Vec<RobotId>> = lockstep
+            .observations()
+            .into_iter()
+            .map(|o| o.hears)
+            .collect();
+        assert_eq!(hears, vec![vec![1], vec![0], vec![], vec![]]);
+        // A range between 0-2 (0.4 m) and 1-2 (0.45 m).
+        let mut config = lockstep.world().config().clone();
+        config.radio_range_m = Some(0.42);
+        let mut world = World::new(config, 1).unwrap();
+        for (r, p) in [at(0.2, 0.2), at(0.4, 0.2), at(0.2, 0.6), at(0.8, 0.8)]
+            .into_iter()
+            .enumerate()
+        {
+            world.set_pose(r, p);
+        }
+        let mut lockstep = Lockstep::new(world, 1);
+        for r in 0..4 {
+            lockstep.set_live(r, true);
+        }
+        let hears: Vec<Vec<RobotId>> = lockstep
+            .observations()
+            .into_iter()
+            .map(|o| o.hears)
+            .collect();
+        assert_eq!(hears, vec![vec![1, 2], vec![0], vec![0], vec![]]);
+        // Without a radio nobody is told anything.
+        let world = World::new(
+            WorldConfig {
+                robots: 4,
+                ..WorldConfig::default()
+            },
+            1,
+        )
+        .unwrap();
+        let mut lockstep = Lockstep::new(world, 1);
+        lockstep.set_live(0, true);
+        assert!(lockstep.observations()[0].hears.is_empty());
     }
 }

@@ -86,6 +86,106 @@ fn an_asynchronous_run_over_zenoh_is_the_local_drivers_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// An asynchronous run with `extra` flags over zenoh (4 robots, Np 8, Ni 5,
+/// te 2 s), then the same in the local driver: both summaries.
+fn zenoh_and_local(run: &str, extra: &[String]) -> (serde_json::Value, serde_json::Value) {
+    let dir = temp(run);
+    let (mut procs, endpoint) = swarm(run, 4, &dir);
+    let mut args = run_args(4, 8, 5, 2.0, &dir.join("out"));
+    args.extend(extra.iter().cloned());
+    args.extend(zenoh_args(run, &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    procs.finish(Duration::from_secs(240));
+    let z = summary(&dir.join("out"));
+    let l = local_with(4, 8, 5, 2.0, &dir.join("local"), extra);
+    let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
+    let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
+    assert_eq!(zi, li, "{extra:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+    (z, l)
+}
+
+#[test]
+fn global_and_radio_range_runs_over_zenoh_are_the_local_drivers_bit_for_bit() {
+    // The world is the radio: it tells each robot whom it hears at each tick,
+    // and an agent takes a best into its swarm only if its robot heard the
+    // sender at the tick it was published, whatever zenoh delivered.
+    for extra in [
+        strings(&["--schedule", "asynchronous", "--topology", "global"]),
+        strings(&[
+            "--schedule",
+            "asynchronous",
+            "--topology",
+            "range",
+            "--radio-range",
+            "0.3",
+            "--pause",
+            "0,1",
+        ]),
+    ] {
+        let (z, l) = zenoh_and_local("radio", &extra);
+        assert_same_learning(&z, &l);
+        assert_eq!(z["neighbourhood"], l["neighbourhood"], "{extra:?}");
+        assert_eq!(z["faults"].as_array().unwrap().len(), 0, "{extra:?}");
+        let n = &z["neighbourhood"];
+        let (sent, delivered) = (
+            n["records_sent"].as_u64().unwrap(),
+            n["records_delivered"].as_u64().unwrap(),
+        );
+        if extra.contains(&"range".to_string()) {
+            assert!(0 < delivered && delivered < sent, "{n}");
+            assert_eq!(z["config"]["pso"]["radio_range_m"], 0.3);
+        } else {
+            assert_eq!(delivered, sent, "{n}");
+            // Every particle, less those that had no record yet at the first moves.
+            let size = n["mean_size"].as_f64().unwrap();
+            assert!(6.0 < size && size <= 8.0, "{n}");
+        }
+    }
+}
+
+#[test]
+fn a_sigkilled_agent_in_a_radio_range_run_leaves_no_particle_behind() {
+    let dir = temp("radiokill");
+    let (mut procs, endpoint) = swarm("radiokill", 4, &dir);
+    let mut args = run_args(4, 8, 6, 2.0, &dir.join("out"));
+    args.extend(strings(&[
+        "--schedule",
+        "asynchronous",
+        "--topology",
+        "range",
+        "--radio-range",
+        "0.3",
+    ]));
+    args.extend(zenoh_args("radiokill", &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    started(&procs.get("world").out);
+    std::thread::sleep(Duration::from_millis(800));
+    procs.get("agent-2").kill();
+    procs.finish(Duration::from_secs(240));
+    let z = summary(&dir.join("out"));
+    let faults = z["faults"].as_array().unwrap();
+    assert!(
+        faults
+            .iter()
+            .any(|f| f["who"] == "agent/2" && f["kind"] == "agent_lost"),
+        "{faults:?}"
+    );
+    assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
+    assert_eq!(z["final_values"], 3 * 3, "three robots ran the final test");
+    let n = &z["neighbourhood"];
+    assert_eq!(n["topology"], "range");
+    assert!(
+        n["records_delivered"].as_u64() < n["records_sent"].as_u64(),
+        "{n}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
     let dir = temp("kill");
@@ -432,6 +532,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     pausing: false,
                     records: Vec::new(),
                     joined: Vec::new(),
+                    hears: Vec::new(),
                 }),
             ),
             (
@@ -446,6 +547,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     pausing: false,
                     records: Vec::new(),
                     joined: Vec::new(),
+                    hears: Vec::new(),
                 }),
             ),
             (
@@ -460,6 +562,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     pausing: false,
                     records: Vec::new(),
                     joined: Vec::new(),
+                    hears: Vec::new(),
                 }),
             ),
             (
@@ -474,6 +577,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
                     pausing: false,
                     records: Vec::new(),
                     joined: Vec::new(),
+                    hears: Vec::new(),
                 }),
             ),
             (

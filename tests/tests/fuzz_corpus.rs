@@ -65,6 +65,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
         pausing: false,
         records: Vec::new(),
         joined: Vec::new(),
+        hears: Vec::new(),
     };
     let cmd = Command {
         tick: 42,
@@ -147,6 +148,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
         world: "arena_side = 1.0\n".into(),
         agent: "max_wheel_speed = 0.25\n".into(),
         coordinator: String::new(),
+        radio_range_m: None,
     };
     let arena = Arena {
         v: TELEMETRY_VERSION,

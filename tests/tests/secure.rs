@@ -285,6 +285,7 @@ fn attack(
                     pausing: false,
                     records: Vec::new(),
                     joined: Vec::new(),
+                    hears: Vec::new(),
                 };
                 (keys::observation(run, robot), encode(&blind))
             }))

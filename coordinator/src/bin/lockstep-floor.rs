@@ -125,6 +125,7 @@ async fn hub(
                 pausing: false,
                 records: Vec::new(),
                 joined: Vec::new(),
+                hears: Vec::new(),
             };
             let _ = p.put(encode(&obs)).await;
         }

@@ -110,6 +110,26 @@ pub struct Overrides {
     /// The asynchronous schedule's staleness bound s [default: ∞, never wait].
     #[arg(long, value_name = "S")]
     pub max_lag: Option<u32>,
+    /// Who is whose neighbour: `ring` (by particle index, the study's),
+    /// `global` (every particle) or `range` (the robots in radio range, SPEC
+    /// §9.2; needs `--radio-range` and the asynchronous schedule).
+    #[arg(long, value_name = "TOPOLOGY")]
+    pub topology: Option<robot_agent::swarm::Topology>,
+    /// The radio's range in metres (`--topology range`).
+    #[arg(
+        long = "radio-range",
+        value_name = "METRES",
+        allow_negative_numbers = true
+    )]
+    pub radio_range_m: Option<f64>,
+    /// How long a heard record stays in a neighbourhood, simulated seconds
+    /// (`--topology range`) [default: twice the evaluation span].
+    #[arg(
+        long = "record-ttl",
+        value_name = "SECONDS",
+        allow_negative_numbers = true
+    )]
+    pub record_ttl_s: Option<f64>,
     /// A pause before each evaluation, drawn per robot from [LO, HI] seconds
     /// (`world.robot.pause_s`: robots that differ in pace).
     #[arg(long = "pause", value_name = "LO,HI", value_parser = parse_pause, allow_negative_numbers = true)]
@@ -162,6 +182,15 @@ impl Overrides {
         }
         if let Some(v) = self.max_lag {
             pso.max_lag = Some(v);
+        }
+        if let Some(v) = self.topology {
+            pso.topology = v;
+        }
+        if let Some(v) = self.radio_range_m {
+            pso.radio_range_m = Some(v);
+        }
+        if let Some(v) = self.record_ttl_s {
+            pso.record_ttl_s = Some(v);
         }
     }
 
@@ -356,6 +385,10 @@ impl RunConfig {
             world: self.world.to_section(),
             agent: learning.to_section(),
             coordinator: self.to_section(),
+            radio_range_m: match self.pso.topology {
+                robot_agent::swarm::Topology::Range => self.pso.radio_range_m,
+                _ => None,
+            },
         }
     }
 
@@ -417,6 +450,15 @@ impl RunConfig {
     /// Control ticks of one learning evaluation.
     pub fn eval_ticks(&self) -> u64 {
         self.world.ticks_for(self.eval_span_s)
+    }
+
+    /// How long a heard record stays in a neighbourhood (`topology =
+    /// "range"`), s: `pso.record_ttl_s`, by default twice the evaluation span
+    /// as the world runs it (SPEC §9.2).
+    pub fn record_ttl_s(&self) -> f64 {
+        self.pso
+            .record_ttl_s
+            .unwrap_or(2.0 * self.eval_ticks() as f64 * self.world.control_period)
     }
 
     /// Control ticks of one final-test evaluation.

@@ -150,6 +150,11 @@ impl LocalSwarms {
         self.rows.push(IterationRow::of(it, evaluations, &fitness));
     }
 
+    /// Per agent, its moves and the sum of their neighbourhoods' sizes.
+    pub fn neighbourhoods(&self) -> Vec<(u64, u64)> {
+        self.swarms.iter().map(Swarm::neighbourhoods).collect()
+    }
+
     /// One row per finished iteration.
     pub fn rows(&self) -> &[IterationRow] {
         &self.rows
@@ -445,7 +450,15 @@ fn learn(
         wall_seconds: started.elapsed().as_secs_f64(),
         messages: swarms.messages(),
         trajectories,
-        schedule: clock.stats(),
+        schedule: {
+            let mut stats = clock.stats();
+            for (r, (moves, sum)) in swarms.neighbourhoods().into_iter().enumerate() {
+                if let Some(s) = stats.get_mut(&(r as protocol::RobotId)) {
+                    (s.moves, s.neighbourhood_sum) = (moves, sum);
+                }
+            }
+            stats
+        },
         membership: Vec::new(),
     }
 }

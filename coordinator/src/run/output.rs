@@ -199,10 +199,58 @@ pub struct Summary {
     /// How the schedule went (SPEC §9.1): its length as run, each robot's idle
     /// and pause shares, the staleness of the moves.
     pub schedule: ScheduleSummary,
+    /// Who was whose neighbour (SPEC §9.2): the topology, the mean
+    /// neighbourhood size of the moves, the records the radio delivered.
+    pub neighbourhood: NeighbourhoodSummary,
     /// Every leave and rejoin, in order (SPEC §9.3).
     pub membership: Vec<Membership>,
     /// The whole configuration, to rerun it.
     pub config: RunConfig,
+}
+
+/// Who was whose neighbour in a run, over the robots whose agent finished it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NeighbourhoodSummary {
+    /// `ring`, `range` or `global`.
+    pub topology: String,
+    /// The radio's range, m (`range`).
+    pub radio_range_m: Option<f64>,
+    /// How long a heard record stayed in a neighbourhood, s (`range`).
+    pub record_ttl_s: Option<f64>,
+    /// Moves of the particles.
+    pub moves: u64,
+    /// Their mean neighbourhood size, the moving particle counted (a ring: 3;
+    /// global: Np; `range`: the particles of its own robot and those heard
+    /// within the time to live). `null` before any move.
+    pub mean_size: Option<f64>,
+    /// Personal-best records the world counted for another robot (one per
+    /// record and receiver), in the asynchronous schedule; `null` in the
+    /// synchronous one, whose bests are not counted by the world.
+    pub records_sent: Option<u64>,
+    /// Of those, the ones the receiver's radio heard (all of them unless
+    /// `range`).
+    pub records_delivered: Option<u64>,
+}
+
+impl NeighbourhoodSummary {
+    /// The summary of `result`'s neighbourhoods.
+    pub fn of(result: &RunResult) -> NeighbourhoodSummary {
+        let c = &result.config;
+        let stats = result.schedule.values();
+        let moves: u64 = stats.clone().map(|s| s.moves).sum();
+        let sum: u64 = stats.clone().map(|s| s.neighbourhood_sum).sum();
+        let counted = c.pso.schedule == robot_agent::Schedule::Asynchronous;
+        let range = c.pso.topology == robot_agent::swarm::Topology::Range;
+        NeighbourhoodSummary {
+            topology: c.pso.topology.to_string(),
+            radio_range_m: c.pso.radio_range_m,
+            record_ttl_s: range.then(|| c.record_ttl_s()),
+            moves,
+            mean_size: (moves > 0).then(|| sum as f64 / moves as f64),
+            records_sent: counted.then(|| stats.clone().map(|s| s.records_counted).sum()),
+            records_delivered: counted.then(|| stats.map(|s| s.records_heard).sum()),
+        }
+    }
 }
 
 /// How a run's schedule went, over the robots whose agent finished it.
@@ -307,6 +355,7 @@ impl Summary {
             holders: Default::default(),
             tick_timing: Default::default(),
             schedule: ScheduleSummary::of(result),
+            neighbourhood: NeighbourhoodSummary::of(result),
             membership: result.membership.clone(),
             config: c.clone(),
         }

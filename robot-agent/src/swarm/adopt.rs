@@ -5,7 +5,7 @@
 use protocol::{ParticleId, ParticleState};
 
 use super::held::Particle;
-use super::pso::{best_of, initial, neighbourhood};
+use super::pso::{best_of, initial, neighbours};
 use super::schedule::{BySlot, Pending};
 use super::{Output, Phase, Rejected, Swarm};
 
@@ -91,7 +91,6 @@ impl Swarm {
         if self.orphans.is_empty() {
             return self.try_advance();
         }
-        let n = self.params.population;
         let k = self.iteration.max(1);
         let mut ready = Vec::new();
         let mut waiting = Vec::new();
@@ -100,7 +99,7 @@ impl Swarm {
                 ready.push(p);
                 continue;
             }
-            let best = best_of(neighbourhood(n, p.id), |j| {
+            let best = best_of(neighbours(&self.params, p.id), |j| {
                 if j == p.id {
                     Some((p.best_position.as_slice(), p.best_fitness))
                 } else {

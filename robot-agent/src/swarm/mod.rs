@@ -34,9 +34,9 @@ mod tests;
 
 use held::Held;
 pub use held::Particle;
-pub use params::{ParamError, PsoParams, Schedule};
-pub use pso::neighbourhood;
+pub use params::{ParamError, PsoParams, Schedule, Topology};
 use pso::{best_ref, initial, personal_best};
+pub use pso::{neighbourhood, neighbours, Neighbours};
 use schedule::BySlot;
 pub use schedule::{block, slots_per_phase, Job, JobKind};
 
@@ -191,6 +191,15 @@ pub struct Swarm {
     adoption: bool,
     /// The asynchronous schedule's state; `None` in the synchronous one.
     steps: Option<steps::Steps>,
+    /// The simulated time, s, as the driver last told it ([`Swarm::set_clock`]):
+    /// when records are heard, for the time to live of `topology = "range"`.
+    now: f64,
+    /// How long a heard record stays in a neighbourhood (`range`), s.
+    record_ttl_s: f64,
+    /// Moves made, and the sum of their neighbourhoods' sizes (the moving
+    /// particle counted).
+    moves: u64,
+    neighbourhood_sum: u64,
 }
 
 impl Swarm {
@@ -214,7 +223,32 @@ impl Swarm {
             bests_used: 0,
             adoption: true,
             steps: (params_schedule == Schedule::Asynchronous).then(steps::Steps::default),
+            now: 0.0,
+            record_ttl_s: f64::INFINITY,
+            moves: 0,
+            neighbourhood_sum: 0,
         }
+    }
+
+    /// This swarm with heard records kept for `seconds` of simulated time
+    /// (`topology = "range"`; the driver resolves the default, twice the
+    /// evaluation span). Without it they never expire.
+    pub fn with_record_ttl(mut self, seconds: f64) -> Swarm {
+        self.record_ttl_s = seconds;
+        self
+    }
+
+    /// Tells the swarm the simulated time, s: records it takes from now on
+    /// are heard then, and moves drop those heard more than the time to live
+    /// before. Only `topology = "range"` reads it.
+    pub fn set_clock(&mut self, now_s: f64) {
+        self.now = now_s;
+    }
+
+    /// Moves made so far and the sum of their neighbourhoods' sizes (the
+    /// moving particle counted): the mean neighbourhood size is their ratio
+    pub fn neighbourhoods(&self) -> (u64, u64) {
+        (self.moves, self.neighbourhood_sum)
     }
 
     /// This swarm for a driver where no agent can die (the local driver, the
@@ -295,12 +329,25 @@ impl Swarm {
         let mut out: Vec<ParticleId> = self
             .particles
             .keys()
-            .flat_map(|&i| neighbourhood(self.params.population, i))
+            .flat_map(|&i| neighbours(&self.params, i))
             .filter(|j| !self.particles.contains_key(j))
             .collect();
         out.sort_unstable();
         out.dedup();
         out
+    }
+
+    /// Whether a particle held here has `particle`, held elsewhere, among its
+    /// neighbours.
+    fn needs(&self, particle: ParticleId) -> bool {
+        self.particles
+            .keys()
+            .any(|&i| neighbours(&self.params, i).any(|j| j == particle))
+    }
+
+    /// Whether held particle `id` is a neighbour of a particle held elsewhere.
+    fn read_elsewhere(&self, id: ParticleId) -> bool {
+        neighbours(&self.params, id).any(|j| !self.particles.contains_key(&j))
     }
 
     /// Starts iteration 1: the jobs that evaluate the initial positions.
@@ -400,11 +447,7 @@ impl Swarm {
             return Ok(Vec::new());
         }
         // The first best of a (iteration, particle) is kept; a repeat changes nothing.
-        let n = self.params.population;
-        let needed = self
-            .particles
-            .keys()
-            .any(|i| neighbourhood(n, *i).contains(&best.particle));
+        let needed = self.needs(best.particle);
         if let std::collections::btree_map::Entry::Vacant(slot) =
             self.peer_bests.entry((best.iteration, best.particle))
         {
@@ -436,16 +479,10 @@ impl Swarm {
             self.evaluations += 1;
         }
         let mut out = Vec::new();
-        let n = self.params.population;
         for p in self.particles.values() {
-            // Without adoption a best is only for the ring neighbours held
+            // Without adoption a best is only for the neighbours held
             // elsewhere; a particle whose neighbours are all here has none.
-            let read_elsewhere = || {
-                neighbourhood(n, p.id)
-                    .iter()
-                    .any(|j| !self.particles.contains_key(j))
-            };
-            if !self.adoption && !read_elsewhere() {
+            if !self.adoption && !self.read_elsewhere(p.id) {
                 continue;
             }
             let best = ParticleBest {
@@ -490,7 +527,7 @@ impl Swarm {
 
     /// The best (position, fitness) among `ids`, local or from peers, for the
     /// iteration just finished; `None` if a peer's best is missing.
-    fn best_among(&self, ids: [u32; 3]) -> Option<(&[f64], f64)> {
+    fn best_among(&self, ids: impl IntoIterator<Item = u32>) -> Option<(&[f64], f64)> {
         best_ref(ids, |j| match self.particles.get(&j) {
             Some(p) => Some((p.best_position.as_slice(), p.best_fitness)),
             None => self
@@ -506,12 +543,11 @@ impl Swarm {
         if self.phase != Phase::WaitingForNeighbours || self.iteration == 0 {
             return Vec::new();
         }
-        let n = self.params.population;
         let dim = self.params.dim;
         // Every particle's nbest, one after the other (one allocation).
         let mut nbests = Vec::with_capacity(self.particles.len() * dim);
         for &i in self.particles.keys() {
-            match self.best_among(neighbourhood(n, i)) {
+            match self.best_among(neighbours(&self.params, i)) {
                 Some((pos, _)) if pos.len() == dim => nbests.extend_from_slice(pos),
                 _ => return Vec::new(),
             }
@@ -520,6 +556,11 @@ impl Swarm {
         let mut particles = std::mem::take(&mut self.particles);
         for (p, nbest) in particles.values_mut().zip(nbests.chunks_exact(dim)) {
             self.move_particle(p, nbest, next);
+            let mut ids: Vec<u32> = neighbours(&self.params, p.id).collect();
+            ids.sort_unstable();
+            ids.dedup();
+            self.moves += 1;
+            self.neighbourhood_sum += ids.len() as u64;
         }
         self.particles = particles;
         // Keep the bests after the iteration just done: an adopter may need them to

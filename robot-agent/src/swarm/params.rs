@@ -36,6 +36,54 @@ pub struct PsoParams {
     /// uses the newest of step ≤ k + s. Unset: ∞, it never waits. The
     /// synchronous schedule is s = 0 (leave it unset or 0 there).
     pub max_lag: Option<u32>,
+    /// Who is whose neighbour (SPEC §5, §9.2): by particle index (`ring`, the
+    /// study's), every particle (`global`), or the particles whose record the
+    /// robot heard over a radio of range `radio_range_m` (`range`).
+    pub topology: Topology,
+    /// The radio's range, m (`topology = "range"` only): a robot hears the
+    /// robots whose centres are at most this far from its own.
+    pub radio_range_m: Option<f64>,
+    /// How long a heard record stays in the neighbourhood, simulated s
+    /// (`topology = "range"` only). Unset: twice the evaluation span.
+    pub record_ttl_s: Option<f64>,
+}
+
+/// Who is whose neighbour (SPEC §5, §9.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Topology {
+    /// {i−1, i, i+1} mod Np, by particle index, wherever their robots are.
+    #[default]
+    Ring,
+    /// Every particle held by the robot, and every particle whose record
+    /// reached the robot over the radio within the time to live.
+    Range,
+    /// Every particle (the classic gbest).
+    Global,
+}
+
+impl std::str::FromStr for Topology {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Topology, String> {
+        match s {
+            "ring" => Ok(Topology::Ring),
+            "range" => Ok(Topology::Range),
+            "global" => Ok(Topology::Global),
+            _ => Err(format!(
+                "`{s}`: the topology is `ring`, `range` or `global`"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Topology {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Topology::Ring => "ring",
+            Topology::Range => "range",
+            Topology::Global => "global",
+        })
+    }
 }
 
 /// When the particles of a swarm move (SPEC §9.1).
@@ -104,6 +152,9 @@ impl PsoParams {
             init_hi: 20.0,
             schedule: Schedule::Synchronous,
             max_lag: None,
+            topology: Topology::Ring,
+            radio_range_m: None,
+            record_ttl_s: None,
         }
     }
 
@@ -122,6 +173,9 @@ impl PsoParams {
             init_hi: 5.12,
             schedule: Schedule::Synchronous,
             max_lag: None,
+            topology: Topology::Ring,
+            radio_range_m: None,
+            record_ttl_s: None,
         }
     }
 
@@ -164,6 +218,7 @@ impl PsoParams {
                 ),
             );
         }
+        self.validate_topology()?;
         if self.init_lo >= self.init_hi {
             return err(
                 "init_lo",
@@ -171,6 +226,66 @@ impl PsoParams {
                     "must be below init_hi ({} ≥ {})",
                     self.init_lo, self.init_hi
                 ),
+            );
+        }
+        Ok(())
+    }
+
+    fn validate_topology(&self) -> Result<(), ParamError> {
+        let err = |field, problem: String| Err(ParamError { field, problem });
+        if self.topology != Topology::Range {
+            for (field, v) in [
+                ("radio_range_m", self.radio_range_m),
+                ("record_ttl_s", self.record_ttl_s),
+            ] {
+                if v.is_some() {
+                    return err(
+                        field,
+                        format!(
+                            "is set but the topology is `{}`: it is used with `topology = \"range\"` only",
+                            self.topology
+                        ),
+                    );
+                }
+            }
+            return Ok(());
+        }
+        match self.radio_range_m {
+            None => {
+                return err(
+                    "radio_range_m",
+                    "must be set with `topology = \"range\"` (the radio's range, m)".into(),
+                )
+            }
+            Some(r) if !(r.is_finite() && r >= 0.0) => {
+                return err(
+                    "radio_range_m",
+                    format!("must be a distance of 0 m or more, got {r}"),
+                )
+            }
+            Some(_) => {}
+        }
+        if let Some(t) = self.record_ttl_s.filter(|t| !(t.is_finite() && *t > 0.0)) {
+            return err(
+                "record_ttl_s",
+                format!("must be a positive number of seconds, got {t}"),
+            );
+        }
+        if self.schedule != Schedule::Asynchronous {
+            return err(
+                "topology",
+                "is `range`, which needs `schedule = \"asynchronous\"`: the synchronous \
+                 schedule waits at each iteration for every neighbour's best, and a robot \
+                 cannot wait for a robot its radio may never hear"
+                    .into(),
+            );
+        }
+        if self.max_lag.is_some() {
+            return err(
+                "max_lag",
+                "is set with `topology = \"range\"`: a particle's neighbours are whoever its \
+                 robot heard, so there is nobody to wait for (leave `max_lag` out)"
+                    .into(),
             );
         }
         Ok(())

@@ -8,7 +8,7 @@ use protocol::ParticleId;
 use rand::Rng;
 
 use super::held::Particle;
-use super::params::PsoParams;
+use super::params::{PsoParams, Topology};
 use super::schedule::JobKind;
 
 /// The ring neighbourhood of particle i: {i−1, i, i+1} mod Np, in that order.
@@ -16,10 +16,44 @@ pub fn neighbourhood(population: u32, i: u32) -> [u32; 3] {
     [(i + population - 1) % population, i, (i + 1) % population]
 }
 
+/// The particles whose bests particle i's move may use, in the order that
+/// breaks ties (the first of equal bests wins): the ring's three, or with
+/// `global` (and `range`, whose neighbours are only known at a move: every
+/// particle may be one) all of 0..Np.
+pub fn neighbours(params: &PsoParams, i: u32) -> Neighbours {
+    match params.topology {
+        Topology::Ring => Neighbours::Ring(neighbourhood(params.population, i), 0),
+        Topology::Global | Topology::Range => Neighbours::All(0..params.population),
+    }
+}
+
+/// The iterator of [`neighbours`].
+#[derive(Debug, Clone)]
+pub enum Neighbours {
+    /// The ring's three, and how many of them are out.
+    Ring([u32; 3], usize),
+    /// Every particle.
+    All(std::ops::Range<u32>),
+}
+
+impl Iterator for Neighbours {
+    type Item = u32;
+    fn next(&mut self) -> Option<u32> {
+        match self {
+            Neighbours::Ring(ids, n) => {
+                let j = ids.get(*n).copied();
+                *n += 1;
+                j
+            }
+            Neighbours::All(r) => r.next(),
+        }
+    }
+}
+
 /// The best personal best among `ids` (the first of equal ones), or `None` if
 /// `lookup` does not know one of them yet.
 pub(super) fn best_of<'a>(
-    ids: [u32; 3],
+    ids: impl IntoIterator<Item = u32>,
     lookup: impl FnMut(u32) -> Option<(&'a [f64], f64)>,
 ) -> Option<(Vec<f64>, f64)> {
     best_ref(ids, lookup).map(|(p, f)| (p.to_vec(), f))
@@ -27,7 +61,7 @@ pub(super) fn best_of<'a>(
 
 /// [`best_of`], borrowed.
 pub(super) fn best_ref<'a>(
-    ids: [u32; 3],
+    ids: impl IntoIterator<Item = u32>,
     mut lookup: impl FnMut(u32) -> Option<(&'a [f64], f64)>,
 ) -> Option<(&'a [f64], f64)> {
     let mut best: Option<(&[f64], f64)> = None;

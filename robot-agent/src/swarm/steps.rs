@@ -31,7 +31,8 @@ use std::collections::BTreeMap;
 use protocol::{ParticleBest, ParticleId, ParticleState, ParticleSummary, RobotId};
 
 use super::held::Particle;
-use super::pso::{initial, move_particle, neighbourhood, personal_best};
+use super::params::Topology;
+use super::pso::{initial, move_particle, neighbours, personal_best};
 use super::schedule::{job_kind, Job, JobKind};
 use super::{IterationSummary, Output, Rejected, Swarm};
 
@@ -58,6 +59,9 @@ struct Record {
     fitness: f64,
     evaluations: u32,
     epoch: u32,
+    /// When it was heard, simulated s ([`Swarm::set_clock`]); own records at
+    /// their step's end.
+    heard: f64,
 }
 
 /// The state of the asynchronous schedule in a swarm.
@@ -222,11 +226,7 @@ impl Swarm {
         let p = self.particles.get(&id).expect("held").clone();
         let epoch = self.steps().epochs.get(&id).copied().unwrap_or(0);
         let mut out = Vec::new();
-        let n = self.params.population;
-        let read_elsewhere = neighbourhood(n, id)
-            .iter()
-            .any(|j| !self.particles.contains_key(j));
-        if self.adoption || read_elsewhere {
+        if self.adoption || self.read_elsewhere(id) {
             out.push(Output::PublishBest(ParticleBest {
                 iteration: k,
                 from: 0,
@@ -243,6 +243,7 @@ impl Swarm {
             state.epoch = epoch;
             out.push(Output::PublishState(state));
         }
+        let heard = self.now;
         self.steps().records.entry(id).or_default().insert(
             k,
             Record {
@@ -250,6 +251,7 @@ impl Swarm {
                 fitness: p.best_fitness,
                 evaluations: p.best_evaluations,
                 epoch,
+                heard,
             },
         );
         out.push(Output::IterationDone(IterationSummary {
@@ -276,12 +278,18 @@ impl Swarm {
             .collect();
         let mut out = Vec::new();
         for (id, k) in waiting {
-            let Some((nbest, stale)) = self.neighbourhood_best(id, k) else {
+            let found = match self.params.topology {
+                Topology::Range => Some(self.heard_best(id, k)),
+                Topology::Ring | Topology::Global => self.neighbourhood_best(id, k),
+            };
+            let Some((nbest, stale, size)) = found else {
                 continue;
             };
             let mut p = self.particles.get(&id).expect("held").clone();
             move_particle(&self.params, self.seed, &mut p, &nbest, k + 1);
             self.particles.insert(p);
+            self.moves += 1;
+            self.neighbourhood_sum += size as u64;
             let steps = self.steps();
             for d in stale {
                 if steps.staleness.len() <= d {
@@ -298,12 +306,13 @@ impl Swarm {
     /// The neighbourhood best of particle `id` after its step `k` (SPEC §9.1),
     /// with the staleness of each neighbour's record it took; `None` while a
     /// neighbour has no record of step ≥ k − s.
-    fn neighbourhood_best(&self, id: ParticleId, k: u32) -> Option<(Vec<f64>, Vec<usize>)> {
+    fn neighbourhood_best(&self, id: ParticleId, k: u32) -> Option<(Vec<f64>, Vec<usize>, usize)> {
         let lag = self.params.staleness_bound();
         let steps = self.steps.as_ref().expect("asynchronous");
         let mut best: Option<(&[f64], f64)> = None;
         let mut stale = Vec::new();
-        for j in neighbourhood(self.params.population, id) {
+        let mut size = 0;
+        for j in neighbours(&self.params, id) {
             let (position, fitness) = if j == id {
                 let p = self.particles.get(&id).expect("held");
                 (p.best_position.as_slice(), p.best_fitness)
@@ -324,11 +333,46 @@ impl Swarm {
                     }
                 }
             };
+            size += 1;
             if best.is_none_or(|(_, f)| fitness > f) {
                 best = Some((position, fitness));
             }
         }
-        best.map(|(position, _)| (position.to_vec(), stale))
+        best.map(|(position, _)| (position.to_vec(), stale, size))
+    }
+
+    /// The neighbourhood best of particle `id` after its step `k` over the
+    /// radio (SPEC §9.2): among every particle held here (their personal bests
+    /// are current) and the newest record of each other particle, if it was
+    /// heard within the time to live; it never waits. With the staleness of
+    /// each record taken (held particles are not counted).
+    fn heard_best(&self, id: ParticleId, k: u32) -> (Vec<f64>, Vec<usize>, usize) {
+        let steps = self.steps.as_ref().expect("asynchronous");
+        let since = self.now - self.record_ttl_s;
+        let mut best: Option<(&[f64], f64)> = None;
+        let mut stale = Vec::new();
+        for j in 0..self.params.population {
+            let (position, fitness) = match self.particles.get(&j) {
+                Some(p) => (p.best_position.as_slice(), p.best_fitness),
+                None => match steps.records.get(&j).and_then(|r| r.iter().next_back()) {
+                    Some((step, r)) if r.heard >= since => {
+                        stale.push(k.saturating_sub(*step) as usize);
+                        (r.position.as_slice(), r.fitness)
+                    }
+                    _ => continue,
+                },
+            };
+            if best.is_none_or(|(_, f)| fitness > f) {
+                best = Some((position, fitness));
+            }
+        }
+        let size = self.particles.len() + stale.len();
+        let position = best.map_or_else(Vec::new, |(p, _)| p.to_vec());
+        debug_assert!(
+            self.particles.contains_key(&id),
+            "moves are of held particles"
+        );
+        (position, stale, size)
     }
 
     /// Forgets the records no held particle can use any more: older than the
@@ -366,11 +410,8 @@ impl Swarm {
             // One of ours: our own copy is the truth.
             return Ok(Vec::new());
         }
-        let n = self.params.population;
-        let needed = self
-            .particles
-            .keys()
-            .any(|i| neighbourhood(n, *i).contains(&best.particle));
+        let needed = self.needs(best.particle);
+        let heard = self.now;
         let steps = self.steps();
         let seen = steps.epochs.entry(best.particle).or_insert(0);
         if best.epoch < *seen {
@@ -386,6 +427,7 @@ impl Swarm {
             fitness: best.fitness,
             evaluations: best.evaluations,
             epoch: best.epoch,
+            heard,
         };
         match records.entry(best.iteration) {
             std::collections::btree_map::Entry::Vacant(e) => {
@@ -461,6 +503,7 @@ impl Swarm {
         let (k, id, epoch) = (s.iteration, s.particle, s.epoch);
         let p = Particle::from(s);
         let mut out = Vec::new();
+        let heard = self.now;
         let steps = self.steps();
         let seen = steps.epochs.entry(id).or_insert(0);
         *seen = (*seen).max(epoch);
@@ -471,6 +514,7 @@ impl Swarm {
                 fitness: p.best_fitness,
                 evaluations: p.best_evaluations,
                 epoch,
+                heard,
             },
         );
         let weights = p.best_position.clone();

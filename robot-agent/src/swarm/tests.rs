@@ -1,8 +1,9 @@
 //! The swarm's tests: the schedule, the PSO rules, adoption, and whole runs.
 
 use super::*;
+use crate::swarm::pso::{initial, personal_best};
 use crate::swarm::schedule::*;
-use crate::swarm::Schedule;
+use crate::swarm::{Schedule, Topology};
 use proptest::prelude::*;
 
 fn small(population: u32, iterations: u32, reevals: u32) -> PsoParams {
@@ -821,4 +822,182 @@ fn a_particle_goes_back_at_the_end_of_its_step_is_re_evaluated_once_and_old_epoc
         sync.handle(Input::TakeBack(vec![state])),
         Err(Rejected::NotAsynchronous)
     ));
+}
+
+fn topology(params: PsoParams, t: Topology) -> PsoParams {
+    PsoParams {
+        topology: t,
+        ..params
+    }
+}
+
+#[test]
+fn global_neighbours_are_every_particle_in_the_split_swarm_and_the_whole() {
+    let rastrigin = |x: &[f64]| {
+        -x.iter()
+            .map(|v| v * v - 10.0 * (2.0 * std::f64::consts::PI * v).cos() + 10.0)
+            .sum::<f64>()
+    };
+    let params = topology(small(7, 6, 1), Topology::Global);
+    assert_eq!(
+        neighbours(&params, 3).collect::<Vec<_>>(),
+        (0..7).collect::<Vec<_>>()
+    );
+    let split = Swarm::new(params.clone(), 1, block(7, 3, 1), 3);
+    assert_eq!(split.remote_neighbours(), vec![0, 1, 2, 6]);
+    // Split over 3 agents or whole in one, the same run; and not the ring's.
+    let whole = run_split_sync(&params, 11, 1, rastrigin);
+    assert_eq!(run_split_sync(&params, 11, 3, rastrigin), whole);
+    let ring = run_split_sync(&small(7, 6, 1), 11, 1, rastrigin);
+    assert_ne!(ring, whole, "the topology changed nothing");
+    // Every particle moved towards the one best of the whole swarm: with
+    // global neighbours the asynchronous schedule at s = 0 is it too.
+    let (swarms, _, _) = run_rounds(
+        &asynchronous(params.clone(), Some(0)),
+        11,
+        3,
+        &[1, 3, 1],
+        rastrigin,
+    );
+    assert_eq!(held_particles(&swarms), whole);
+    let (moves, sizes): (u64, u64) = swarms
+        .iter()
+        .map(Swarm::neighbourhoods)
+        .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    assert_eq!(
+        moves,
+        7 * 5,
+        "one move per particle and step after the first"
+    );
+    assert_eq!(sizes, moves * 7, "every move saw the whole swarm");
+}
+
+fn range_params(ttl: Option<f64>) -> PsoParams {
+    PsoParams {
+        topology: Topology::Range,
+        radio_range_m: Some(0.3),
+        record_ttl_s: ttl,
+        ..asynchronous(small(4, 3, 0), None)
+    }
+}
+
+/// Runs step 1 of particles 0 and 1 (held) to the end with fitness 0 at
+/// simulated time `finish_s`, after particle 3's record (fitness 10, all
+/// positions 7) was heard at time 0; returns the held particles after their
+/// move, and their neighbourhood sizes.
+fn after_a_heard_record(ttl_s: f64, finish_s: f64) -> (Vec<Particle>, (u64, u64)) {
+    let mut s = Swarm::new(range_params(Some(ttl_s)), 5, 0..2, 2).with_record_ttl(ttl_s);
+    let first = jobs(&s.start());
+    s.set_clock(0.0);
+    s.handle(Input::PeerBest(ParticleBest {
+        iteration: 1,
+        from: 1,
+        seq: 1,
+        epoch: 0,
+        particle: 3,
+        position: vec![7.0; 24],
+        fitness: 10.0,
+        evaluations: 1,
+    }))
+    .unwrap();
+    s.set_clock(finish_s);
+    for j in &first {
+        s.handle(Input::EvaluationDone {
+            iteration: 1,
+            slot: j.slot,
+            fitness: 0.0,
+        })
+        .unwrap();
+    }
+    (s.particles().cloned().collect(), s.neighbourhoods())
+}
+
+#[test]
+fn over_the_radio_a_heard_record_counts_until_its_time_to_live_is_over() {
+    let params = range_params(Some(40.0));
+    params.validate().unwrap();
+    let expected = |nbest: &dyn Fn(&Particle) -> Vec<f64>| -> Vec<Particle> {
+        (0..2)
+            .map(|id| {
+                let mut p = initial(&params, 5, id);
+                personal_best(&mut p, JobKind::Position, 0.0);
+                let nb = nbest(&p);
+                pso::move_particle(&params, 5, &mut p, &nb, 2);
+                p
+            })
+            .collect()
+    };
+    // Heard 40 s ago with a time to live of 40 s: particle 3's best leads.
+    let (moved, sizes) = after_a_heard_record(40.0, 40.0);
+    assert_eq!(moved, expected(&|_| vec![7.0; 24]));
+    assert_eq!(sizes, (2, 2 * 3), "own two and the heard one");
+    // Heard 40.1 s ago: gone; each moves towards the best its robot holds
+    // (both 0: the first, particle 0's).
+    let p0 = initial(&params, 5, 0).position;
+    let (moved, sizes) = after_a_heard_record(40.0, 40.1);
+    assert_eq!(moved, expected(&|_| p0.clone()));
+    assert_eq!(sizes, (2, 2 * 2), "own two only");
+}
+
+#[test]
+fn topology_fields_are_checked_and_name_the_field() {
+    let field = |p: PsoParams| p.validate().unwrap_err().field;
+    let ring = asynchronous(small(4, 3, 0), None);
+    assert_eq!(
+        field(PsoParams {
+            radio_range_m: Some(0.2),
+            ..ring.clone()
+        }),
+        "radio_range_m"
+    );
+    assert_eq!(
+        field(PsoParams {
+            record_ttl_s: Some(2.0),
+            ..topology(ring.clone(), Topology::Global)
+        }),
+        "record_ttl_s"
+    );
+    let range = range_params(None);
+    range.validate().unwrap();
+    for bad in [-0.1, f64::NAN, f64::INFINITY] {
+        assert_eq!(
+            field(PsoParams {
+                radio_range_m: Some(bad),
+                ..range.clone()
+            }),
+            "radio_range_m"
+        );
+    }
+    assert_eq!(
+        field(PsoParams {
+            radio_range_m: None,
+            ..range.clone()
+        }),
+        "radio_range_m"
+    );
+    for bad in [0.0, -1.0, f64::NAN] {
+        assert_eq!(
+            field(PsoParams {
+                record_ttl_s: Some(bad),
+                ..range.clone()
+            }),
+            "record_ttl_s"
+        );
+    }
+    assert_eq!(
+        field(PsoParams {
+            schedule: Schedule::Synchronous,
+            ..range.clone()
+        }),
+        "topology"
+    );
+    assert_eq!(
+        field(PsoParams {
+            max_lag: Some(2),
+            ..range.clone()
+        }),
+        "max_lag"
+    );
+    assert_eq!("global".parse::<Topology>(), Ok(Topology::Global));
+    assert!("star".parse::<Topology>().unwrap_err().contains("ring"));
 }
