@@ -41,6 +41,10 @@ pub struct Arena {
     pub sensors: Vec<SensorMount>,
     /// Every robot, by id.
     pub robots: Vec<RobotView>,
+    /// The radio's range, m, when the swarm's neighbours are those in radio
+    /// range (`pso.topology = "range"`, SPEC §9.2); `null` without a radio.
+    #[serde(default)]
+    pub radio_range_m: Option<f64>,
 }
 
 /// Where one IR sensor sits on the body.
@@ -75,6 +79,10 @@ pub struct RobotView {
     /// back; SPEC §9.3): not drawn, no obstacle.
     #[serde(default)]
     pub away: bool,
+    /// The robots its radio hears now, by id (SPEC §9.2; empty without a
+    /// radio): a best it publishes now reaches exactly these.
+    #[serde(default)]
+    pub hears: Vec<RobotId>,
 }
 
 /// What an agent is doing.
@@ -116,6 +124,12 @@ pub struct AgentStatus {
     pub best_fitness: Option<f64>,
     /// How its control ticks keep time (a real-time body only).
     pub timing: Option<TickTiming>,
+    /// Each held particle's neighbourhood size at its last move (the particle
+    /// counted): 3 on a ring, Np with `global`, its robot's particles and the
+    /// ones heard within the time to live with `range`. Keys are particle ids
+    /// (strings in JSON); a particle not moved yet is not listed.
+    #[serde(default)]
+    pub neighbourhoods: BTreeMap<ParticleId, u32>,
 }
 
 /// One row of the learning curve (`telemetry/iteration`, from the coordinator),
@@ -253,7 +267,9 @@ mod tests {
                 ir: vec![0.0, 512.5, 4095.0],
                 alive: true,
                 away: false,
+                hears: vec![1, 4],
             }],
+            radio_range_m: Some(0.3),
         }
     }
 
@@ -272,6 +288,7 @@ mod tests {
                 ("sensor_range_m", num),
                 ("sensors", Value::is_array),
                 ("robots", Value::is_array),
+                ("radio_range_m", |v| v.is_null() || v.is_number()),
             ],
         );
         check(
@@ -295,6 +312,7 @@ mod tests {
                 }),
                 ("alive", Value::is_boolean),
                 ("away", Value::is_boolean),
+                ("hears", uints),
             ],
         );
         assert_eq!(robot["ir"][1].as_f64(), Some(512.5));
@@ -314,8 +332,9 @@ mod tests {
             evaluations: 17,
             best_fitness: Some(0.25),
             timing: None,
+            neighbourhoods: BTreeMap::from([(8, 3), (9, 3)]),
         };
-        let fields: [Field; 10] = [
+        let fields: [Field; 11] = [
             ("v", uint),
             ("robot", uint),
             ("state", text),
@@ -326,6 +345,11 @@ mod tests {
             ("evaluations", uint),
             ("best_fitness", |v| v.is_null() || v.is_number()),
             ("timing", |v| v.is_null() || v.is_object()),
+            ("neighbourhoods", |v| {
+                v.as_object().is_some_and(|m| {
+                    m.values().all(Value::is_u64) && m.keys().all(|k| k.parse::<u32>().is_ok())
+                })
+            }),
         ];
         let m = plain(&to_json(&status));
         check(&m, &fields);

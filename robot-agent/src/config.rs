@@ -276,3 +276,46 @@ impl AgentConfig {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::body::Kind;
+    use crate::swarm::{Schedule, Topology};
+
+    fn learning(kind: Kind, topology: Topology) -> LearningConfig {
+        let mut pso = PsoParams {
+            schedule: Schedule::Asynchronous,
+            topology,
+            ..PsoParams::obstacle_avoidance()
+        };
+        if topology == Topology::Range {
+            pso.radio_range_m = Some(0.3);
+        }
+        pso.dim = crate::body::weights_for(kind.sensors());
+        LearningConfig {
+            pso,
+            fitness: FitnessConfig::default(),
+            max_wheel_speed: 0.25,
+            control_period_s: 0.032,
+            body: crate::body::BodyConfig {
+                kind,
+                ..Default::default()
+            },
+            leaves: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_body_refuses_a_radio_range_it_has_no_radio_for_and_takes_ring_and_global() {
+        for kind in [Kind::Khepera3, Kind::Khepera4] {
+            let err = learning(kind, Topology::Range).validate().unwrap_err();
+            assert_eq!(err.field, "pso.topology");
+            assert!(err.problem.contains("only in simulation"), "{err}");
+            for ok in [Topology::Ring, Topology::Global] {
+                learning(kind, ok).validate().unwrap();
+            }
+        }
+        learning(Kind::Sim, Topology::Range).validate().unwrap();
+    }
+}

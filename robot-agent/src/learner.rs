@@ -283,6 +283,7 @@ impl Learner {
             evaluations: self.swarm.evaluations(),
             best_fitness,
             timing: None,
+            neighbourhoods: self.swarm.neighbourhood_sizes().clone(),
         }
     }
 

@@ -192,19 +192,7 @@ impl Lockstep {
     /// the arena whose centre is within the radio range of its own; none
     /// without a radio.
     pub fn hears(&self, r: usize) -> Vec<RobotId> {
-        let Some(range) = self.world.config().radio_range_m else {
-            return Vec::new();
-        };
-        let poses = self.world.poses();
-        let me = poses[r];
-        (0..poses.len())
-            .filter(|&q| q != r && !self.world.is_away(q))
-            .filter(|&q| {
-                let (dx, dy) = (poses[q].x - me.x, poses[q].y - me.y);
-                dx * dx + dy * dy <= range * range
-            })
-            .map(|q| q as RobotId)
-            .collect()
+        self.world.hears(r)
     }
 
     /// Takes robot `r` back into the arena from tick `at_tick` on (a robot that

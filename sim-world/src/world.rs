@@ -181,9 +181,31 @@ impl World {
                     ir: self.readings[r].to_vec(),
                     alive: self.alive[r],
                     away: self.away[r],
+                    hears: self.hears(r),
                 })
                 .collect(),
+            radio_range_m: self.config.radio_range_m,
         }
+    }
+
+    /// The robots robot `r`'s radio hears now (SPEC §9.2): every other robot in
+    /// the arena whose centre is within the radio range of its own; none
+    /// without a radio (`radio_range_m` unset) or while `r` is away.
+    pub fn hears(&self, r: usize) -> Vec<protocol::RobotId> {
+        let Some(range) = self.config.radio_range_m else {
+            return Vec::new();
+        };
+        let Some(me) = self.poses.get(r).filter(|_| !self.away[r]) else {
+            return Vec::new();
+        };
+        (0..self.poses.len())
+            .filter(|&q| q != r && !self.away[q])
+            .filter(|&q| {
+                let (dx, dy) = (self.poses[q].x - me.x, self.poses[q].y - me.y);
+                dx * dx + dy * dy <= range * range
+            })
+            .map(|q| q as protocol::RobotId)
+            .collect()
     }
 
     /// Marks a robot dead (its body stays where it is, fixed, as an obstacle) or alive.

@@ -171,7 +171,9 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
             ir: vec![0.0; 9],
             alive: true,
             away: false,
+            hears: Vec::new(),
         }],
+        radio_range_m: None,
     };
     // The receive target: a kind byte, an id byte, then the payload.
     let on = |kind: u8, id: u8, bytes: Vec<u8>| [vec![kind, id], bytes].concat();

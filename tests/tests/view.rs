@@ -259,3 +259,94 @@ fn the_live_view_shows_a_robot_that_left_as_away_and_its_return() {
     let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("view-away.png");
     browser.screenshot(&shot).unwrap();
 }
+
+#[test]
+fn the_live_view_joins_the_robots_that_hear_each_other_and_shows_the_neighbourhoods() {
+    let _one = ONE_BROWSER.lock().unwrap_or_else(|p| p.into_inner());
+    let dir = temp("view-radio");
+    let Some(browser) = browser(&dir.join("chromium")) else {
+        return;
+    };
+    let run = "view3";
+    let (mut procs, endpoint) = swarm(run, ROBOTS, &dir);
+    let listen = format!("127.0.0.1:{}", free_port());
+    let mut view = spawn(
+        "coordinator",
+        "view",
+        &strings(&[
+            "view",
+            "--run",
+            run,
+            "--connect",
+            &endpoint,
+            "--listen",
+            &listen,
+        ]),
+        &dir,
+    );
+    view.expect = Expect::Anything;
+    procs.0.push(view);
+    let range = 0.5;
+    let mut args = run_args(ROBOTS, 8, 10, 20.0, &dir.join("out"));
+    args.extend(strings(&[
+        "--schedule",
+        "asynchronous",
+        "--topology",
+        "range",
+        "--radio-range",
+        &range.to_string(),
+    ]));
+    args.extend(zenoh_args(run, &endpoint));
+    let mut coordinator = spawn("coordinator", "coordinator", &args, &dir);
+    coordinator.expect = Expect::Anything; // stopped once the page has been seen
+    procs.0.push(coordinator);
+    let url = wait_for_event(&procs.get("view").out, "view", Duration::from_secs(30))["url"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    browser.goto(&url).unwrap();
+    // Lines come and go as the robots drive: wait for one, and read every
+    // line with both ends' robots from the same frame.
+    let lines = browser
+        .wait_for(
+            "const lines = [...document.querySelectorAll('#radio line')]; \
+             if (lines.length === 0) return null; \
+             return lines.map(l => [l.dataset.pair, Number(l.getAttribute('x1')), Number(l.getAttribute('y1')), \
+                                    Number(l.getAttribute('x2')), Number(l.getAttribute('y2'))])",
+            Duration::from_secs(90),
+        )
+        .unwrap();
+    for l in lines.as_array().unwrap() {
+        let d = (l[3].as_f64().unwrap() - l[1].as_f64().unwrap())
+            .hypot(l[4].as_f64().unwrap() - l[2].as_f64().unwrap());
+        assert!(
+            d <= range + 1e-9,
+            "a line between robots {} m apart: {l}",
+            d
+        );
+    }
+    assert_eq!(
+        browser
+            .eval("return document.getElementById('radio').dataset.range")
+            .unwrap(),
+        "0.5"
+    );
+    // Once particles moved, each robot's row lists their neighbourhood sizes.
+    let sizes = browser
+        .wait_for(
+            "const cells = [...document.querySelectorAll('#robots tbody tr')].map(tr => tr.children[7].textContent); \
+             return cells.some(c => c !== '–') ? cells : null",
+            Duration::from_secs(90),
+        )
+        .unwrap();
+    for cell in sizes.as_array().unwrap() {
+        for pair in cell.as_str().unwrap().split(' ').filter(|c| *c != "–") {
+            let (_, size) = pair.split_once(':').unwrap();
+            let size: u32 = size.parse().unwrap();
+            assert!((1..=8).contains(&size), "{sizes}");
+        }
+    }
+    let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("view-radio.png");
+    browser.screenshot(&shot).unwrap();
+    eprintln!("screenshot: {}", shot.display());
+}

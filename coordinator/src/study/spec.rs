@@ -170,6 +170,10 @@ pub struct SweepSpec {
     /// idle shares, the staleness of the moves (SPEC §9.1).
     #[serde(default)]
     pub schedule: bool,
+    /// Report who was whose neighbour at every point: the mean neighbourhood
+    /// size, the records the radio delivered (SPEC §9.2).
+    #[serde(default)]
+    pub neighbourhoods: bool,
     /// Behaviour sampling interval, s.
     #[serde(default = "default_interval")]
     pub behaviour_interval_s: f64,

@@ -226,6 +226,7 @@ mod tests {
             evaluations: 0,
             best_fitness: None,
             timing: None,
+            neighbourhoods: Default::default(),
         }
     }
 

@@ -83,9 +83,26 @@ function drawArena() {
     label.setAttribute("x", r.x);
     label.setAttribute("y", -r.y);
   }
+  drawRadio(a);
   const moving = a.robots.filter((r) => Math.abs(r.wheels[0]) + Math.abs(r.wheels[1]) > 0.01).length;
   document.getElementById("arena-info").textContent =
     `tick ${a.tick}, ${a.sim_time_s.toFixed(1)} s simulated, ${a.robots.length} robots, ${moving} moving`;
+}
+
+/** A faint line between every two robots that hear each other now (SPEC §9.2). */
+function drawRadio(a) {
+  const radio = document.getElementById("radio");
+  const at = new Map(a.robots.filter((r) => r.away !== true).map((r) => [r.id, r]));
+  const lines = [];
+  for (const r of at.values()) {
+    for (const q of r.hears || []) {
+      const o = at.get(q);
+      if (!o || q <= r.id) continue;
+      lines.push(el("line", { x1: r.x, y1: r.y, x2: o.x, y2: o.y, "data-pair": `${r.id}-${q}` }));
+    }
+  }
+  radio.replaceChildren(...lines);
+  radio.setAttribute("data-range", a.radio_range_m ?? "");
 }
 
 /** Whether robot `id` is away from the arena (its agent left; the world says so). */
@@ -94,6 +111,13 @@ function isAway(id) {
 }
 
 // ---- the robots table ----
+/** Each held particle's neighbourhood size at its last move, as "particle:size". */
+function neighbours(s) {
+  const n = s.neighbourhoods || {};
+  const keys = Object.keys(n);
+  return keys.length ? keys.map((p) => `${p}:${n[p]}`).join(" ") : "–";
+}
+
 function drawRobots() {
   const ids = new Set();
   if (view.arena) view.arena.robots.forEach((r) => ids.add(r.id));
@@ -112,7 +136,7 @@ function drawRobots() {
     const status = away ? "away" : alive === undefined ? "?" : alive ? "alive" : "dead";
     const cells = [id, status, s.state || "–",
       s.iteration ?? "–", s.slot ?? "–", s.particle ?? "–",
-      s.particles ? s.particles.join(" ") : "–", fmt(s.best_fitness, 3), s.evaluations ?? "–", late];
+      s.particles ? s.particles.join(" ") : "–", neighbours(s), fmt(s.best_fitness, 3), s.evaluations ?? "–", late];
     for (const c of cells) {
       const td = document.createElement("td");
       td.textContent = c;

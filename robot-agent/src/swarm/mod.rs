@@ -200,6 +200,8 @@ pub struct Swarm {
     /// particle counted).
     moves: u64,
     neighbourhood_sum: u64,
+    /// Each held particle's neighbourhood size at its last move.
+    last_sizes: BTreeMap<ParticleId, u32>,
 }
 
 impl Swarm {
@@ -227,6 +229,7 @@ impl Swarm {
             record_ttl_s: f64::INFINITY,
             moves: 0,
             neighbourhood_sum: 0,
+            last_sizes: BTreeMap::new(),
         }
     }
 
@@ -249,6 +252,19 @@ impl Swarm {
     /// moving particle counted): the mean neighbourhood size is their ratio
     pub fn neighbourhoods(&self) -> (u64, u64) {
         (self.moves, self.neighbourhood_sum)
+    }
+
+    /// Each held particle's neighbourhood size at its last move (the
+    /// particle counted); particles not moved yet are not listed.
+    pub fn neighbourhood_sizes(&self) -> &BTreeMap<ParticleId, u32> {
+        &self.last_sizes
+    }
+
+    /// Counts one move of `id` with a neighbourhood of `size`.
+    fn count_move(&mut self, id: ParticleId, size: usize) {
+        self.moves += 1;
+        self.neighbourhood_sum += size as u64;
+        self.last_sizes.insert(id, size as u32);
     }
 
     /// This swarm for a driver where no agent can die (the local driver, the
@@ -556,11 +572,12 @@ impl Swarm {
         let mut particles = std::mem::take(&mut self.particles);
         for (p, nbest) in particles.values_mut().zip(nbests.chunks_exact(dim)) {
             self.move_particle(p, nbest, next);
-            let mut ids: Vec<u32> = neighbours(&self.params, p.id).collect();
+        }
+        for &id in particles.keys() {
+            let mut ids: Vec<u32> = neighbours(&self.params, id).collect();
             ids.sort_unstable();
             ids.dedup();
-            self.moves += 1;
-            self.neighbourhood_sum += ids.len() as u64;
+            self.count_move(id, ids.len());
         }
         self.particles = particles;
         // Keep the bests after the iteration just done: an adopter may need them to

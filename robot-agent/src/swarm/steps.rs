@@ -288,8 +288,7 @@ impl Swarm {
             let mut p = self.particles.get(&id).expect("held").clone();
             move_particle(&self.params, self.seed, &mut p, &nbest, k + 1);
             self.particles.insert(p);
-            self.moves += 1;
-            self.neighbourhood_sum += size as u64;
+            self.count_move(id, size);
             let steps = self.steps();
             for d in stale {
                 if steps.staleness.len() <= d {

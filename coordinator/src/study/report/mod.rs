@@ -170,6 +170,9 @@ pub fn report(dir: &Path, format: Format) -> anyhow::Result<PathBuf> {
     if spec.schedule {
         schedule_section(dir, &spec, &stats, &rows, &mut md);
     }
+    if spec.neighbourhoods {
+        neighbourhood_section(dir, &stats, &rows, &mut md);
+    }
     if spec.behaviour {
         behaviour_section(dir, &spec, &rows, &out, format, &mut md, &mut images)?;
     }
@@ -316,6 +319,73 @@ fn schedule_section(
         for l in lines {
             let _ = writeln!(md, "{l}");
         }
+    }
+}
+
+/// Who was whose neighbour at every point (SPEC §9.2), from each run's
+/// `summary.json`: the topology and radio range, the mean neighbourhood size
+/// of the moves (mean over the runs), and the personal-best records the world
+/// counted for another robot and the share of them its radio heard.
+fn neighbourhood_section(dir: &Path, stats: &[PointStats], rows: &[Row], md: &mut String) {
+    let _ = writeln!(
+        md,
+        "
+## Who was whose neighbour
+"
+    );
+    let _ = writeln!(
+        md,
+        "Per point, over its runs: the mean neighbourhood size of a move (the moving \
+         particle counted; a ring's is 3 once every neighbour has a record, global's Np), \
+         the records sent per run (a personal best counted once for each other robot) and \
+         the share the receivers' radios heard (all of them unless the topology is \
+         `range`).\n"
+    );
+    let _ = writeln!(
+        md,
+        "| series | group | topology | range (m) | mean neighbourhood | std | records sent per run | delivered |"
+    );
+    let _ = writeln!(md, "|---|---|---|---:|---:|---:|---:|---:|");
+    for p in stats {
+        let mut sizes = Vec::new();
+        let (mut sent, mut delivered, mut runs) = (0u64, 0u64, 0u64);
+        let (mut topology, mut range) = (String::from("–"), String::from("–"));
+        for r in rows.iter().filter(|r| r.point == p.point) {
+            let Some(s) = read_summary(dir, r) else {
+                continue;
+            };
+            let n = &s["neighbourhood"];
+            if let Some(t) = n["topology"].as_str() {
+                topology = t.to_string();
+            }
+            if let Some(m) = n["radio_range_m"].as_f64() {
+                range = format!("{m}");
+            }
+            if let Some(m) = n["mean_size"].as_f64() {
+                sizes.push(m);
+            }
+            if let (Some(a), Some(b)) =
+                (n["records_sent"].as_u64(), n["records_delivered"].as_u64())
+            {
+                sent += a;
+                delivered += b;
+                runs += 1;
+            }
+        }
+        let (mean, std) = crate::stats::mean_std(&sizes);
+        let (per_run, share) = if runs == 0 {
+            ("–".to_string(), "–".to_string())
+        } else {
+            (
+                format!("{:.0}", sent as f64 / runs as f64),
+                format!("{:.1} %", 100.0 * delivered as f64 / sent.max(1) as f64),
+            )
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {topology} | {range} | {mean:.2} | {std:.2} | {per_run} | {share} |",
+            p.series, p.group
+        );
     }
 }
 
