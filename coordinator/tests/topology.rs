@@ -61,6 +61,43 @@ fn global_and_range_runs_are_the_same_in_the_local_driver_and_the_mesh_of_the_no
 }
 
 #[test]
+fn global_neighbours_in_the_synchronous_schedule_are_the_same_in_the_local_driver_and_the_mesh() {
+    let mut c = small(4, Topology::Global, None, None);
+    c.pso.schedule = Schedule::Synchronous;
+    c.world.robot.pause_s = [0.0, 0.0];
+    c.validate().unwrap();
+    let l = local(&c);
+    let mesh = run_mesh(&c, &[]).unwrap();
+    assert_same(&mesh.outcome.result, &l, "global, synchronous");
+    let n = NeighbourhoodSummary::of(&l);
+    assert_eq!(n.mean_size, Some(8.0), "every move saw the whole swarm");
+    assert_eq!(n.moves, 8 * 5);
+    assert_eq!(
+        n.records_sent, None,
+        "the synchronous schedule's bests are not counted"
+    );
+}
+
+#[test]
+fn a_robot_that_leaves_and_comes_back_in_a_range_run_is_the_same_run_in_the_local_driver_and_the_mesh(
+) {
+    let mut c = small(4, Topology::Range, Some(0.3), None);
+    c.leave = vec![protocol::ScriptedLeave {
+        robot: 1,
+        at_s: 10.0,
+        for_s: 8.0,
+    }];
+    c.validate().unwrap();
+    let l = local(&c);
+    let mesh = run_mesh(&c, &[]).unwrap();
+    assert_same(&mesh.outcome.result, &l, "range, robot 1 away");
+    assert_eq!(mesh.outcome.result.schedule, l.schedule);
+    assert_eq!(mesh.held(), (0..8).collect::<Vec<_>>());
+    let events: Vec<&str> = l.membership.iter().map(|m| m.event.as_str()).collect();
+    assert_eq!(events, ["leave", "rejoin"]);
+}
+
+#[test]
 fn a_range_that_covers_the_arena_with_records_that_never_expire_is_global_exactly() {
     let global = local(&small(4, Topology::Global, None, None));
     // r/L = 1.5: everyone hears everyone, every record is delivered.

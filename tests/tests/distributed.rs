@@ -113,6 +113,7 @@ fn global_and_radio_range_runs_over_zenoh_are_the_local_drivers_bit_for_bit() {
     // and an agent takes a best into its swarm only if its robot heard the
     // sender at the tick it was published, whatever zenoh delivered.
     for extra in [
+        strings(&["--topology", "global"]),
         strings(&["--schedule", "asynchronous", "--topology", "global"]),
         strings(&[
             "--schedule",
@@ -126,10 +127,25 @@ fn global_and_radio_range_runs_over_zenoh_are_the_local_drivers_bit_for_bit() {
         ]),
     ] {
         let (z, l) = zenoh_and_local("radio", &extra);
-        assert_same_learning(&z, &l);
-        assert_eq!(z["neighbourhood"], l["neighbourhood"], "{extra:?}");
+        for key in [
+            "best_weights",
+            "final_fitness_mean",
+            "evaluations",
+            "neighbourhood",
+        ] {
+            assert_eq!(z[key], l[key], "{key}, {extra:?}");
+        }
         assert_eq!(z["faults"].as_array().unwrap().len(), 0, "{extra:?}");
         let n = &z["neighbourhood"];
+        if !extra.contains(&"asynchronous".to_string()) {
+            // The synchronous schedule: every move saw the whole swarm.
+            assert_eq!(n["mean_size"].as_f64(), Some(8.0), "{n}");
+            assert_eq!(z["messages"], l["messages"]);
+            continue;
+        }
+        // In the asynchronous schedule the world counts the records: the
+        // schedule itself is the same too, tick for tick.
+        assert_eq!(z["schedule"], l["schedule"], "{extra:?}");
         let (sent, delivered) = (
             n["records_sent"].as_u64().unwrap(),
             n["records_delivered"].as_u64().unwrap(),
