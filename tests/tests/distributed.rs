@@ -203,6 +203,97 @@ fn a_sigkilled_agent_in_a_radio_range_run_leaves_no_particle_behind() {
 }
 
 #[test]
+fn a_best_forged_in_the_name_of_a_robot_out_of_radio_range_never_enters_a_swarm() {
+    // A radio of range 0: no robot hears another, so each swarm moves on its
+    // own robot's particles only. A peer floods the bus with a best in robot
+    // 1's name (its first record's number: the gate takes it if it comes after
+    // the real one), for particle 2, with a fitness no controller reaches. Had
+    // any swarm taken it, its particles would have moved towards it and the
+    // run would not be the local driver's.
+    let extra = strings(&[
+        "--schedule",
+        "asynchronous",
+        "--topology",
+        "range",
+        "--radio-range",
+        "0",
+    ]);
+    let dir = temp("forged");
+    let (mut procs, endpoint) = swarm("forged", 4, &dir);
+    let mut args = run_args(4, 8, 5, 2.0, &dir.join("out"));
+    args.extend(extra.iter().cloned());
+    args.extend(zenoh_args("forged", &endpoint));
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (flag, at) = (stop.clone(), endpoint.clone());
+    let forger = std::thread::spawn(move || forge_bests("forged", &at, &flag));
+    std::thread::sleep(Duration::from_millis(500));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    procs.finish(Duration::from_secs(240));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = forger.join().unwrap();
+    assert!(sent > 100, "the forger sent only {sent}");
+    let z = summary(&dir.join("out"));
+    let l = local_with(4, 8, 5, 2.0, &dir.join("local"), &extra);
+    for key in [
+        "best_weights",
+        "final_fitness_mean",
+        "evaluations",
+        "neighbourhood",
+    ] {
+        assert_eq!(z[key], l[key], "{key}");
+    }
+    assert_eq!(z["neighbourhood"]["records_delivered"], 0);
+    assert!(
+        z["best_fitness"].as_f64().unwrap() < 1.0,
+        "{}",
+        z["best_fitness"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Publishes a best in robot 1's name (record 1, particle 2, fitness 1e6)
+/// every 2 ms until told to stop; returns how many it sent.
+fn forge_bests(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u64 {
+    use protocol::*;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let args = bus::ZenohArgs {
+            connect: vec![endpoint.to_string()],
+            listen: vec!["tcp/127.0.0.1:0".into()],
+            config: None,
+            lease_ms: 1000,
+            mode: bus::Mode::Peer,
+            secure: None,
+            identity: None,
+        };
+        let session = bus::open(&args, &[], &[]).await.unwrap();
+        let forged = encode(&ParticleBest {
+            iteration: 1,
+            from: 1,
+            seq: 1,
+            epoch: 0,
+            particle: 2,
+            position: vec![5.0; 24],
+            fitness: 1e6,
+            evaluations: 1,
+        });
+        let mut sent = 0;
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) && sent < 200_000 {
+            let _ = session.put(keys::best(run, 2), forged.clone()).await;
+            sent += 1;
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        sent
+    })
+}
+
+#[test]
 fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
     let dir = temp("kill");
     let z = distributed("kill", 8, 16, 10, 4.0, &dir, |procs, _| {
