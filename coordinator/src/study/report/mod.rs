@@ -546,7 +546,8 @@ fn behaviour_section(
             let name = format!(
                 "{}-trajectory-{}-robots-{n}.{ext}",
                 spec.name,
-                s.name.replace(' ', "-")
+                // A series name may hold a `/` (`range r/L 0.1`): not a folder.
+                s.name.replace([' ', '/', '\\'], "-")
             );
             let title = format!(
                 "{}, {n} robot{}: final test",
