@@ -1,5 +1,6 @@
-//! [`Swarm`]: the noise-resistant PSO with a ring topology of SPEC §5, for the
-//! particles one agent holds, as a sans-IO state machine.
+//! [`Swarm`]: the noise-resistant PSO of SPEC §5, for the particles one agent
+//! holds, as a sans-IO state machine; its neighbourhoods are the ring of §5, the
+//! whole swarm, or the robots in radio range (§9.2, `pso.topology`).
 //!
 //! The swarm is fed [`Input`]s (evaluation results, neighbours' personal bests) and
 //! answers with [`Output`]s (evaluations to start, bests and states to publish,
@@ -9,7 +10,8 @@
 //!
 //! The folder, by concern:
 //! - [`params`]: [`PsoParams`], the SPEC §5 table, validated.
-//! - [`pso`]: SPEC §5 itself: neighbourhood, initial particle, move, personal best.
+//! - [`pso`]: SPEC §5 itself: neighbourhood (ring or global), initial particle,
+//!   move, personal best.
 //! - [`schedule`]: blocks, slots and jobs of the synchronous schedule.
 //! - `steps`: the asynchronous schedule of SPEC §9.1, each particle on its own
 //!   loop of steps with a staleness bound (the synchronous schedule is its

@@ -3,10 +3,13 @@
 //! calls its iteration k: the Nre re-evaluations of its personal best and one
 //! evaluation of its new position (in step 1 the initial position first). When
 //! it finishes step k it updates its personal best, publishes the record of
-//! step k, and moves on into step k + 1 once it holds, from each ring
-//! neighbour, a record of step ≥ k − s (s = `max_lag`, ∞ when unset); its
-//! neighbourhood best uses each neighbour's newest record of step ≤ k + s (its
-//! own personal best is always current).
+//! step k, and moves on into step k + 1 once it holds, from each neighbour
+//! (the ring's two, or every particle with `global`), a record of step ≥ k − s
+//! (s = `max_lag`, ∞ when unset); its neighbourhood best uses each neighbour's
+//! newest record of step ≤ k + s (its own personal best is always current).
+//! With `range` (SPEC §9.2) it never waits: its neighbours are the particles
+//! its robot holds and those whose newest record was heard within the time to
+//! live.
 //!
 //! The update itself is SPEC §5's ([`super::pso`]), with the particle's own
 //! stream for each step, so that with s = 0 every move uses exactly the records
