@@ -518,50 +518,36 @@ mod tests {
     #[test]
     fn the_world_tells_each_robot_the_robots_within_its_radio_range() {
         use crate::world::Pose;
-        let config = WorldConfig {
-            robots: 4,
-            radio_range_m: Some(0.3),
-            ..WorldConfig::default()
+        // Four robots posed (0-1: 0.2 m; 0-2: 0.4 m; 1-2: 0.45 m; 3 far from
+        // all, 2-3: 0.63 m), a radio of `range`: whom each observation says
+        // each robot hears.
+        let hears = |range: f64| -> Vec<Vec<RobotId>> {
+            let config = WorldConfig {
+                robots: 4,
+                radio_range_m: Some(range),
+                ..WorldConfig::default()
+            };
+            let mut world = World::new(config, 1).unwrap();
+            let at = |x, y| Pose { x, y, theta: 0.0 };
+            for (r, p) in [at(0.2, 0.2), at(0.4, 0.2), at(0.2, 0.6), at(0.8, 0.8)]
+                .into_iter()
+                .enumerate()
+            {
+                world.set_pose(r, p);
+            }
+            let mut lockstep = Lockstep::new(world, 1);
+            for r in 0..4 {
+                lockstep.set_live(r, true);
+            }
+            lockstep
+                .observations()
+                .into_iter()
+                .map(|o| o.hears)
+                .collect()
         };
-        let mut world = World::new(config, 1).unwrap();
-        let at = |x, y| Pose { x, y, theta: 0.0 };
-        // 0-1: 0.2 m; 0-2: 0.4 m; 1-2: 0.45 m; 3 far from all; 2-3: 0.63 m.
-        for (r, p) in [at(0.2, 0.2), at(0.4, 0.2), at(0.2, 0.6), at(0.8, 0.8)]
-            .into_iter()
-            .enumerate()
-        {
-            world.set_pose(r, p);
-        }
-        let mut lockstep = Lockstep::new(world, 1);
-        for r in 0..4 {
-            lockstep.set_live(r, true);
-        }
-        let hears: Vec<Vec<RobotId>> = lockstep
-            .observations()
-            .into_iter()
-            .map(|o| o.hears)
-            .collect();
-        assert_eq!(hears, vec![vec![1], vec![0], vec![], vec![]]);
+        assert_eq!(hears(0.3), vec![vec![1], vec![0], vec![], vec![]]);
         // A range between 0-2 (0.4 m) and 1-2 (0.45 m).
-        let mut config = lockstep.world().config().clone();
-        config.radio_range_m = Some(0.42);
-        let mut world = World::new(config, 1).unwrap();
-        for (r, p) in [at(0.2, 0.2), at(0.4, 0.2), at(0.2, 0.6), at(0.8, 0.8)]
-            .into_iter()
-            .enumerate()
-        {
-            world.set_pose(r, p);
-        }
-        let mut lockstep = Lockstep::new(world, 1);
-        for r in 0..4 {
-            lockstep.set_live(r, true);
-        }
-        let hears: Vec<Vec<RobotId>> = lockstep
-            .observations()
-            .into_iter()
-            .map(|o| o.hears)
-            .collect();
-        assert_eq!(hears, vec![vec![1, 2], vec![0], vec![0], vec![]]);
+        assert_eq!(hears(0.42), vec![vec![1, 2], vec![0], vec![0], vec![]]);
         // Without a radio nobody is told anything.
         let world = World::new(
             WorldConfig {

@@ -253,6 +253,20 @@ fn a_best_forged_in_the_name_of_a_robot_out_of_radio_range_never_enters_a_swarm(
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A plain zenoh peer (no certificate) connected to `endpoint`: an outsider.
+async fn plain_peer(endpoint: &str) -> bus::zenoh::Session {
+    let args = bus::ZenohArgs {
+        connect: vec![endpoint.to_string()],
+        listen: vec!["tcp/127.0.0.1:0".into()],
+        config: None,
+        lease_ms: 1000,
+        mode: bus::Mode::Peer,
+        secure: None,
+        identity: None,
+    };
+    bus::open(&args, &[], &[]).await.unwrap()
+}
+
 /// Publishes a best in robot 1's name (record 1, particle 2, fitness 1e6)
 /// every 2 ms until told to stop; returns how many it sent.
 fn forge_bests(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u64 {
@@ -263,16 +277,7 @@ fn forge_bests(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) 
         .build()
         .unwrap();
     rt.block_on(async {
-        let args = bus::ZenohArgs {
-            connect: vec![endpoint.to_string()],
-            listen: vec!["tcp/127.0.0.1:0".into()],
-            config: None,
-            lease_ms: 1000,
-            mode: bus::Mode::Peer,
-            secure: None,
-            identity: None,
-        };
-        let session = bus::open(&args, &[], &[]).await.unwrap();
+        let session = plain_peer(endpoint).await;
         let forged = encode(&ParticleBest {
             iteration: 1,
             from: 1,
@@ -587,16 +592,7 @@ fn attack(run: &str, endpoint: &str, stop: &std::sync::atomic::AtomicBool) -> u6
         .build()
         .unwrap();
     rt.block_on(async {
-        let args = bus::ZenohArgs {
-            connect: vec![endpoint.to_string()],
-            listen: vec!["tcp/127.0.0.1:0".into()],
-            config: None,
-            lease_ms: 1000,
-            mode: bus::Mode::Peer,
-            secure: None,
-            identity: None,
-        };
-        let session = bus::open(&args, &[], &[]).await.unwrap();
+        let session = plain_peer(endpoint).await;
         let best = |iteration, particle, dims, fitness| ParticleBest {
             iteration,
             from: 0,
