@@ -36,15 +36,9 @@ fn browser(profile: &std::path::Path) -> Option<Browser> {
 const ROBOTS_JS: &str = "[...document.querySelectorAll('#bodies .robot')].map(g => \
      [Number(g.dataset.id), Number(g.dataset.x), Number(g.dataset.y), g.dataset.alive === 'true'])";
 
-#[test]
-fn the_live_view_shows_the_robots_driving_the_curve_rising_and_a_killed_agent_dead() {
-    let _one = ONE_BROWSER.lock().unwrap_or_else(|p| p.into_inner());
-    let dir = temp("view");
-    let Some(browser) = browser(&dir.join("chromium")) else {
-        return;
-    };
-    let run = "view1";
-    let (mut procs, endpoint) = swarm(run, ROBOTS, &dir);
+/// `coordinator view` of run `run` on a free port, named `view`: it serves
+/// until it is stopped.
+fn viewer(run: &str, endpoint: &str, dir: &std::path::Path) -> Proc {
     let listen = format!("127.0.0.1:{}", free_port());
     let mut view = spawn(
         "coordinator",
@@ -54,14 +48,26 @@ fn the_live_view_shows_the_robots_driving_the_curve_rising_and_a_killed_agent_de
             "--run",
             run,
             "--connect",
-            &endpoint,
+            endpoint,
             "--listen",
             &listen,
         ]),
-        &dir,
+        dir,
     );
-    view.expect = Expect::Anything; // it serves until it is stopped
-    procs.0.push(view);
+    view.expect = Expect::Anything;
+    view
+}
+
+#[test]
+fn the_live_view_shows_the_robots_driving_the_curve_rising_and_a_killed_agent_dead() {
+    let _one = ONE_BROWSER.lock().unwrap_or_else(|p| p.into_inner());
+    let dir = temp("view");
+    let Some(browser) = browser(&dir.join("chromium")) else {
+        return;
+    };
+    let run = "view1";
+    let (mut procs, endpoint) = swarm(run, ROBOTS, &dir);
+    procs.0.push(viewer(run, &endpoint, &dir));
     let out = dir.join("out");
     // Long enough to watch (about 40 slots of 20 s simulated).
     let mut args = run_args(ROBOTS, 8, 10, 20.0, &out);
@@ -172,23 +178,7 @@ fn the_live_view_shows_a_robot_that_left_as_away_and_its_return() {
     };
     let run = "view2";
     let (mut procs, endpoint) = swarm(run, ROBOTS, &dir);
-    let listen = format!("127.0.0.1:{}", free_port());
-    let mut view = spawn(
-        "coordinator",
-        "view",
-        &strings(&[
-            "view",
-            "--run",
-            run,
-            "--connect",
-            &endpoint,
-            "--listen",
-            &listen,
-        ]),
-        &dir,
-    );
-    view.expect = Expect::Anything;
-    procs.0.push(view);
+    procs.0.push(viewer(run, &endpoint, &dir));
     let mut args = run_args(ROBOTS, 8, 10, 20.0, &dir.join("out"));
     args.extend(strings(&["--schedule", "asynchronous"]));
     args.extend(zenoh_args(run, &endpoint));
@@ -269,23 +259,7 @@ fn the_live_view_joins_the_robots_that_hear_each_other_and_shows_the_neighbourho
     };
     let run = "view3";
     let (mut procs, endpoint) = swarm(run, ROBOTS, &dir);
-    let listen = format!("127.0.0.1:{}", free_port());
-    let mut view = spawn(
-        "coordinator",
-        "view",
-        &strings(&[
-            "view",
-            "--run",
-            run,
-            "--connect",
-            &endpoint,
-            "--listen",
-            &listen,
-        ]),
-        &dir,
-    );
-    view.expect = Expect::Anything;
-    procs.0.push(view);
+    procs.0.push(viewer(run, &endpoint, &dir));
     let range = 0.5;
     let mut args = run_args(ROBOTS, 8, 10, 20.0, &dir.join("out"));
     args.extend(strings(&[
