@@ -146,24 +146,53 @@ pub fn project(
     us / 1e6 / jobs.max(1) as f64
 }
 
+/// The runs per point and the cores every projection is shown at.
+pub const PROJECTED: [(u32, usize); 4] = [(10, 2), (10, 8), (100, 2), (100, 8)];
+
+/// One projected wall time: a sweep at `runs_per_point` on `cores` cores.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProjectedHours {
+    /// Runs per point of the grid.
+    pub runs_per_point: u32,
+    /// Cores running at once.
+    pub cores: usize,
+    /// Hours.
+    pub hours: f64,
+}
+
 /// The projection of one sweep file: its size and its wall time at the costs
 /// of a measured table.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Projection {
     /// The experiment file.
     pub experiment: String,
+    /// Points of its grid.
+    pub points: usize,
+    /// Runs per point the file asks for.
+    pub runs_per_point: u32,
     /// Its runs (points × runs per point, as the file asks).
     pub runs: usize,
-    /// Its robot-ticks (world ticks × robots).
+    /// Its robot-ticks (world ticks × robots) as the file asks.
     pub robot_ticks: f64,
-    /// Projected hours on the measurement's cores.
+    /// Projected hours as the file asks, on the measurement's cores.
     pub hours_on_jobs: f64,
-    /// Projected hours on 8 cores.
-    pub hours_on_8: f64,
+    /// Projected hours at each of [`PROJECTED`].
+    pub projected: Vec<ProjectedHours>,
+}
+
+impl Projection {
+    /// The projected hours at `runs_per_point` on `cores`, if shown.
+    pub fn hours(&self, runs_per_point: u32, cores: usize) -> Option<f64> {
+        self.projected
+            .iter()
+            .find(|p| p.runs_per_point == runs_per_point && p.cores == cores)
+            .map(|p| p.hours)
+    }
 }
 
 /// The projection of every robot sweep file of `dir` (`fig*.toml`, the
-/// function sweeps left out) at the costs of `table`, on `jobs` cores and on 8.
+/// function sweeps left out) at the costs of `table`, on `jobs` cores as each
+/// file asks, and at each of [`PROJECTED`].
 pub fn project_files(
     dir: &std::path::Path,
     table: &[StudyBench],
@@ -185,22 +214,64 @@ pub fn project_files(
             std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
         let origin = f.display().to_string();
         let spec = crate::study::spec::SweepSpec::from_toml_str(&text, &origin)?;
-        let size = crate::study::exec::plan_sweep(&spec)?;
-        let period = spec.base.world.control_period;
-        let robot_ticks: f64 = size
-            .simulated_s_by_robots
-            .iter()
-            .map(|(r, s)| s / period * *r as f64)
-            .sum();
-        out.push(Projection {
-            experiment: origin,
-            runs: size.runs,
-            robot_ticks,
-            hours_on_jobs: project(&size.simulated_s_by_robots, period, table, jobs) / 3600.0,
-            hours_on_8: project(&size.simulated_s_by_robots, period, table, 8) / 3600.0,
-        });
+        out.push(projection(&spec, origin, table, jobs)?);
     }
     Ok(out)
+}
+
+/// The projection of `spec` (named `experiment`) at the costs of `table`.
+pub fn projection(
+    spec: &crate::study::spec::SweepSpec,
+    experiment: String,
+    table: &[StudyBench],
+    jobs: usize,
+) -> anyhow::Result<Projection> {
+    let size = crate::study::exec::plan_sweep(spec)?;
+    let period = spec.base.world.control_period;
+    let robot_ticks: f64 = size
+        .simulated_s_by_robots
+        .iter()
+        .map(|(r, s)| s / period * *r as f64)
+        .sum();
+    // Every run of a point is the same size, so the plan scales with the runs.
+    let per_run = spec.runs.max(1) as f64;
+    let projected = PROJECTED
+        .iter()
+        .map(|&(runs_per_point, cores)| {
+            let scaled: BTreeMap<usize, f64> = size
+                .simulated_s_by_robots
+                .iter()
+                .map(|(r, s)| (*r, s / per_run * runs_per_point as f64))
+                .collect();
+            ProjectedHours {
+                runs_per_point,
+                cores,
+                hours: project(&scaled, period, table, cores) / 3600.0,
+            }
+        })
+        .collect();
+    Ok(Projection {
+        experiment,
+        points: size.points,
+        runs_per_point: spec.runs,
+        runs: size.runs,
+        robot_ticks,
+        hours_on_jobs: project(&size.simulated_s_by_robots, period, table, jobs) / 3600.0,
+        projected,
+    })
+}
+
+/// The mean over `table`'s robot counts of the learning's µs per robot-tick
+/// against the bare Rapier step of one robot, `bare_one` µs (the issue's
+/// measure: a robot-tick of learning as a share of what Rapier alone costs for
+/// one robot's step).
+pub fn mean_vs_bare_one(table: &[StudyBench], bare_one: f64) -> f64 {
+    let n = table.len().max(1) as f64;
+    table
+        .iter()
+        .map(|b| b.us_per_robot_tick / bare_one)
+        .sum::<f64>()
+        / n
 }
 
 /// A sweep's projected wall time on `jobs` cores, s, from a quick measurement
@@ -245,6 +316,33 @@ mod tests {
         let plan = BTreeMap::from([(2, 3.2)]);
         let s = project(&plan, 0.032, &t, 2);
         assert!((s - 200.0 * 2e-6 / 2.0).abs() < 1e-15, "{s}");
+    }
+
+    #[test]
+    fn projections_scale_with_runs_per_point_and_cores() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments");
+        let t = [row(1, 1.0), row(2, 2.0), row(4, 3.0), row(8, 5.0)];
+        let all = project_files(&dir, &t, 2).unwrap();
+        let names: Vec<&str> = all.iter().map(|p| p.experiment.as_str()).collect();
+        assert!(names.iter().any(|n| n.ends_with("fig1.toml")), "{names:?}");
+        assert!(!names.iter().any(|n| n.contains("functions")), "{names:?}");
+        for p in &all {
+            let h = |r, c| p.hours(r, c).unwrap();
+            assert!(h(10, 2) > 0.0, "{}", p.experiment);
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs();
+            assert!(close(h(100, 2), 10.0 * h(10, 2)), "{}", p.experiment);
+            assert!(close(h(10, 2), 4.0 * h(10, 8)), "{}", p.experiment);
+            assert!(close(h(100, 8), 10.0 * h(10, 8)), "{}", p.experiment);
+            // As asked, on the 2 cores of the measurement.
+            let asked = h(10, 2) * p.runs_per_point as f64 / 10.0;
+            assert!(close(p.hours_on_jobs, asked), "{}", p.experiment);
+            assert_eq!(p.runs, p.points * p.runs_per_point as usize);
+        }
+        // The goal's measure: each count's cost over the bare step of 1 robot.
+        assert_eq!(
+            mean_vs_bare_one(&t, 2.0),
+            (1.0 + 2.0 + 3.0 + 5.0) / 4.0 / 2.0
+        );
     }
 
     #[test]

@@ -53,41 +53,85 @@ impl BenchStudyArgs {
             }
             table.push(study::bench(n, a.seconds, a.iterations));
         }
+        // The reference of the goal: Rapier's bare step of one robot, in this
+        // run (measured apart when 1 is not among the counts).
+        let bare_one = match table.iter().find(|b| b.robots == 1) {
+            Some(b) => b.bare_us_per_robot_tick,
+            None => {
+                if !a.json {
+                    eprintln!("measuring the bare Rapier step of 1 robot...");
+                }
+                study::bench(1, a.seconds.min(2.0), a.iterations).bare_us_per_robot_tick
+            }
+        };
+        let mean_vs_bare_one = study::mean_vs_bare_one(&table, bare_one);
         let projections = study::project_files(&a.experiments, &table, jobs)?;
         if a.json {
             println!(
                 "{}",
-                serde_json::json!({"robots": table, "jobs": jobs, "projections": projections})
+                serde_json::json!({
+                    "robots": table,
+                    "bare_one_robot_us": bare_one,
+                    "mean_vs_bare_one_robot": mean_vs_bare_one,
+                    "jobs": jobs,
+                    "projections": projections,
+                })
             );
             return Ok(());
         }
         println!(
-            "robots  runs  robot-ticks   µs/robot-tick  bare Rapier µs  learning/bare  contact steps"
+            "robots  runs  robot-ticks   µs/robot-tick  bare Rapier µs  learning/bare  /bare of 1 robot  contact steps"
         );
         for b in &table {
             println!(
-                "{:>6}  {:>4}  {:>11}  {:>14.3}  {:>14.3}  {:>13.2}  {:>12.1}%",
+                "{:>6}  {:>4}  {:>11}  {:>14.3}  {:>14.3}  {:>13.2}  {:>16.2}  {:>12.1}%",
                 b.robots,
                 b.runs,
                 b.robot_ticks,
                 b.us_per_robot_tick,
                 b.bare_us_per_robot_tick,
                 b.ratio,
+                b.us_per_robot_tick / bare_one,
                 100.0 * b.contact_share
             );
         }
         println!(
-            "\nprojected wall time of each sweep (100 runs per point; function sweeps not counted):"
+            "\nthe bare Rapier step of 1 robot: {bare_one:.3} µs; learning's µs per robot-tick \
+             against it, mean over the counts: {mean_vs_bare_one:.2}"
         );
+        println!("\nprojected wall time of each sweep, hours (function sweeps not counted):");
+        let head: Vec<String> = study::PROJECTED
+            .iter()
+            .map(|(r, c)| format!("{r:>3} runs {c} cores"))
+            .collect();
         println!(
-            "experiment                       runs   robot-ticks  hours on {jobs:>2} core(s)  hours on 8"
+            "{:<28} {:>6}  {:>16}  {}",
+            "experiment",
+            "points",
+            format!("as asked, {jobs} core(s)"),
+            head.join("  ")
         );
+        let mut totals = [0.0; study::PROJECTED.len()];
         for p in &projections {
+            let cells: Vec<String> = study::PROJECTED
+                .iter()
+                .zip(&mut totals)
+                .map(|(&(r, c), t)| {
+                    let h = p.hours(r, c).unwrap_or(f64::NAN);
+                    *t += h;
+                    format!("{h:>16.2}")
+                })
+                .collect();
             println!(
-                "{:<32} {:>5}  {:>12.3e}  {:>19.1}  {:>10.1}",
-                p.experiment, p.runs, p.robot_ticks, p.hours_on_jobs, p.hours_on_8
+                "{:<28} {:>6}  {:>16.2}  {}",
+                p.experiment,
+                p.points,
+                p.hours_on_jobs,
+                cells.join("  ")
             );
         }
+        let cells: Vec<String> = totals.iter().map(|t| format!("{t:>16.2}")).collect();
+        println!("{:<28} {:>6}  {:>16}  {}", "all", "", "", cells.join("  "));
         Ok(())
     }
 }
