@@ -16,6 +16,7 @@
 #![warn(missing_docs)]
 
 pub mod config;
+mod grid;
 pub mod lockstep;
 pub mod node;
 pub mod sensors;

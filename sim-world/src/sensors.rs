@@ -134,9 +134,15 @@ impl SensorModel {
     /// and makes the sensing of a large swarm cost what its near neighbours cost
     /// instead of every pair.
     pub fn within_reach(&self, at: [f64; 2], centre: [f64; 2], r: f64) -> bool {
+        let limit = self.reach_of(r);
         let (dx, dy) = (centre[0] - at[0], centre[1] - at[1]);
-        let limit = self.reach + r;
         dx * dx + dy * dy <= limit * limit
+    }
+
+    /// The farthest centre of a disc of radius `r` that
+    /// [`SensorModel::within_reach`] takes in.
+    pub fn reach_of(&self, r: f64) -> f64 {
+        self.reach + r
     }
 
     /// Distances seen by the 9 sensors of the robot at `pose` (x, y, cos θ, sin θ),

@@ -12,6 +12,7 @@ use rapier2d::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, WorldConfig};
+use crate::grid::NearGrid;
 use crate::sensors::SensorModel;
 use protocol::seed::{self, Stream};
 use protocol::{SlotId, NUM_SENSORS};
@@ -86,16 +87,34 @@ pub struct World {
     audit: Option<FreeMotionAudit>,
     /// Set by [`World::set_broad_phase_optimiser`].
     broad_phase_optimiser: bool,
+    /// Where sensing looks for the discs within a robot's reach, in an arena
+    /// large enough for it to pay (`None`: every robot is scanned).
+    grid: Option<NearGrid>,
     tick: u64,
 }
+
+/// Robots from which sensing finds each robot's near discs through a grid
+/// instead of scanning every robot (in an arena large enough for a grid). The
+/// sensors reach 0.57 m from a robot's centre, so a grid pays only in large
+/// swarms: measured here in one process, world ticks with the grid against the
+/// scan took 1.09 × at 32 robots in 4 m, 1.01 × at 64 in 4 m, 0.96 × at 96 in
+/// 8 m and 100 in 6 m, 0.92 × at 200 in 6 m, 0.87 × at 256 in 8 m.
+pub const NEAR_GRID_ROBOTS: usize = 96;
 
 impl World {
     /// A world of `config.robots` robots, placed at random as for slot (0, 0).
     pub fn new(config: WorldConfig, seed: u64) -> Result<World, ConfigError> {
         config.validate()?;
         let n = config.robots;
+        let model = SensorModel::new(&config);
+        let grid = if n >= NEAR_GRID_ROBOTS {
+            NearGrid::new(config.arena_side, model.reach_of(config.robot.radius))
+        } else {
+            None
+        };
         let mut world = World {
-            model: SensorModel::new(&config),
+            model,
+            grid,
             physics: PhysicsWorld::new(),
             bodies: Vec::with_capacity(n),
             alive: vec![true; n],
@@ -429,6 +448,26 @@ impl World {
         self.broad_phase_optimiser = on;
     }
 
+    /// Turns the grid that sensing finds near robots with on or off (tests and
+    /// diagnostics; by default it is on from [`NEAR_GRID_ROBOTS`] robots in an
+    /// arena at least 4 reaches wide): off, every robot is scanned. Readings are
+    /// the same bit for bit either way (a test in tests/obstacles.rs).
+    pub fn set_near_grid(&mut self, on: bool) {
+        self.grid = if on {
+            NearGrid::new(
+                self.config.arena_side,
+                self.model.reach_of(self.config.robot.radius),
+            )
+        } else {
+            None
+        };
+    }
+
+    /// Whether sensing uses the grid (see [`World::set_near_grid`]).
+    pub fn uses_near_grid(&self) -> bool {
+        self.grid.is_some()
+    }
+
     /// What the audit found so far; `None` unless [`World::audit_free_motion`]
     /// was called.
     pub fn free_motion_audit(&self) -> Option<FreeMotionAudit> {
@@ -576,6 +615,9 @@ impl World {
         const NEAR: usize = 16;
         let half = self.config.arena_side / 2.0;
         let radius = self.config.robot.radius;
+        if let Some(grid) = &mut self.grid {
+            grid.build(self.poses.iter().map(|p| [p.x, p.y]));
+        }
         for r in 0..self.config.robots {
             if !self.alive[r] {
                 self.readings[r] = [0.0; NUM_SENSORS];
@@ -584,16 +626,24 @@ impl World {
             let p = self.poses[r];
             // Only the discs within the sensors' reach can change a reading: they
             // are gathered once per robot (a handful at most, as discs cannot
-            // overlap), so sensing costs what the near neighbours cost.
+            // overlap), so sensing costs what the near neighbours cost. In a
+            // large arena the grid gives the robots of the cells around (a
+            // superset of those within reach, tested the same way); the order
+            // they come in does not matter, as a ray keeps the nearest hit.
             let mut near = [[0.0; 2]; NEAR];
             let mut n = 0;
-            for (j, q) in self.poses.iter().enumerate() {
+            let mut take = |j: usize| {
+                let q = self.poses[j];
                 if j != r && self.model.within_reach([p.x, p.y], [q.x, q.y], radius) {
                     if n < NEAR {
                         near[n] = [q.x, q.y];
                     }
                     n += 1;
                 }
+            };
+            match &self.grid {
+                Some(grid) => grid.candidates([p.x, p.y]).for_each(&mut take),
+                None => (0..self.poses.len()).for_each(&mut take),
             }
             let pose = [p.x, p.y, p.theta.cos(), p.theta.sin()];
             let distances = if n <= NEAR {

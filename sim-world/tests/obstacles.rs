@@ -303,3 +303,61 @@ fn wheels_measured_where_nothing_touches_are_the_wheel_state_bit_for_bit() {
         assert_eq!(w.wheel_speeds()[0], state, "tick {k}");
     }
 }
+
+/// Sensing with the grid of a large arena gives the readings of a scan of every
+/// robot, bit for bit, tick after tick: crowded swarms in large arenas (the grid
+/// pays there), with dead robots still obstacles and robots taken out of the
+/// arena, noise on.
+#[test]
+fn the_grid_of_a_large_arena_changes_no_reading() {
+    use rand::{Rng, SeedableRng};
+    for (robots, arena) in [(64, 4.0), (40, 3.0), (100, 6.0)] {
+        let config = WorldConfig {
+            robots,
+            arena_side: arena,
+            ..WorldConfig::default()
+        };
+        let mut worlds = [
+            World::new(config.clone(), 9).unwrap(),
+            World::new(config, 9).unwrap(),
+        ];
+        assert_eq!(
+            worlds[0].uses_near_grid(),
+            robots >= sim_world::world::NEAR_GRID_ROBOTS
+        );
+        worlds[0].set_near_grid(true);
+        assert!(worlds[0].uses_near_grid(), "{robots} robots in {arena} m");
+        worlds[1].set_near_grid(false);
+        assert!(!worlds[1].uses_near_grid());
+        let max = worlds[0].config().robot.max_wheel_speed;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(robots as u64);
+        let mut wheels = vec![Wheels::default(); robots];
+        let mut near_readings = 0u64;
+        for slot in 0..2 {
+            for w in &mut worlds {
+                w.begin_slot(SlotId { iteration: 0, slot });
+                w.set_alive(3, false);
+                w.take_out(5);
+            }
+            for tick in 0..1500 {
+                if tick % 40 == 0 {
+                    for w in wheels.iter_mut() {
+                        let forward = rng.random_range(-0.3..1.0) * max;
+                        let turn = rng.random_range(-0.5..0.5) * max;
+                        *w = Wheels {
+                            left: forward - turn,
+                            right: forward + turn,
+                        };
+                    }
+                }
+                let a = worlds[0].step(&wheels).to_vec();
+                let b = worlds[1].step(&wheels).to_vec();
+                assert_eq!(a, b, "{robots} robots, slot {slot}, tick {tick}");
+                near_readings += a.iter().flatten().filter(|v| **v > 100.0).count() as u64;
+            }
+            assert_eq!(worlds[0].poses(), worlds[1].poses());
+        }
+        // The test must see robots near each other and near walls.
+        assert!(near_readings > 10_000, "{robots} robots: {near_readings}");
+    }
+}
