@@ -38,7 +38,7 @@ use held::Held;
 pub use held::Particle;
 pub use params::{ParamError, PsoParams, Schedule, Topology};
 use pso::{best_ref, initial, personal_best};
-pub use pso::{neighbourhood, neighbours, Neighbours};
+pub use pso::{neighbourhood, neighbourhood_size, neighbours, Neighbours};
 use schedule::BySlot;
 pub use schedule::{block, slots_per_phase, Job, JobKind};
 
@@ -575,11 +575,9 @@ impl Swarm {
         for (p, nbest) in particles.values_mut().zip(nbests.chunks_exact(dim)) {
             self.move_particle(p, nbest, next);
         }
+        let size = neighbourhood_size(&self.params);
         for &id in particles.keys() {
-            let mut ids: Vec<u32> = neighbours(&self.params, id).collect();
-            ids.sort_unstable();
-            ids.dedup();
-            self.count_move(id, ids.len());
+            self.count_move(id, size);
         }
         self.particles = particles;
         // Keep the bests after the iteration just done: an adopter may need them to

@@ -27,6 +27,15 @@ pub fn neighbours(params: &PsoParams, i: u32) -> Neighbours {
     }
 }
 
+/// How many distinct particles [`neighbours`] gives, the same for every
+/// particle: the ring's three (fewer in a population under 3), or all.
+pub fn neighbourhood_size(params: &PsoParams) -> usize {
+    match params.topology {
+        Topology::Ring => params.population.min(3) as usize,
+        Topology::Global | Topology::Range => params.population as usize,
+    }
+}
+
 /// The iterator of [`neighbours`].
 #[derive(Debug, Clone)]
 pub enum Neighbours {
@@ -101,12 +110,16 @@ pub fn initial(params: &PsoParams, seed: u64, id: ParticleId) -> Particle {
 /// from the particle's stream for `it`.
 pub fn move_particle(pr: &PsoParams, seed: u64, p: &mut Particle, nbest: &[f64], it: u32) {
     let ids = [p.id as u64, it as u64];
-    seed::unit_pairs(seed, Stream::ParticleMove, &ids, pr.dim, |d, r1, r2| {
-        let v = pr.inertia * p.velocity[d]
-            + pr.personal_weight * r1 * (p.best_position[d] - p.position[d])
-            + pr.neighbour_weight * r2 * (nbest[d] - p.position[d]);
-        p.velocity[d] = v.clamp(-pr.vmax, pr.vmax);
-        p.position[d] += p.velocity[d];
+    let dim = pr.dim;
+    // One length check here instead of four per dimension.
+    let (velocity, position) = (&mut p.velocity[..dim], &mut p.position[..dim]);
+    let (best, nbest) = (&p.best_position[..dim], &nbest[..dim]);
+    seed::unit_pairs(seed, Stream::ParticleMove, &ids, dim, |d, r1, r2| {
+        let v = pr.inertia * velocity[d]
+            + pr.personal_weight * r1 * (best[d] - position[d])
+            + pr.neighbour_weight * r2 * (nbest[d] - position[d]);
+        velocity[d] = v.clamp(-pr.vmax, pr.vmax);
+        position[d] += velocity[d];
     });
 }
 

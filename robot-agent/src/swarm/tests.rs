@@ -1001,3 +1001,26 @@ fn topology_fields_are_checked_and_name_the_field() {
     assert_eq!("global".parse::<Topology>(), Ok(Topology::Global));
     assert!("star".parse::<Topology>().unwrap_err().contains("ring"));
 }
+
+#[test]
+fn a_neighbourhood_s_size_is_its_distinct_particles() {
+    for topology in [Topology::Ring, Topology::Global] {
+        for population in 1..12 {
+            let params = PsoParams {
+                population,
+                topology,
+                ..PsoParams::benchmark()
+            };
+            for i in 0..population {
+                let mut ids: Vec<u32> = neighbours(&params, i).collect();
+                ids.sort_unstable();
+                ids.dedup();
+                assert_eq!(
+                    neighbourhood_size(&params),
+                    ids.len(),
+                    "{topology:?}, Np {population}, particle {i}"
+                );
+            }
+        }
+    }
+}
