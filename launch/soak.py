@@ -557,6 +557,10 @@ class Soak:
             run["outcome"] = "no summary"
             return
         z = json.loads(summary.read_text())
+        if z.get("outcome") == "stalled":
+            self.fail(run, f"run {k}: stalled after {z['iterations_completed']} iteration(s): {z['error'][:300]}")
+            run["outcome"] = "stalled"
+            return
         held = sorted(p for ps in z["holders"].values() for p in ps)
         if held != list(range(a.population)):
             self.fail(run, f"run {k}: particles held {held}, not 0..{a.population - 1} each once")

@@ -156,16 +156,26 @@ pub fn parse_weights_for(
     }
     #[derive(serde::Deserialize)]
     struct Summary {
-        best_weights: Vec<f64>,
+        #[serde(default)]
+        outcome: Option<String>,
+        #[serde(default)]
+        best_weights: Option<Vec<f64>>,
     }
     let format = |problem: String| WeightsError::Format {
         origin: origin.to_string(),
         problem,
     };
     let weights = if text.trim_start().starts_with('{') {
-        serde_json::from_str::<Summary>(text)
-            .map_err(|e| format(e.to_string()))?
-            .best_weights
+        let summary = serde_json::from_str::<Summary>(text).map_err(|e| format(e.to_string()))?;
+        match (summary.best_weights, summary.outcome) {
+            (Some(w), _) => w,
+            (None, Some(o)) if o == "stalled" => {
+                return Err(format(
+                    "the summary of a run that stalled has no learned controller".into(),
+                ))
+            }
+            (None, _) => return Err(format("missing field `best_weights`".into())),
+        }
     } else {
         toml::from_str::<Toml>(text)
             .map_err(|e| format(e.to_string()))?
@@ -288,6 +298,8 @@ mod tests {
     fn weights_files_are_read_from_toml_or_a_summary_and_checked() {
         assert_eq!(learned_avoider().len(), WEIGHTS);
         let json = format!("{{\"run\": \"x\", \"best_weights\": {:?}}}", vec![0.5; 24]);
+        let stalled = parse_weights("{\"outcome\": \"stalled\"}", "s.json").unwrap_err();
+        assert!(stalled.to_string().contains("stalled"), "{stalled}");
         assert_eq!(parse_weights(&json, "s.json"), Ok(vec![0.5; 24]));
         let short = parse_weights("weights = [1.0, 2.0]", "w.toml").unwrap_err();
         assert_eq!(

@@ -508,7 +508,8 @@ fn a_killed_world_restarted_resumes_the_run_and_changes_nothing() {
 /// A killed world that nobody restarts: the agents pause and wait for it,
 /// and the run would wait for ever. The coordinator ends it once no report
 /// came for `--stall-after` seconds, with an error that says what it waited
-/// for, also in OUT/stalled.json.
+/// for, also in OUT/stalled.json and in OUT/summary.json (`"outcome":
+/// "stalled"`), with the iterations done in OUT/iterations.csv.
 #[test]
 fn a_run_whose_world_never_comes_back_ends_as_a_stall_that_says_what_it_waited_for() {
     let dir = temp("stall");
@@ -540,12 +541,89 @@ fn a_run_whose_world_never_comes_back_ends_as_a_stall_that_says_what_it_waited_f
     );
     assert!(stalled["iteration"].as_u64().unwrap() >= 1, "{stalled}");
     assert!(stalled["waited_s"].as_f64().unwrap() >= 4.0, "{stalled}");
-    assert!(
-        !out.join("summary.json").exists(),
-        "a stalled run has no summary"
+    // The summary says so, with how far learning came.
+    let z: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(z["outcome"], "stalled", "{z}");
+    assert_eq!(z["stall"]["waiting_for"], stalled["waiting_for"], "{z}");
+    assert_eq!(z["config"]["robots"], 3, "{z}");
+    let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count() as u64 - 1,
+        z["iterations_completed"].as_u64().unwrap(),
+        "{csv}"
+    );
+    assert_eq!(
+        z["iterations_completed"].as_u64().unwrap() + 1,
+        stalled["iteration"].as_u64().unwrap(),
+        "{z}"
     );
     // It ended after the bound, not long after.
     assert!(waited < Duration::from_secs(30), "{waited:?}");
+    for p in &mut procs.0 {
+        p.kill();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The same stall seen by a coordinator attached after the first one died:
+/// it writes the same files where `--out` says.
+#[test]
+fn an_attached_coordinator_ends_a_stall_too_and_writes_it_down() {
+    let dir = temp("attach-stall");
+    let (mut procs, endpoint) = swarm("attachstall", 3, &dir);
+    let mut args = run_args(3, 6, 200, 4.0, &dir.join("first"));
+    args.extend(zenoh_args("attachstall", &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    started(&procs.get("world").out);
+    std::thread::sleep(Duration::from_millis(1000));
+    procs.get("coordinator").kill();
+    let out = dir.join("out");
+    let out_arg = out.display().to_string();
+    let attach = [
+        "attach",
+        "-q",
+        "--run",
+        "attachstall",
+        "--connect",
+        &endpoint,
+        "--out",
+        &out_arg,
+        "--stall-after",
+        "4",
+    ];
+    procs
+        .0
+        .push(spawn("coordinator", "attach", &strings(&attach), &dir));
+    // Once it has the run (it reaches the agents through the world), the
+    // world dies and nobody restarts it.
+    let log = dir.join("attach.log");
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while !std::fs::read_to_string(&log)
+        .unwrap_or_default()
+        .contains("attached")
+    {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "attach never attached"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    procs.get("world").kill();
+    let status = procs.get("attach").wait(Duration::from_secs(60));
+    assert!(!status.success(), "{status}");
+    let log = std::fs::read_to_string(&log).unwrap();
+    assert!(log.contains("no progress for"), "{log}");
+    let stalled: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stalled.json")).unwrap()).unwrap();
+    assert_eq!(stalled["world_up"], false, "{stalled}");
+    let z: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(z["outcome"], "stalled", "{z}");
+    assert_eq!(z["config"]["robots"], 3, "{z}");
+    assert!(out.join("iterations.csv").exists());
     for p in &mut procs.0 {
         p.kill();
     }

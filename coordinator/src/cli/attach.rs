@@ -45,12 +45,8 @@ impl AttachArgs {
                 std::time::Duration::from_secs(self.patience),
                 crate::run::zenoh::StallAfter::from_flag(self.stall_after)?,
                 &progress,
-                &|config, outcome| {
-                    let out = self
-                        .out
-                        .clone()
-                        .unwrap_or_else(|| super::default_out(config));
-                    super::run::save_zenoh(&out, outcome)
+                &super::run::Files {
+                    out: self.out.clone(),
                 },
             )
             .await

@@ -9,7 +9,7 @@ use clap::Args;
 
 use crate::cli::progress::RunProgress;
 use crate::run::config::{Overrides, RunConfig};
-use crate::run::output::{write_run, Summary};
+use crate::run::output::{write_run, write_stalled, StalledSummary, Summary};
 use crate::run::record::{record_local, Keep, RecordOptions};
 use crate::run::result::{Progress, RunResult};
 use crate::run::zenoh::Outcome;
@@ -176,7 +176,9 @@ impl RunArgs {
     fn zenoh(&self, config: &RunConfig, out: &Path, progress: &RunProgress) -> anyhow::Result<()> {
         let run = self.bus_run.clone().unwrap_or_else(|| config.name.clone());
         super::bus_run_name(&run)?;
-        let save = |_: &RunConfig, outcome: &Outcome| save_zenoh(out, outcome);
+        let save = Files {
+            out: Some(out.to_path_buf()),
+        };
         super::async_runtime()?.block_on(async {
             let session = crate::run::zenoh::open(config, &run, &self.zenoh).await?;
             let hub = self
@@ -189,12 +191,10 @@ impl RunArgs {
             let patience = std::time::Duration::from_secs(self.patience);
             let stall = crate::run::zenoh::StallAfter::from_flag(self.stall_after)?;
             let learning = async {
-                let r = crate::run::zenoh::run_zenoh(
+                crate::run::zenoh::run_zenoh(
                     &session, config, &run, patience, stall, progress, &save,
                 )
-                .await;
-                save_stall(out, &r);
-                r
+                .await
             };
             match (self.view, hub) {
                 (Some(addr), Some(hub)) => {
@@ -214,24 +214,55 @@ impl RunArgs {
     }
 }
 
-/// Writes a stalled run's [`crate::run::follower::Stall`] to `OUT/stalled.json`
-/// (a stalled run has no `summary.json`: that file means a finished run to
-/// every reader).
-pub(super) fn save_stall<T>(out: &Path, result: &anyhow::Result<T>) {
-    let Err(e) = result else {
-        return;
-    };
-    let Some(stall) = e.downcast_ref::<crate::run::follower::Stall>() else {
-        return;
-    };
-    let path = out.join("stalled.json");
-    let written = std::fs::create_dir_all(out).and_then(|()| {
-        let mut v = serde_json::to_value(stall).expect("a stall encodes");
-        v["error"] = serde_json::Value::String(stall.to_string());
-        std::fs::write(&path, serde_json::to_string_pretty(&v).expect("JSON"))
-    });
-    if let Err(w) = written {
-        eprintln!("could not write {}: {w}", path.display());
+/// Where a run over zenoh (`run` and `attach`) writes how it ended: `out`, or
+/// the configuration's default folder.
+pub(super) struct Files {
+    /// The folder, if given.
+    pub(super) out: Option<PathBuf>,
+}
+
+impl Files {
+    fn dir(&self, config: &RunConfig) -> PathBuf {
+        self.out
+            .clone()
+            .unwrap_or_else(|| super::default_out(config))
+    }
+}
+
+impl crate::run::zenoh::Saver for Files {
+    fn finished(&self, config: &RunConfig, outcome: &Outcome) -> anyhow::Result<()> {
+        save_zenoh(&self.dir(config), outcome)
+    }
+
+    /// A stalled run's `summary.json` says so ([`StalledSummary`]), with the
+    /// iterations done in `iterations.csv`; `stalled.json` holds the
+    /// [`crate::run::follower::Stall`] alone (what scripts test for).
+    fn stalled(
+        &self,
+        config: &RunConfig,
+        stall: &crate::run::follower::Stall,
+        rows: &[crate::run::rows::IterationRow],
+    ) {
+        let out = self.dir(config);
+        let path = out.join("stalled.json");
+        let written = std::fs::create_dir_all(&out).and_then(|()| {
+            let mut v = serde_json::to_value(stall).expect("a stall encodes");
+            v["error"] = serde_json::Value::String(stall.to_string());
+            std::fs::write(&path, serde_json::to_string_pretty(&v).expect("JSON"))
+        });
+        if let Err(w) = written {
+            eprintln!("could not write {}: {w}", path.display());
+        }
+        let summary = StalledSummary::of(config, stall, rows);
+        match write_stalled(&out, rows, &summary) {
+            Ok(()) => eprintln!(
+                "the run stalled after {} iteration(s): wrote {}/summary.json (\"outcome\": \"stalled\"), \
+                 iterations.csv and stalled.json",
+                summary.iterations_completed,
+                out.display()
+            ),
+            Err(w) => eprintln!("could not write the stalled run's summary in {}: {w:#}", out.display()),
+        }
     }
 }
 

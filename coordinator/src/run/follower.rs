@@ -304,6 +304,11 @@ impl Follower {
         }
     }
 
+    /// The rows of every iteration every agent has reported, so far.
+    pub fn rows(&self) -> Vec<IterationRow> {
+        rows_from_reports(&self.reports, self.population)
+    }
+
     /// The first iteration not yet reported by everybody.
     pub fn iteration_under_way(&self) -> u32 {
         rows_from_reports(&self.reports, self.population)

@@ -12,6 +12,7 @@ use serde::Serialize;
 
 use crate::run::config::RunConfig;
 use crate::run::result::{Membership, RunResult};
+use crate::run::rows::IterationRow;
 use crate::stats::mean_std;
 
 /// A fault seen during a run (none in the local driver), kept typed and
@@ -130,6 +131,9 @@ impl Serialize for Fault {
 pub struct Summary {
     /// Run name.
     pub run: String,
+    /// `finished`: the run ended with its final test (a run over zenoh that
+    /// stalled writes a [`StalledSummary`] instead, `stalled`).
+    pub outcome: &'static str,
     /// Run seed.
     pub seed: u64,
     /// `local` or `zenoh`.
@@ -325,6 +329,7 @@ impl Summary {
         let (mean, std) = mean_std(&result.final_fitness);
         Summary {
             run: c.name.clone(),
+            outcome: "finished",
             seed: c.seed,
             transport: transport.into(),
             model_version: protocol::MODEL_VERSION,
@@ -360,6 +365,87 @@ impl Summary {
             config: c.clone(),
         }
     }
+}
+
+/// The `summary.json` of a run over zenoh that stalled: no final test ran, so
+/// it has none of a finished run's results; it says what the run waited for
+/// (also in `stalled.json`), and how far learning came (`iterations.csv` holds
+/// the iterations every agent reported).
+#[derive(Debug, Clone, Serialize)]
+pub struct StalledSummary {
+    /// Run name.
+    pub run: String,
+    /// `stalled`.
+    pub outcome: &'static str,
+    /// The error the run ended with, as printed.
+    pub error: String,
+    /// What it waited for.
+    pub stall: crate::run::follower::Stall,
+    /// Run seed.
+    pub seed: u64,
+    /// `zenoh`.
+    pub transport: String,
+    /// The model the run simulated ([`protocol::MODEL_VERSION`]).
+    pub model_version: u16,
+    /// Iterations every agent had reported.
+    pub iterations_completed: u32,
+    /// Evaluations by then, all agents together.
+    pub evaluations: u64,
+    /// The best personal-best fitness by then (`null` before the first
+    /// iteration).
+    pub best_fitness_so_far: Option<f64>,
+    /// The configuration.
+    pub config: RunConfig,
+}
+
+impl StalledSummary {
+    /// The summary of `config`'s run, stalled with `stall` after `rows`.
+    pub fn of(
+        config: &RunConfig,
+        stall: &crate::run::follower::Stall,
+        rows: &[IterationRow],
+    ) -> StalledSummary {
+        let last = rows.last();
+        StalledSummary {
+            run: config.name.clone(),
+            outcome: "stalled",
+            error: stall.to_string(),
+            stall: stall.clone(),
+            seed: config.seed,
+            transport: "zenoh".into(),
+            model_version: protocol::MODEL_VERSION,
+            iterations_completed: last.map_or(0, |r| r.iteration),
+            evaluations: last.map_or(0, |r| r.evaluations),
+            best_fitness_so_far: rows
+                .iter()
+                .map(|r| r.best_fitness)
+                .filter(|f| f.is_finite())
+                .reduce(f64::max),
+            config: config.clone(),
+        }
+    }
+}
+
+/// Writes a stalled run's `iterations.csv` (the iterations completed) and
+/// `summary.json` (a [`StalledSummary`]) into `dir`, the summary last.
+pub fn write_stalled(
+    dir: &Path,
+    rows: &[IterationRow],
+    summary: &StalledSummary,
+) -> anyhow::Result<()> {
+    fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut csv = csv::Writer::from_writer(Vec::new());
+    if rows.is_empty() {
+        // The header alone (serde writes it with the first row).
+        csv.write_record(IterationRow::COLUMNS)?;
+    }
+    for row in rows {
+        csv.serialize(row).context("encoding iterations.csv")?;
+    }
+    let csv = csv.into_inner().context("encoding iterations.csv")?;
+    write_atomic(&dir.join("iterations.csv"), &csv)?;
+    let json = serde_json::to_vec_pretty(summary).context("encoding summary.json")?;
+    write_atomic(&dir.join("summary.json"), &json)
 }
 
 /// Writes `summary.json`, `iterations.csv` and, if recorded, `trajectories.csv`
@@ -408,4 +494,61 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .with_context(|| format!("writing {}", tmp.display()))?;
     fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::follower::Stall;
+
+    fn stall() -> Stall {
+        Stall {
+            waited_s: 70.0,
+            bound_s: 60.0,
+            iteration: Some(3),
+            waiting_for: vec![1, 2],
+            world_up: Some(false),
+            gone: vec![],
+        }
+    }
+
+    #[test]
+    fn a_stalled_run_writes_a_summary_that_says_so_and_the_iterations_it_completed() {
+        let dir = std::env::temp_dir().join(format!("stalled-{}", std::process::id()));
+        let config = RunConfig::default();
+        let rows = [
+            IterationRow::of(1, 24, &[-1.0, 0.5, 0.25]),
+            IterationRow::of(2, 48, &[0.75, 0.5, 0.25]),
+        ];
+        let summary = StalledSummary::of(&config, &stall(), &rows);
+        write_stalled(&dir, &rows, &summary).unwrap();
+        let z: serde_json::Value =
+            serde_json::from_slice(&fs::read(dir.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(z["outcome"], "stalled");
+        assert_eq!(z["iterations_completed"], 2);
+        assert_eq!(z["evaluations"], 48);
+        assert_eq!(z["best_fitness_so_far"], 0.75);
+        assert_eq!(z["stall"]["waiting_for"], serde_json::json!([1, 2]));
+        assert!(
+            z["error"]
+                .as_str()
+                .unwrap()
+                .contains("no progress for 70 s"),
+            "{z}"
+        );
+        assert_eq!(z["config"]["robots"], config.robots);
+        let csv = fs::read_to_string(dir.join("iterations.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 3, "{csv}");
+        // Before any iteration: the header alone, the same as serde's.
+        let none = StalledSummary::of(&config, &stall(), &[]);
+        assert_eq!(none.iterations_completed, 0);
+        assert_eq!(none.best_fitness_so_far, None);
+        write_stalled(&dir, &[], &none).unwrap();
+        let empty = fs::read_to_string(dir.join("iterations.csv")).unwrap();
+        assert_eq!(
+            empty.lines().collect::<Vec<_>>(),
+            [csv.lines().next().unwrap()]
+        );
+        let _ = fs::remove_dir_all(&dir);
+    }
 }

@@ -23,6 +23,15 @@ pub struct IterationRow {
 }
 
 impl IterationRow {
+    /// The columns of `iterations.csv`, in order.
+    pub const COLUMNS: [&'static str; 5] = [
+        "iteration",
+        "evaluations",
+        "best_fitness",
+        "mean_fitness",
+        "worst_fitness",
+    ];
+
     /// The row of `iteration` from every particle's personal-best fitness, in
     /// particle order, after `evaluations` evaluations.
     pub fn of(iteration: u32, evaluations: u64, fitness: &[f64]) -> IterationRow {

@@ -13,15 +13,45 @@ use tokio::sync::mpsc::UnboundedReceiver;
 
 use crate::run::config::RunConfig;
 pub use crate::run::follower::Outcome;
-use crate::run::follower::{Follower, Note};
+use crate::run::follower::{Follower, Note, Stall};
 use crate::run::result::Progress;
-use crate::run::rows::curve_row;
+use crate::run::rows::{curve_row, IterationRow};
 use protocol::telemetry::{FaultEvent, TELEMETRY_VERSION};
 
 /// Writes a finished run's results. It is called before the agents are told
 /// their results are collected (after which they leave), so a coordinator that
 /// dies before it has written anything leaves the agents waiting for `attach`.
-pub type Save<'a> = &'a dyn Fn(&RunConfig, &Outcome) -> anyhow::Result<()>;
+pub type Save<'a> = &'a dyn Saver;
+
+/// What a run over zenoh writes when it ends (`run` and `attach`).
+pub trait Saver {
+    /// The run is over: its outcome.
+    fn finished(&self, config: &RunConfig, outcome: &Outcome) -> anyhow::Result<()>;
+    /// The run stalled (it then ends with `stall` as its error): what it
+    /// waited for, after the iterations of `rows`.
+    fn stalled(&self, config: &RunConfig, stall: &Stall, rows: &[IterationRow]);
+}
+
+/// Follows the run to its end; a stall is handed to `save` before it ends
+/// the run.
+async fn follow_saving(
+    edge: &mut Edge<'_>,
+    follower: &mut Follower,
+    progress: &dyn Progress,
+    config: &RunConfig,
+    stall: StallAfter,
+    save: Save<'_>,
+) -> anyhow::Result<()> {
+    let followed = edge.follow(follower, progress, stall.bound(config)).await;
+    if let Some(s) = followed
+        .as_ref()
+        .err()
+        .and_then(|e| e.downcast_ref::<Stall>())
+    {
+        save.stalled(config, s, &follower.rows());
+    }
+    followed
+}
 
 /// The coordinator's session for running `config` (validated) as run `run`:
 /// secured if `zargs` says so (and then only with certificates for enough
@@ -126,10 +156,9 @@ pub async fn run_zenoh(
             },
         }
     }
-    edge.follow(&mut follower, progress, stall.bound(config))
-        .await?;
+    follow_saving(&mut edge, &mut follower, progress, config, stall, save).await?;
     let outcome = edge.outcome(&follower, config)?;
-    save(config, &outcome)?;
+    save.finished(config, &outcome)?;
     edge.release(&mut follower).await;
     Ok(outcome)
 }
@@ -184,10 +213,9 @@ pub async fn attach_zenoh(
         reports = follower.reports().len(),
         "attached"
     );
-    edge.follow(&mut follower, progress, stall.bound(&config))
-        .await?;
+    follow_saving(&mut edge, &mut follower, progress, &config, stall, save).await?;
     let outcome = edge.outcome(&follower, &config)?;
-    save(&config, &outcome)?;
+    save.finished(&config, &outcome)?;
     edge.release(&mut follower).await;
     Ok((config, outcome))
 }
