@@ -566,11 +566,13 @@ class Soak:
             self.fail(run, f"run {k}: particles held {held}, not 0..{a.population - 1} each once")
         base = a.population * a.iterations * 2  # limited-time.toml: Nre 1
         rejoins = [m for m in z["membership"] if m["event"] == "rejoin"]
-        handed = sum(len(m["particles"]) for m in rejoins)
         # A rejoin whose process died before its final report is listed with
-        # no particles (the coordinator learns them from that report): it
-        # re-evaluated at most one robot's block.
-        unknown = sum(1 for m in rejoins if not m["particles"])
+        # what it held at its first report, or nothing if it never reported
+        # (`particles_from`): only a final report's list is exact. Each of the
+        # others re-evaluated at most one robot's block.
+        exact = [m for m in rejoins if m.get("particles_from") == "final report"]
+        handed = sum(len(m["particles"]) for m in exact)
+        unknown = len(rejoins) - len(exact)
         block = math.ceil(a.population / a.robots)
         if unknown and not run["attached"]:
             low, high = base + handed, base + handed + unknown * block

@@ -132,8 +132,12 @@ pub struct Follower {
     /// Agents that left (a planned leave): their token going is no death.
     left: Vec<bool>,
     /// Every leave and rejoin so far (a rejoin's tick and particles are filled
-    /// in from its final report).
+    /// in from its process's final report, or from its first iteration report
+    /// if it died before its end).
     membership: Vec<crate::run::result::Membership>,
+    /// For each entry of `membership`: the world tick the rejoining process
+    /// came in at (the `since` of its reports), once one of them is heard.
+    rejoin_since: Vec<Option<u64>>,
     control_period: f64,
     dim: usize,
     /// How long to wait for the world and every agent to be there.
@@ -181,6 +185,7 @@ impl Follower {
             dead: vec![false; robots],
             left: vec![false; robots],
             membership: Vec::new(),
+            rejoin_since: Vec::new(),
             control_period: config.world.control_period,
             dim: config.pso.dim,
             patience: None,
@@ -250,7 +255,33 @@ impl Follower {
     /// Takes a report, once (a history and the live stream may both bring it).
     pub fn on_report(&mut self, r: IterationReport) {
         if self.seen.insert(encode(&r)) {
+            self.came_in_at(r.robot, r.since);
             self.reports.push(r);
+        }
+    }
+
+    /// A process of `robot` that came into the run at world tick `since` was
+    /// heard from: the newest rejoin of that robot not yet matched to a process
+    /// is its (a process is heard only after its return was).
+    fn came_in_at(&mut self, robot: RobotId, since: u64) {
+        if since == 0 {
+            return;
+        }
+        let of_robot = |i: &usize| {
+            let e = &self.membership[*i];
+            e.event == "rejoin" && e.robot == robot
+        };
+        let known = (0..self.membership.len())
+            .filter(of_robot)
+            .any(|i| self.rejoin_since[i] == Some(since));
+        if known {
+            return;
+        }
+        if let Some(i) = (0..self.membership.len())
+            .filter(of_robot)
+            .rfind(|i| self.rejoin_since[*i].is_none())
+        {
+            self.rejoin_since[i] = Some(since);
         }
     }
 
@@ -261,6 +292,9 @@ impl Follower {
 
     /// Takes an agent's final report.
     pub fn on_final(&mut self, f: FinalReport) {
+        if let Some((tick, _)) = &f.rejoined {
+            self.came_in_at(f.robot, *tick);
+        }
         self.finals.insert(f.robot, f);
     }
 
@@ -381,6 +415,7 @@ impl Follower {
             return Vec::new();
         }
         self.left[r] = true;
+        self.rejoin_since.push(None);
         self.membership.push(crate::run::result::Membership {
             event: "leave".into(),
             robot: l.robot,
@@ -388,6 +423,7 @@ impl Follower {
             sim_s: l.tick as f64 * self.control_period,
             wall_s: Some(now.saturating_sub(self.started).as_secs_f64()),
             particles: l.particles.clone(),
+            particles_from: "leave notice".into(),
         });
         vec![Note::Left(r, l.tick, l.particles.clone())]
     }
@@ -419,6 +455,7 @@ impl Follower {
         self.left[r] = false;
         self.agents[r] = true;
         self.finals.remove(&(r as RobotId));
+        self.rejoin_since.push(None);
         self.membership.push(crate::run::result::Membership {
             event: "rejoin".into(),
             robot: j.robot,
@@ -426,6 +463,7 @@ impl Follower {
             sim_s: 0.0,
             wall_s: Some(now.saturating_sub(self.started).as_secs_f64()),
             particles: Vec::new(),
+            particles_from: "none".into(),
         });
         vec![Note::Rejoining(r)]
     }
@@ -519,13 +557,39 @@ impl Follower {
     /// final report of the process that came back.
     fn membership_now(&self) -> Vec<crate::run::result::Membership> {
         let mut m = self.membership.clone();
-        for e in m.iter_mut().filter(|e| e.event == "rejoin") {
-            let back = self.finals.get(&e.robot).and_then(|f| f.rejoined.clone());
-            if let Some((tick, particles)) = back {
-                e.tick = tick;
-                e.sim_s = tick as f64 * self.control_period;
-                e.particles = particles;
-            }
+        for (e, since) in m.iter_mut().zip(&self.rejoin_since) {
+            let Some(since) = *since else {
+                // A process never heard from: it came back, and died before
+                // it reported anything (tick 0, particles unknown).
+                continue;
+            };
+            e.tick = since;
+            e.sim_s = since as f64 * self.control_period;
+            // Its final report says what it took back; a process that died
+            // before it, what it held at its first report.
+            let fin = self
+                .finals
+                .get(&e.robot)
+                .and_then(|f| f.rejoined.clone())
+                .filter(|(tick, _)| *tick == since);
+            let first = || {
+                self.reports
+                    .iter()
+                    .filter(|r| r.robot == e.robot && r.since == since)
+                    .min_by_key(|r| r.iteration)
+            };
+            let (particles, from) = match (fin, first()) {
+                (Some((_, particles)), _) => (particles, "final report"),
+                (None, Some(r)) => (
+                    r.particles.iter().map(|p| p.particle).collect(),
+                    "first report",
+                ),
+                // Known from a final report a later process of the robot
+                // replaced, and no iteration report of its own.
+                (None, None) => (Vec::new(), "none"),
+            };
+            e.particles = particles;
+            e.particles_from = from.into();
         }
         m
     }
@@ -682,6 +746,76 @@ mod tests {
             schedule: Default::default(),
             rejoined: None,
         }
+    }
+
+    #[test]
+    fn each_rejoin_is_told_by_its_own_process_even_one_that_died_before_its_end() {
+        let mut f = Follower::new(&config(), s(0.0));
+        everyone(&mut f);
+        let leave = protocol::Leaving {
+            robot: 1,
+            seq: 0,
+            tick: 40,
+            particles: vec![2, 3],
+        };
+        let join = |epoch| protocol::Joining {
+            robot: 1,
+            epoch,
+            at_tick: 0,
+            body: "sim".into(),
+            dim: 24,
+        };
+        f.on_leaving(&leave, s(1.0));
+        f.on_joining(&join(1), s(2.0));
+        // The first process back reports once, from tick 100, then dies.
+        f.on_report(IterationReport {
+            since: 100,
+            ..report(1, 1, &[2, 3])
+        });
+        f.on_report(IterationReport {
+            since: 100,
+            ..report(1, 2, &[2, 3, 4])
+        });
+        f.on_leaving(&leave, s(3.0));
+        f.on_joining(&join(2), s(4.0));
+        // The second comes in at tick 500 and ends the run.
+        f.on_report(IterationReport {
+            since: 500,
+            ..report(1, 2, &[2, 3])
+        });
+        f.on_final(FinalReport {
+            rejoined: Some((500, vec![3])),
+            ..fin(1, vec![2, 3])
+        });
+        let m = f.membership_now();
+        let rejoins: Vec<(u64, Vec<u32>)> = m
+            .iter()
+            .filter(|e| e.event == "rejoin")
+            .map(|e| (e.tick, e.particles.clone()))
+            .collect();
+        assert_eq!(rejoins, [(100, vec![2, 3]), (500, vec![3])], "{m:?}");
+        let from: Vec<&str> = m.iter().map(|e| e.particles_from.as_str()).collect();
+        assert_eq!(
+            from,
+            [
+                "leave notice",
+                "first report",
+                "leave notice",
+                "final report"
+            ]
+        );
+        assert_eq!(m.iter().filter(|e| e.event == "leave").count(), 2);
+        let first = m.iter().find(|e| e.event == "rejoin").unwrap();
+        assert_eq!(first.sim_s, 100.0 * f.control_period);
+        // A third process that dies before it reports is listed, with nothing
+        // known of it.
+        f.on_leaving(&leave, s(5.0));
+        f.on_joining(&join(3), s(6.0));
+        let m = f.membership_now();
+        let last = m.iter().rfind(|e| e.event == "rejoin").unwrap();
+        assert_eq!((last.tick, last.particles.len()), (0, 0), "{m:?}");
+        assert_eq!(last.particles_from, "none");
+        assert_eq!(m.iter().filter(|e| e.event == "rejoin").count(), 3);
     }
 
     fn everyone(f: &mut Follower) {

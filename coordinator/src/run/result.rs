@@ -90,4 +90,10 @@ pub struct Membership {
     /// The particles that moved: adopted by the others at a leave, handed back
     /// at a rejoin.
     pub particles: Vec<u32>,
+    /// Where `particles` (and a rejoin's tick) come from: `leave notice`;
+    /// for a rejoin, the returning process's `final report` (exact), or, for
+    /// one that died before its end, its `first report` (what it held after
+    /// the hand-back), or `none` (it died before it reported: tick 0, no
+    /// particles known).
+    pub particles_from: String,
 }

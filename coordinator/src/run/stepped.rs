@@ -199,6 +199,7 @@ fn left(l: &protocol::Leaving, config: &RunConfig, started: Instant) -> Membersh
         sim_s: l.tick as f64 * config.world.control_period,
         wall_s: Some(started.elapsed().as_secs_f64()),
         particles: l.particles.clone(),
+        particles_from: "leave notice".into(),
     }
 }
 
@@ -231,6 +232,7 @@ impl Books {
                 sim_s: tick as f64 * config.world.control_period,
                 wall_s: Some(started.elapsed().as_secs_f64()),
                 particles: Vec::new(),
+                particles_from: "none".into(),
             });
         }
     }
@@ -290,6 +292,7 @@ pub fn fill_rejoined(membership: &mut [Membership], finals: &BTreeMap<RobotId, F
             .filter(|(tick, _)| *tick == m.tick);
         if let Some((_, ps)) = back {
             m.particles.clone_from(ps);
+            m.particles_from = "final report".into();
         }
     }
 }
