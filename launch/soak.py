@@ -230,6 +230,7 @@ class Soak:
         )
         self.env["NO_COLOR"] = "1"
         self.procs = []  # every process the soak started
+        self.commands = []  # every leave or knock command it started
         self.runs = []  # per run: its record
         self.faults = {k: {"injected": 0, "survived": 0} for k in KINDS}
         self.failures = []
@@ -285,6 +286,7 @@ class Soak:
         run["procs"] = {}  # role -> the process now in it
         run["all"] = []  # every process of the run
         run["pending"] = []  # (at, action, detail)
+        run["commands"] = []  # (process, action, robot, fault, log): a leave or a knock under way
         run["t0"] = time.monotonic()
         run["out"] = folder / "out"
         self.say(f"run {k}: {name} on {run['endpoint']} ({a.robots} robots, Np {a.population}, "
@@ -382,25 +384,9 @@ class Soak:
             fault["robot"] = robot
             p.injected = kind
             self.say(f"  fault: coordinator leave --robot {robot}")
-            r = subprocess.run(
-                [str(self.bin / "coordinator"), "leave", "--run", run["name"], "--robot",
-                 str(robot), "--connect", run["endpoint"], "--patience", "20"] + run["secure"],
-                capture_output=True, text=True, env=self.env,
-            )
-            if r.returncode != 0:
-                # Refused for a reason it names (e.g. the run is in its final
-                # test, or the robot already left): not a failure of the swarm
-                # if the robot is still running.
-                self.say(f"    leave refused: {r.stderr.strip().splitlines()[-1:]}")
-                p.injected = None
-                fault["survived"] = p.poll() is None
-                fault["refused"] = True
-                if fault["survived"]:
-                    self.faults[kind]["survived"] += 1
-                else:
-                    self.fail(run, f"run {run['index']}: leave of robot {robot} refused and its agent gone")
-            else:
-                run["pending"].append((time.monotonic() + 60, "left", robot, fault))
+            self.command(run, "leave", robot, fault, [
+                str(self.bin / "coordinator"), "leave", "--run", run["name"], "--robot",
+                str(robot), "--connect", run["endpoint"], "--patience", "20"] + run["secure"])
         elif kind == "knock":
             foreign = self.out / "foreign-certs"
             if not foreign.exists():
@@ -408,28 +394,57 @@ class Soak:
                     [str(self.bin / "coordinator"), "certs", "--run", "intruder", "--robots", "1",
                      "--out", str(foreign)], check=True, capture_output=True,
                 )
-            p = procs[f"agent-{robot}"]
             fault["robot"] = robot
             self.say(f"  fault: an intruder with foreign certificates asks robot {robot} to leave")
-            r = subprocess.run(
-                [str(self.bin / "coordinator"), "leave", "--run", run["name"], "--robot",
-                 str(robot), "--connect", run["endpoint"], "--patience", "5", "--secure",
-                 str(foreign)],
-                capture_output=True, text=True, env=self.env,
-            )
-            if r.returncode == 0:
-                self.fail(run, f"run {run['index']}: the intruder's leave was obeyed: {r.stdout.strip()}")
-                fault["survived"] = False
-            elif r.returncode < 0:
-                self.fail(run, f"run {run['index']}: the knocking process died of signal {-r.returncode}")
-                fault["survived"] = False
+            self.command(run, "knock", robot, fault, [
+                str(self.bin / "coordinator"), "leave", "--run", run["name"], "--robot",
+                str(robot), "--connect", run["endpoint"], "--patience", "5", "--secure",
+                str(foreign)])
+
+    def command(self, run, action, robot, fault, cmd):
+        """Starts a `coordinator leave` (a leave or a knock) without waiting for
+        it: the loop goes on watching the run's processes while it runs, and
+        `command_done` judges it when it ends."""
+        n = len(run["faults"])
+        log = Path(run["folder"]) / "logs" / f"{action}-{robot}-{n}.log"
+        with open(log, "w") as f:
+            proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=self.env)
+        run["commands"].append((proc, action, robot, fault, log))
+        self.commands.append(proc)
+
+    def command_done(self, run, action, robot, fault, code, log):
+        """What a finished leave or knock command says about the swarm."""
+        p = run["procs"][f"agent-{robot}"]
+        text = log.read_text(errors="replace").strip()
+        if action == "leave":
+            if code != 0:
+                # Refused for a reason it names (e.g. the run is in its final
+                # test, or the robot already left): not a failure of the swarm
+                # if the robot is still running.
+                self.say(f"    leave refused: {text.splitlines()[-1:]} (log {log})")
+                p.injected = None
+                fault["survived"] = p.poll() is None
+                fault["refused"] = True
+                if fault["survived"]:
+                    self.faults["leave"]["survived"] += 1
+                else:
+                    self.fail(run, f"run {run['index']}: leave of robot {robot} refused and its agent gone")
             else:
-                run["pending"].append((time.monotonic() + 2, "knocked", robot, fault))
+                run["pending"].append((time.monotonic() + 60, "left", robot, fault))
+        elif code == 0:
+            self.fail(run, f"run {run['index']}: the intruder's leave was obeyed: {text[-300:]}")
+            fault["survived"] = False
+        elif code < 0:
+            self.fail(run, f"run {run['index']}: the knocking process died of signal {-code}")
+            fault["survived"] = False
+        else:
+            run["pending"].append((time.monotonic() + 2, "knocked", robot, fault))
 
     def calm(self, run):
         """Whether a fault may come now: nothing pending, the run going on."""
         return (
             not run["pending"]
+            and not run["commands"]
             and run["procs"]["coordinator"].poll() is None
             and self.world_running(run)
         )
@@ -498,13 +513,22 @@ class Soak:
                     fault["survived"] = False
                 else:
                     self.survived(fault)
+        # Leaves and knocks that ended.
+        running = []
+        for c in run["commands"]:
+            code = c[0].poll()
+            if code is None:
+                running.append(c)
+            else:
+                self.command_done(run, c[1], c[2], c[3], code, c[4])
+        run["commands"] = running
         # Exits.
         for p in list(run["all"]):
             if p.reported or p.poll() is None:
                 continue
             p.reported = True
             self.exited(run, p)
-        busy = run["pending"] or any(p.alive() for p in run["all"])
+        busy = run["pending"] or run["commands"] or any(p.alive() for p in run["all"])
         return not busy
 
     def exited(self, run, p):
@@ -671,6 +695,9 @@ class Soak:
                 if p.poll() is None:
                     p.signal(signal.SIGCONT)
                     p.signal(signal.SIGKILL)
+            for c in self.commands:
+                if c.poll() is None:
+                    c.kill()
         return self.report(interrupted)
 
     def report(self, interrupted):
