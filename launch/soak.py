@@ -565,6 +565,18 @@ class Soak:
             if "no world has sent it anything" in log or "nobody answered on" in log:
                 self.say(f"    {p.name} came back after the end of the run, and said so")
                 return
+        if p.kind == "agent" and s == 1 and not over:
+            log = p.log.read_text(errors="replace")
+            if "there is no link to them" in log:
+                # It could not reach an agent whose records it needed (a link
+                # zenoh failed to make) and left before its wait stopped the
+                # run, as it must; the others adopted its particles. Bring it
+                # back again: a new process makes new links.
+                self.say(f"    {p.name} had no link to an agent it needed and left, saying so: back again")
+                fault = {"kind": "no-link", "robot": p.robot, "survived": True}
+                run["pending"].append((time.monotonic() + self.rng.uniform(1, 3), "agent", p.robot, fault))
+                run["no_link"] = run.get("no_link", 0) + 1
+                return
         if s != 0:
             self.fail(run, f"run {run['index']}: {p.name} ended with {what} (no fault asked for it); "
                            f"log {p.log}")

@@ -376,3 +376,51 @@ fn a_leave_just_after_a_robot_came_back_is_adopted_once() {
         }
     }
 }
+
+#[test]
+fn a_rejoiner_no_link_reaches_gives_up_before_its_wait_stops_the_run() {
+    // The soak's case: the robot comes back, and one agent (a holder of its
+    // particles) cannot reach the new process at all. The world counts that
+    // agent's records for the rejoiner, which asks for them again every
+    // second and never gets them, while the world waits for its command and
+    // the other agents for the world. It must give up first, with an error
+    // that says why, so that the others adopt its particles and go on (they
+    // would leave, one after the other, after 10 s of a silent world).
+    let c = with_leave(small(4, 8), 1, 10.0, 8.0);
+    let back = ((10.0 + 8.0) / c.world.control_period).round() as u64 + 1;
+    for from in [0, 3] {
+        let what = format!("agent {from} cannot reach the rejoiner");
+        let script = [Scripted::Unreachable {
+            from,
+            to: 1,
+            tick: back,
+        }];
+        let mesh = run_mesh(&c, &script).unwrap_or_else(|e| panic!("{what}: {e}"));
+        let why = mesh.left[&1].clone().unwrap_err();
+        assert!(why.contains("there is no link to them"), "{what}: {why}");
+        assert!(why.contains(&format!("[{from}]")), "{what}: {why}");
+        for r in [0u16, 2, 3] {
+            assert!(
+                mesh.left[&r].is_ok(),
+                "{what}: agent {r}: {:?}",
+                mesh.left[&r]
+            );
+        }
+        assert_eq!(mesh.held(), (0..8).collect::<Vec<_>>(), "{what}");
+        let result = &mesh.outcome.result;
+        assert_eq!(result.iterations.len(), 5, "{what}");
+        let lost: Vec<_> = mesh
+            .outcome
+            .faults
+            .iter()
+            .filter(|f| {
+                matches!(
+                    f.kind,
+                    coordinator::run::output::FaultKind::AgentLost { .. }
+                )
+            })
+            .collect();
+        assert_eq!(lost.len(), 1, "{what}: {:?}", mesh.outcome.faults);
+        assert!(mesh.lost > 0, "{what}: the script cut some records");
+    }
+}

@@ -482,6 +482,9 @@ impl Learner {
         }
         self.live[r] = false;
         self.back[r] = false;
+        // Particles this agent was about to hand back to it (at the end of
+        // their step) stay here: it never had them, so nobody would adopt them.
+        self.swarm.cancel_releases(robot);
         let n = self.live.len();
         // The next live agent in ring order that holds particles: its block is the
         // ring neighbour of the dead one's, so it is at most one iteration apart.

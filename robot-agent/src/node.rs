@@ -72,6 +72,14 @@ pub struct NodeConfig {
     /// for the world's first observation before it gives up: the run is over,
     /// or its world is down.
     pub rejoin_patience: Duration,
+    /// How long an observation may wait for records the world counts (asked
+    /// for again every [`FETCH_AFTER`]) before this agent gives up on them:
+    /// their publisher cannot reach it (no link between the two; peers do not
+    /// relay). It then leaves with an error, and the others adopt its
+    /// particles, before its wait stops the run: the world waits for this
+    /// agent's command, and the other agents give up on a silent world after
+    /// `abandoned`, so this must be shorter.
+    pub unreachable: Duration,
 }
 
 impl Default for NodeConfig {
@@ -80,6 +88,7 @@ impl Default for NodeConfig {
             linger: Duration::from_secs(600),
             abandoned: Duration::from_secs(10),
             rejoin_patience: Duration::from_secs(60),
+            unreachable: Duration::from_secs(6),
         }
     }
 }
@@ -120,6 +129,15 @@ pub enum AgentFailure {
          is over, or its world is down; leaving (start it again with --rejoin once the world is up)"
     )]
     NothingToRejoin(f64),
+    /// Records the world counts for this agent never came, from publishers
+    /// it cannot reach.
+    #[error(
+        "records of agent(s) {0:?} that the world counts for this agent have not reached it in \
+         {1:.0} s of asking for them again: there is no link to them (peers do not relay); leaving \
+         so that the run goes on without this robot (the others adopt its particles; start it \
+         again with --rejoin)"
+    )]
+    Unreachable(Vec<RobotId>, f64),
     /// The body failed too many ticks in a row.
     #[error("{0}; leaving (the others adopt this agent's particles)")]
     Body(#[from] crate::realtime::BodyFailure),
@@ -194,6 +212,8 @@ pub struct AgentNode {
     own_records: BTreeMap<u32, Outgoing>,
     /// While an observation waits for records: when to ask for them again.
     next_fetch: Option<Duration>,
+    /// Since when an observation has waited for records.
+    waiting_since: Option<Duration>,
     /// The last liveliness seen of each other agent's token (up or down).
     tokens: BTreeMap<RobotId, bool>,
     /// Robots back in the run (or about to be) whose process this agent has
@@ -280,6 +300,7 @@ impl AgentNode {
             leave_asked_at: None,
             own_records: BTreeMap::new(),
             next_fetch: None,
+            waiting_since: None,
             tokens: BTreeMap::new(),
             doubtful: BTreeMap::new(),
             notice: None,
@@ -461,8 +482,14 @@ impl AgentNode {
         }
         let waiting = matches!(&self.body, Body::Lockstep(a) if a.is_waiting());
         match (waiting, self.next_fetch) {
-            (true, None) => self.next_fetch = Some(now + FETCH_AFTER),
-            (false, Some(_)) => self.next_fetch = None,
+            (true, None) => {
+                self.next_fetch = Some(now + FETCH_AFTER);
+                self.waiting_since = Some(now);
+            }
+            (false, Some(_)) => {
+                self.next_fetch = None;
+                self.waiting_since = None;
+            }
             _ => {}
         }
         events.extend(self.settle_doubts(now));
@@ -521,7 +548,17 @@ impl AgentNode {
         };
         if missing.is_empty() {
             self.next_fetch = None;
+            self.waiting_since = None;
             return Vec::new();
+        }
+        let waited = now.saturating_sub(self.waiting_since.unwrap_or(now));
+        if waited >= self.config.unreachable {
+            let mut from: Vec<RobotId> = missing.iter().map(|(r, _)| *r).collect();
+            from.dedup();
+            return vec![AgentEvent::Leave(Err(AgentFailure::Unreachable(
+                from,
+                waited.as_secs_f64(),
+            )))];
         }
         self.next_fetch = Some(now + FETCH_AFTER);
         vec![AgentEvent::Fetch(missing)]

@@ -108,6 +108,18 @@ pub enum Scripted {
         /// The world tick.
         tick: u64,
     },
+    /// From tick `tick` on, `from` cannot reach `to` at all (no link between
+    /// them, as zenoh showed for two peers whose connection failed: peers do
+    /// not relay): none of the records `from` publishes reaches `to`, and
+    /// `from` answers none of `to`'s requests for them.
+    Unreachable {
+        /// The publisher.
+        from: RobotId,
+        /// The agent it cannot reach.
+        to: RobotId,
+        /// The world tick.
+        tick: u64,
+    },
 }
 
 impl Scripted {
@@ -119,7 +131,8 @@ impl Scripted {
             | Scripted::Attach { tick, .. }
             | Scripted::Leave { tick, .. }
             | Scripted::Rejoin { tick, .. }
-            | Scripted::Lose { tick, .. } => tick,
+            | Scripted::Lose { tick, .. }
+            | Scripted::Unreachable { tick, .. } => tick,
         }
     }
 }
@@ -234,6 +247,8 @@ pub struct Mesh {
     dropped: u64,
     /// Armed losses: (publisher, the agent that will not get its next record).
     losing: Vec<(RobotId, RobotId)>,
+    /// (publisher, agent) pairs with no link ([`Scripted::Unreachable`]).
+    unlinked: Vec<(RobotId, RobotId)>,
     lost: u64,
     fetched: (u64, u64),
     /// Agent processes started with `--rejoin` so far (each one's number).
@@ -282,6 +297,7 @@ impl Mesh {
             alarms: Vec::new(),
             dropped: 0,
             losing: Vec::new(),
+            unlinked: Vec::new(),
             lost: 0,
             fetched: (0, 0),
             processes: 0,
@@ -690,6 +706,12 @@ impl Mesh {
     /// agent if the script armed a loss (records of the asynchronous schedule
     /// only, numbered from 1).
     fn route(&mut self, from: RobotId, seq: u32) -> Route {
+        if let Some(&(_, to)) = self.unlinked.iter().find(|(f, _)| *f == from) {
+            if seq > 0 {
+                self.lost += 1;
+                return Route::AllBut(to);
+            }
+        }
         let armed = self.losing.iter().position(|(f, _)| *f == from);
         match armed {
             Some(i) if seq > 0 => {
@@ -707,6 +729,9 @@ impl Mesh {
     fn fetch(&mut self, to: RobotId, missing: &[(RobotId, u32)]) {
         for &(from, seq) in missing {
             self.fetched.0 += 1;
+            if self.unlinked.contains(&(from, to)) {
+                continue;
+            }
             let Some(a) = self.agents[from as usize]
                 .as_ref()
                 .filter(|a| a.hung.is_none())
@@ -866,6 +891,7 @@ impl Mesh {
                 }
                 Scripted::Rejoin { robot, .. } => self.start_rejoiner(robot)?,
                 Scripted::Lose { from, to, .. } => self.losing.push((from, to)),
+                Scripted::Unreachable { from, to, .. } => self.unlinked.push((from, to)),
             }
         }
         Ok(())

@@ -407,6 +407,17 @@ impl Swarm {
         }
     }
 
+    /// Robot `to` died: the particles this swarm was to hand back to it at the
+    /// end of their step stay here (it never had them). Returns them; none in
+    /// the synchronous schedule, which hands nothing back.
+    pub fn cancel_releases(&mut self, to: protocol::RobotId) -> Vec<ParticleId> {
+        if self.steps.is_some() {
+            self.steps_cancel_releases(to)
+        } else {
+            Vec::new()
+        }
+    }
+
     /// The newest record of every held particle, to publish again for a robot
     /// that came back and knows none of them (the asynchronous schedule; none
     /// in the synchronous one).

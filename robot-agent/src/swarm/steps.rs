@@ -584,6 +584,20 @@ impl Swarm {
         out
     }
 
+    /// Keeps the particles still waiting to be handed back to robot `to` (it
+    /// died before their step ended: it never had them); returns them.
+    pub(super) fn steps_cancel_releases(&mut self, to: RobotId) -> Vec<ParticleId> {
+        let steps = self.steps();
+        let kept: Vec<ParticleId> = steps
+            .releasing
+            .iter()
+            .filter(|(_, r)| **r == to)
+            .map(|(id, _)| *id)
+            .collect();
+        steps.releasing.retain(|_, r| *r != to);
+        kept
+    }
+
     fn release_now(&mut self, id: ParticleId, to: RobotId) -> Vec<Output> {
         let steps = self.steps();
         let Some(t) = steps.tracks.remove(&id) else {
