@@ -417,7 +417,13 @@ class Soak:
         p = run["procs"][f"agent-{robot}"]
         text = log.read_text(errors="replace").strip()
         if action == "leave":
-            if code != 0:
+            if code != 0 and p.poll() == PLANNED_LEAVE and p.injected == "leave":
+                # The robot left as asked (its process ended with the planned
+                # leave's status) but the command did not see its notice.
+                self.say(f"    robot {robot} left as asked, but `coordinator leave` did not see its "
+                         f"notice: {text.splitlines()[-1:]} (log {log})")
+                run["leave_unseen"] = run.get("leave_unseen", 0) + 1
+            elif code != 0:
                 # Refused for a reason it names (e.g. the run is in its final
                 # test, or the robot already left): not a failure of the swarm
                 # if the robot is still running.
@@ -468,7 +474,12 @@ class Soak:
         due = [x for x in run["pending"] if x[0] <= now]
         run["pending"] = [x for x in run["pending"] if x[0] > now]
         over = procs["coordinator"].poll() == 0 or procs["world"].poll() == 0
-        for _, action, robot, fault in due:
+        for at, action, robot, fault in due:
+            if action == "agent" and any(c[2] == robot for c in run["commands"]):
+                # A `coordinator leave` for this robot still runs: a new
+                # process now would be asked to leave too. After it ends.
+                run["pending"].append((now + 0.5, action, robot, fault))
+                continue
             if action in ("agent", "world") and over:
                 # The run ended before the restart was due: nothing to come back to.
                 self.say(f"  no restart of {action} {'' if robot is None else robot}: the run is over")
