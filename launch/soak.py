@@ -423,6 +423,14 @@ class Soak:
                 self.say(f"    robot {robot} left as asked, but `coordinator leave` did not see its "
                          f"notice: {text.splitlines()[-1:]} (log {log})")
                 run["leave_unseen"] = run.get("leave_unseen", 0) + 1
+            elif code != 0 and p.poll() == 0:
+                # The run ended (the agent with it, normally) before the
+                # request took effect: nothing left to leave.
+                self.say(f"    leave of robot {robot} came as the run ended: {text.splitlines()[-1:]}")
+                p.injected = None
+                fault["survived"] = True
+                fault["refused"] = True
+                self.faults["leave"]["survived"] += 1
             elif code != 0:
                 # Refused for a reason it names (e.g. the run is in its final
                 # test, or the robot already left): not a failure of the swarm
