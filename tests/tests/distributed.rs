@@ -333,6 +333,24 @@ fn killing_three_of_eight_agents_still_ends_in_a_summary_with_the_faults() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `coordinator attach` of run `run` through `endpoint` into `out`, quiet,
+/// with `extra` flags.
+fn attach_args(run: &str, endpoint: &str, out: &Path, extra: &[&str]) -> Vec<String> {
+    let out = out.display().to_string();
+    let mut v = strings(&[
+        "attach",
+        "-q",
+        "--run",
+        run,
+        "--connect",
+        endpoint,
+        "--out",
+        &out,
+    ]);
+    v.extend(strings(extra));
+    v
+}
+
 /// Starts a run of `robots` agents (Np `population`, Ni 12, te 4 s), calls
 /// `before` once the world has started, SIGKILLs the coordinator, and collects
 /// the run with `coordinator attach`; returns the swarm and the summary.
@@ -355,20 +373,12 @@ fn kill_the_coordinator_and_attach(
     procs.get("coordinator").kill();
     // Learning goes on; a new coordinator picks the run up from the agents.
     let out = dir.join("out");
-    let out_arg = out.display().to_string();
-    let attach = [
+    procs.0.push(spawn(
+        "coordinator",
         "attach",
-        "-q",
-        "--run",
-        run,
-        "--connect",
-        &endpoint,
-        "--out",
-        &out_arg,
-    ];
-    procs
-        .0
-        .push(spawn("coordinator", "attach", &strings(&attach), dir));
+        &attach_args(run, &endpoint, &out, &[]),
+        dir,
+    ));
     procs.finish(Duration::from_secs(240));
     assert!(!dir.join("first/summary.json").exists());
     summary(&out)
@@ -581,22 +591,8 @@ fn an_attached_coordinator_ends_a_stall_too_and_writes_it_down() {
     std::thread::sleep(Duration::from_millis(1000));
     procs.get("coordinator").kill();
     let out = dir.join("out");
-    let out_arg = out.display().to_string();
-    let attach = [
-        "attach",
-        "-q",
-        "--run",
-        "attachstall",
-        "--connect",
-        &endpoint,
-        "--out",
-        &out_arg,
-        "--stall-after",
-        "4",
-    ];
-    procs
-        .0
-        .push(spawn("coordinator", "attach", &strings(&attach), &dir));
+    let attach = attach_args("attachstall", &endpoint, &out, &["--stall-after", "4"]);
+    procs.0.push(spawn("coordinator", "attach", &attach, &dir));
     // Once it has the run (it reaches the agents through the world), the
     // world dies and nobody restarts it.
     let log = dir.join("attach.log");

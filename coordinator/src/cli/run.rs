@@ -235,8 +235,8 @@ impl crate::run::zenoh::Saver for Files {
     }
 
     /// A stalled run's `summary.json` says so ([`StalledSummary`]), with the
-    /// iterations done in `iterations.csv`; `stalled.json` holds the
-    /// [`crate::run::follower::Stall`] alone (what scripts test for).
+    /// iterations done in `iterations.csv` and the stall alone in
+    /// `stalled.json` ([`write_stalled`]).
     fn stalled(
         &self,
         config: &RunConfig,
@@ -244,15 +244,6 @@ impl crate::run::zenoh::Saver for Files {
         rows: &[crate::run::rows::IterationRow],
     ) {
         let out = self.dir(config);
-        let path = out.join("stalled.json");
-        let written = std::fs::create_dir_all(&out).and_then(|()| {
-            let mut v = serde_json::to_value(stall).expect("a stall encodes");
-            v["error"] = serde_json::Value::String(stall.to_string());
-            std::fs::write(&path, serde_json::to_string_pretty(&v).expect("JSON"))
-        });
-        if let Err(w) = written {
-            eprintln!("could not write {}: {w}", path.display());
-        }
         let summary = StalledSummary::of(config, stall, rows);
         match write_stalled(&out, rows, &summary) {
             Ok(()) => eprintln!(
@@ -261,7 +252,7 @@ impl crate::run::zenoh::Saver for Files {
                 summary.iterations_completed,
                 out.display()
             ),
-            Err(w) => eprintln!("could not write the stalled run's summary in {}: {w:#}", out.display()),
+            Err(w) => eprintln!("could not write the stalled run's files in {}: {w:#}", out.display()),
         }
     }
 }

@@ -426,7 +426,8 @@ impl StalledSummary {
     }
 }
 
-/// Writes a stalled run's `iterations.csv` (the iterations completed) and
+/// Writes a stalled run's `stalled.json` (the stall alone, with its `error`:
+/// what scripts test for), `iterations.csv` (the iterations completed) and
 /// `summary.json` (a [`StalledSummary`]) into `dir`, the summary last.
 pub fn write_stalled(
     dir: &Path,
@@ -443,6 +444,12 @@ pub fn write_stalled(
         csv.serialize(row).context("encoding iterations.csv")?;
     }
     let csv = csv.into_inner().context("encoding iterations.csv")?;
+    let mut stall = serde_json::to_value(&summary.stall).context("encoding stalled.json")?;
+    stall["error"] = serde_json::Value::String(summary.error.clone());
+    write_atomic(
+        &dir.join("stalled.json"),
+        &serde_json::to_vec_pretty(&stall).context("encoding stalled.json")?,
+    )?;
     write_atomic(&dir.join("iterations.csv"), &csv)?;
     let json = serde_json::to_vec_pretty(summary).context("encoding summary.json")?;
     write_atomic(&dir.join("summary.json"), &json)
@@ -537,6 +544,10 @@ mod tests {
             "{z}"
         );
         assert_eq!(z["config"]["robots"], config.robots);
+        let alone: serde_json::Value =
+            serde_json::from_slice(&fs::read(dir.join("stalled.json")).unwrap()).unwrap();
+        assert_eq!(alone["waiting_for"], z["stall"]["waiting_for"]);
+        assert_eq!(alone["error"], z["error"]);
         let csv = fs::read_to_string(dir.join("iterations.csv")).unwrap();
         assert_eq!(csv.lines().count(), 3, "{csv}");
         // Before any iteration: the header alone, the same as serde's.

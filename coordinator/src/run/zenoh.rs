@@ -18,14 +18,15 @@ use crate::run::result::Progress;
 use crate::run::rows::{curve_row, IterationRow};
 use protocol::telemetry::{FaultEvent, TELEMETRY_VERSION};
 
-/// Writes a finished run's results. It is called before the agents are told
-/// their results are collected (after which they leave), so a coordinator that
-/// dies before it has written anything leaves the agents waiting for `attach`.
+/// Writes how a run ended ([`Saver`]).
 pub type Save<'a> = &'a dyn Saver;
 
 /// What a run over zenoh writes when it ends (`run` and `attach`).
 pub trait Saver {
-    /// The run is over: its outcome.
+    /// The run is over: its outcome. It is called before the agents are told
+    /// their results are collected (after which they leave), so a coordinator
+    /// that dies before it has written anything leaves the agents waiting for
+    /// `attach`.
     fn finished(&self, config: &RunConfig, outcome: &Outcome) -> anyhow::Result<()>;
     /// The run stalled (it then ends with `stall` as its error): what it
     /// waited for, after the iterations of `rows`.
