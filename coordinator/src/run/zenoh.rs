@@ -475,17 +475,41 @@ pub async fn ask_to_leave(
     }
     let request = encode(&protocol::LeaveRequest { robot });
     let mut every = tokio::time::interval(Duration::from_secs(1));
+    // Once the process we asked is off the bus, it is never asked again: a
+    // new process of the robot (a rejoin) is not the one this command meant.
+    let mut gone = false;
+    let mut deadline = deadline;
     loop {
         tokio::select! {
-            _ = every.tick() => bus::put(session, keys::leave_request(run, robot), request.clone()).await?,
+            _ = every.tick(), if !gone => {
+                bus::put(session, keys::leave_request(run, robot), request.clone()).await?
+            }
             Some(sample) = notices.recv() => if let Some(l) = inbox.take::<protocol::Leaving>(&sample) {
                 return Ok(l);
             },
-            _ = tokio::time::sleep_until(deadline) => bail!(
-                "agent {robot} of run `{run}` sent no leaving notice within {} s of being asked \
-                 (a secured run takes the request only from the coordinator's certificate)",
-                patience.as_secs()
-            ),
+            Some((_, up)) = alive.recv(), if !gone => if !up {
+                gone = true;
+                deadline = deadline.min(tokio::time::Instant::now() + LEAVE_NOTICE_GRACE);
+            },
+            _ = tokio::time::sleep_until(deadline) => if gone {
+                bail!(
+                    "agent {robot} of run `{run}` went off the bus after being asked, but its \
+                     leaving notice did not reach this command within {} s: it left or died, \
+                     and the run's summary.json says which",
+                    LEAVE_NOTICE_GRACE.as_secs()
+                )
+            } else {
+                bail!(
+                    "agent {robot} of run `{run}` sent no leaving notice within {} s of being asked \
+                     (a secured run takes the request only from the coordinator's certificate)",
+                    patience.as_secs()
+                )
+            },
         }
     }
 }
+
+/// How long `coordinator leave` still waits for the notice once the agent it
+/// asked is off the bus (the notice goes out before the agent leaves, but on
+/// its own link and queue).
+const LEAVE_NOTICE_GRACE: Duration = Duration::from_secs(3);

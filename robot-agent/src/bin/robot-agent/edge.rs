@@ -236,7 +236,6 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         Kind::Sim => None,
         _ => Some(crate::drive::open(&args.body)?),
     };
-    let run = args.run.clone();
     // Watched from here to the loop (which has its own guard): see JoinWatch.
     let watch = JoinWatch::start(args.zenoh.lease_ms);
     let session = bus::open(
@@ -248,31 +247,51 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         &[bus::WORLD_ENDPOINT],
     )
     .await?;
+    let result = learn_on(&args, id, kind, body, watch, &session).await;
+    // Closed here, not left to the end of the process: closing writes out what
+    // is still queued (a planned leave's notice and last records, a final
+    // report), while a process that just exits drops them with its sockets.
+    if let Err(e) = session.close().await {
+        tracing::warn!(robot = id, "closing the bus session: {e}");
+    }
+    result
+}
+
+/// [`learn`] on its open session.
+async fn learn_on(
+    args: &Args,
+    id: RobotId,
+    kind: Kind,
+    body: Option<crate::drive::DynBody>,
+    watch: JoinWatch,
+    session: &bus::zenoh::Session,
+) -> anyhow::Result<&'static str> {
+    let run = args.run.clone();
     let experiment =
-        bus::fetch_experiment(&session, &run, Duration::from_secs(args.patience)).await?;
+        bus::fetch_experiment(session, &run, Duration::from_secs(args.patience)).await?;
     let cfg = AgentConfig::for_body(id, &experiment, kind)?;
     let period = Duration::from_secs_f64(cfg.control_period_s);
     let inbox = bus::Inbox::new(&run, experiment.limits);
     // Only a simulated body hears the world.
     let (_obs_sub, mut observations) = match kind {
         Kind::Sim => {
-            let (s, r) = bus::subscribe(&session, &keys::observation(&run, id)).await?;
+            let (s, r) = bus::subscribe(session, &keys::observation(&run, id)).await?;
             (Some(s), r)
         }
         _ => (None, tokio::sync::mpsc::unbounded_channel().1),
     };
-    let (_best_sub, mut bests) = bus::subscribe(&session, &pattern::bests(&run)).await?;
-    let (_leave_sub, mut leaves) = bus::subscribe(&session, &pattern::leaves(&run)).await?;
-    let (_join_sub, mut joins) = bus::subscribe(&session, &pattern::joins(&run)).await?;
+    let (_best_sub, mut bests) = bus::subscribe(session, &pattern::bests(&run)).await?;
+    let (_leave_sub, mut leaves) = bus::subscribe(session, &pattern::leaves(&run)).await?;
+    let (_join_sub, mut joins) = bus::subscribe(session, &pattern::joins(&run)).await?;
     // `coordinator leave --robot <id>`: a planned leave asked over the bus.
-    let (_asked_sub, mut asked) = bus::subscribe(&session, &keys::leave_request(&run, id)).await?;
-    let (_state_sub, mut states) = bus::subscribe(&session, &pattern::states(&run)).await?;
-    let (_alive_sub, mut alive) = bus::watch(&session, &pattern::alive(&run)).await?;
-    let (_collected_sub, mut collected) = bus::subscribe(&session, &keys::collected(&run)).await?;
+    let (_asked_sub, mut asked) = bus::subscribe(session, &keys::leave_request(&run, id)).await?;
+    let (_state_sub, mut states) = bus::subscribe(session, &pattern::states(&run)).await?;
+    let (_alive_sub, mut alive) = bus::watch(session, &pattern::alive(&run)).await?;
+    let (_collected_sub, mut collected) = bus::subscribe(session, &keys::collected(&run)).await?;
     // Every agent keeps every report, so a coordinator that attaches later gets
     // those of agents that have died since.
-    let (_report_sub, mut reports) = bus::subscribe(&session, &pattern::reports(&run)).await?;
-    let commands = bus::fast_publisher(&session, keys::command(&run, id)).await?;
+    let (_report_sub, mut reports) = bus::subscribe(session, &pattern::reports(&run)).await?;
+    let commands = bus::fast_publisher(session, keys::command(&run, id)).await?;
     let clock = tokio::time::Instant::now();
     let node_config = NodeConfig {
         linger: Duration::from_secs(args.linger),
@@ -299,12 +318,12 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
     let node = Arc::new(Mutex::new(node));
     // Serve the experiment (for a restarted world or coordinator) and our history.
     let experiment_bytes = encode(&experiment);
-    let _config_q = bus::serve(&session, keys::config(&run), move || {
+    let _config_q = bus::serve(session, keys::config(&run), move || {
         vec![experiment_bytes.clone()]
     })
     .await?;
     let served = node.clone();
-    let _history_q = bus::serve(&session, keys::history(&run, id), move || {
+    let _history_q = bus::serve(session, keys::history(&run, id), move || {
         served.lock().expect("not poisoned").history_chunks()
     })
     .await?;
@@ -315,7 +334,7 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         let served = node.clone();
         let (run, me) = (run.clone(), id);
         record_qs.push(
-            bus::serve_by(&session, pattern, move |params| {
+            bus::serve_by(session, pattern, move |params| {
                 let Some((from, seq)) = keys::parse_record_request(params) else {
                     return Vec::new();
                 };
@@ -346,10 +365,10 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut started_token = None;
     if args.rejoin {
-        linked_to_the_others(&session, &run, id, experiment.robots).await?;
+        linked_to_the_others(session, &run, id, experiment.robots).await?;
     }
     let edge = Edge {
-        session: &session,
+        session,
         run: &run,
         commands: &commands,
     };
@@ -363,7 +382,7 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
         "{}",
         json!({"event": "ready", "robot": id, "run": run, "body": kind.name()})
     );
-    let mut feed = StatusFeed::declare(&session, &run, id, args.telemetry_hz).await?;
+    let mut feed = StatusFeed::declare(session, &run, id, args.telemetry_hz).await?;
     feed.held = node.lock().expect("not poisoned").status().particles;
     watch.check()?;
     let mut pause = bus::PauseGuard::new(args.zenoh.lease_ms);
