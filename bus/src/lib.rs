@@ -104,29 +104,104 @@ pub use protocol::lease::PauseDetector;
 
 /// A [`PauseDetector`] on a 100 ms timer. Poll [`PauseGuard::tick`] from the
 /// event loop it guards, first in a biased `select!`.
+///
+/// The loop's own gaps are not enough: a loop held in a blocking send (zenoh
+/// blocks a `CongestionControl::Block` put while a peer's queue is full) looks
+/// just like a stopped process, though the process kept its lease. So a
+/// thread of its own beats every 100 ms too, and a gap of the loop counts as a
+/// pause only if that thread was held as long: only a stopped (or starved)
+/// process holds every thread.
 pub struct PauseGuard {
     interval: tokio::time::Interval,
-    start: tokio::time::Instant,
     detector: PauseDetector,
+    beat: std::sync::Arc<Heartbeat>,
+}
+
+/// What [`PauseGuard`]'s thread shares with it: milliseconds since `start`.
+struct Heartbeat {
+    start: std::time::Instant,
+    /// The thread's last beat.
+    last_ms: std::sync::atomic::AtomicU64,
+    /// The longest gap between its beats since the loop last looked.
+    worst_ms: std::sync::atomic::AtomicU64,
+    stop: std::sync::atomic::AtomicBool,
+}
+
+impl Heartbeat {
+    fn now_ms(&self) -> u64 {
+        self.start.elapsed().as_millis() as u64
+    }
 }
 
 impl PauseGuard {
     /// A guard for a process announcing `lease_ms`.
     pub fn new(lease_ms: u64) -> PauseGuard {
+        use std::sync::atomic::Ordering::Relaxed;
         let mut interval = tokio::time::interval(std::time::Duration::from_millis(100));
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let beat = std::sync::Arc::new(Heartbeat {
+            start: std::time::Instant::now(),
+            last_ms: 0.into(),
+            worst_ms: 0.into(),
+            stop: false.into(),
+        });
+        let b = beat.clone();
+        let spawned = std::thread::Builder::new()
+            .name("pause-guard".into())
+            .spawn(move || {
+                while !b.stop.load(Relaxed) {
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                    let now = b.now_ms();
+                    let gap = now.saturating_sub(b.last_ms.swap(now, Relaxed));
+                    b.worst_ms.fetch_max(gap, Relaxed);
+                }
+            });
+        if let Err(e) = spawned {
+            // Without the thread every long gap of the loop counts, as before.
+            tracing::warn!("no pause-guard thread ({e}): a blocked send may look like a pause");
+            beat.stop.store(true, Relaxed);
+        }
         PauseGuard {
             interval,
-            start: tokio::time::Instant::now(),
             detector: PauseDetector::new(lease_ms),
+            beat,
         }
     }
 
     /// Completes every 100 ms: `Err(gap)` if the process was away for longer than
     /// the limit since the last tick.
     pub async fn tick(&mut self) -> Result<(), std::time::Duration> {
+        use std::sync::atomic::Ordering::Relaxed;
         self.interval.tick().await;
-        self.detector.tick(self.start.elapsed())
+        let b = &self.beat;
+        let now = b.now_ms();
+        let worst = b.worst_ms.swap(0, Relaxed);
+        let Err(gap) = self.detector.tick(std::time::Duration::from_millis(now)) else {
+            return Ok(());
+        };
+        let limit = self.detector.limit().as_millis() as u64;
+        // The thread was held too (it has not beaten since, or it saw the gap):
+        // the whole process was stopped. Without a thread, the loop decides.
+        let held = b.stop.load(Relaxed)
+            || now.saturating_sub(b.last_ms.load(Relaxed)) > limit
+            || worst > limit;
+        if held {
+            Err(gap)
+        } else {
+            tracing::warn!(
+                held_ms = gap.as_millis() as u64,
+                "the event loop was held (a blocked send?) while the process ran: not a pause"
+            );
+            Ok(())
+        }
+    }
+}
+
+impl Drop for PauseGuard {
+    fn drop(&mut self) {
+        self.beat
+            .stop
+            .store(true, std::sync::atomic::Ordering::Relaxed);
     }
 }
 
@@ -177,6 +252,11 @@ pub fn config(
         r#"{ peer: { to_router: "always", to_peer: "greater-zid" } }"#.into(),
     )?;
     set(&mut c, "transport/link/tx/lease", args.lease_ms.to_string())?;
+    set(
+        &mut c,
+        "transport/link/tx/queue/congestion_control/block/wait_before_close",
+        block_wait_us(args.lease_ms).to_string(),
+    )?;
     // Reconnect quickly to a restarted world (zenoh's default backs off to 4 s).
     set(
         &mut c,
@@ -218,6 +298,15 @@ pub fn config(
     Ok(c)
 }
 
+/// How long (µs) a blocking put waits for room in a peer's queue before zenoh
+/// closes the link to it: twice the lease, as [`PauseDetector`] allows. A peer
+/// that takes nothing for that long is as good as gone; zenoh's default (5 s)
+/// held the world's loop, and with it the whole swarm, for 5 s behind one
+/// process that was starting up or stopped.
+fn block_wait_us(lease_ms: u64) -> u64 {
+    2 * lease_ms.max(100) * 1000
+}
+
 /// Opens a zenoh router listening on `listen`: the process every client of a
 /// run connects to (`--mode client`), relaying between them. Multicast
 /// scouting stays off; `lease_ms` as for every process.
@@ -230,6 +319,11 @@ pub async fn open_router(listen: &[String], lease_ms: u64) -> anyhow::Result<zen
     set(&mut c, "mode", "\"router\"".into())?;
     set(&mut c, "scouting/multicast/enabled", "false".into())?;
     set(&mut c, "transport/link/tx/lease", lease_ms.to_string())?;
+    set(
+        &mut c,
+        "transport/link/tx/queue/congestion_control/block/wait_before_close",
+        block_wait_us(lease_ms).to_string(),
+    )?;
     set(
         &mut c,
         "listen/endpoints",
@@ -662,6 +756,27 @@ pub async fn fetch_experiment(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[tokio::test(flavor = "current_thread")]
+    async fn a_loop_held_while_the_process_runs_is_no_pause_and_without_the_thread_it_is() {
+        // The loop held 1.5 s (as by a blocked send) with a 1 s limit: the
+        // guard's thread kept beating, so the process was not stopped.
+        let mut guard = PauseGuard::new(500);
+        assert_eq!(guard.tick().await, Ok(()));
+        tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
+        assert_eq!(guard.tick().await, Ok(()));
+        // The same gap with no thread to ask (as if it could not start) is a
+        // pause: the loop alone decides.
+        let mut alone = PauseGuard::new(500);
+        alone
+            .beat
+            .stop
+            .store(true, std::sync::atomic::Ordering::Relaxed);
+        assert_eq!(alone.tick().await, Ok(()));
+        tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
+        let gap = alone.tick().await.unwrap_err();
+        assert!(gap >= std::time::Duration::from_millis(1400), "{gap:?}");
+    }
     use protocol::{encode, Command, Intent};
 
     const LIMITS: Limits = Limits {
@@ -743,6 +858,10 @@ mod tests {
         assert_eq!(get("mode"), "\"peer\"");
         assert_eq!(get("scouting/multicast/enabled"), "false");
         assert_eq!(get("transport/link/tx/lease"), "700");
+        assert_eq!(
+            get("transport/link/tx/queue/congestion_control/block/wait_before_close"),
+            "1400000"
+        );
         assert!(get("listen/endpoints").contains("tcp/127.0.0.1:0"));
         assert!(get("connect/endpoints").contains("7447"));
         // A client goes through its router, and must be told where it is.

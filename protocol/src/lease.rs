@@ -30,6 +30,11 @@ impl PauseDetector {
         }
     }
 
+    /// The longest gap between ticks that is no pause: twice the lease.
+    pub fn limit(&self) -> Duration {
+        self.limit
+    }
+
     /// One tick at `now`: `Err(gap)` if the last tick was longer than the limit
     /// ago. The first tick only starts the clock.
     pub fn tick(&mut self, now: Duration) -> Result<(), Duration> {
