@@ -596,6 +596,19 @@ class Soak:
                 run["pending"].append((time.monotonic() + self.rng.uniform(1, 3), "agent", p.robot, fault))
                 run["no_link"] = run.get("no_link", 0) + 1
                 return
+            if p.rejoiner and "no world has sent it anything" in log:
+                # No world took it back within its patience while the run went
+                # on: the world could not link to this new process (zenoh's
+                # "Unable to connect to any locator of scouted peer"), and it
+                # gave up, saying so; its particles stayed with their holders.
+                # Bring it back again, as above (if the run just ended, the new
+                # process finds nothing to rejoin and says so).
+                self.say(f"    {p.name} was never taken back by the world (no link?) and left, "
+                         "saying so: back again")
+                fault = {"kind": "no-link", "robot": p.robot, "survived": True}
+                run["pending"].append((time.monotonic() + self.rng.uniform(1, 3), "agent", p.robot, fault))
+                run["no_link"] = run.get("no_link", 0) + 1
+                return
         if s != 0:
             self.fail(run, f"run {run['index']}: {p.name} ended with {what} (no fault asked for it); "
                            f"log {p.log}")

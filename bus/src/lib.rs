@@ -299,8 +299,9 @@ pub fn config(
 }
 
 /// How long (µs) a blocking put waits for room in a peer's queue before zenoh
-/// closes the link to it: twice the lease, as [`PauseDetector`] allows. A peer
-/// that takes nothing for that long is as good as gone; zenoh's default (5 s)
+/// closes the link to it: twice the lease. A peer that takes nothing for that
+/// long is as good as gone (it has sent no keep-alive for a lease, or cannot
+/// keep up); zenoh's default (5 s)
 /// held the world's loop, and with it the whole swarm, for 5 s behind one
 /// process that was starting up or stopped.
 fn block_wait_us(lease_ms: u64) -> u64 {

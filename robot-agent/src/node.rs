@@ -138,6 +138,14 @@ pub enum AgentFailure {
          again with --rejoin)"
     )]
     Unreachable(Vec<RobotId>, f64),
+    /// The coordinator collected the run's results while this agent was
+    /// still learning.
+    #[error(
+        "the run is over and its results collected while this agent was still learning: the \
+         others declared it dead while it was away (stopped or cut off for its lease or longer) \
+         and finished the run without it; leaving"
+    )]
+    RunOverWithout,
     /// The body failed too many ticks in a row.
     #[error("{0}; leaving (the others adopt this agent's particles)")]
     Body(#[from] crate::realtime::BodyFailure),
@@ -708,10 +716,20 @@ impl AgentNode {
         events
     }
 
-    /// A coordinator says whose results it has.
+    /// A coordinator says whose results it has: it says so only once the run
+    /// is over. An agent still learning then was declared dead while it was
+    /// away (stopped, or cut off, for about a lease) and the others finished
+    /// the run without it: it leaves, saying so, instead of waiting for a world
+    /// that has gone for good.
     pub fn on_collected(&mut self, c: &Collected) -> Vec<AgentEvent> {
-        if self.body.learner().is_done() && c.robots.contains(&self.robot()) {
-            return vec![AgentEvent::Leave(Ok(Leaving::Collected))];
+        if self.body.learner().is_done() {
+            if c.robots.contains(&self.robot()) {
+                return vec![AgentEvent::Leave(Ok(Leaving::Collected))];
+            }
+            return Vec::new();
+        }
+        if self.left_at.is_none() && !self.waits_to_rejoin() {
+            return vec![AgentEvent::Leave(Err(AgentFailure::RunOverWithout))];
         }
         Vec::new()
     }
@@ -955,6 +973,26 @@ mod tests {
             n.on_collected(&Collected { robots: vec![0] }),
             vec![AgentEvent::Leave(Ok(Leaving::Collected))]
         );
+    }
+
+    #[test]
+    fn an_agent_still_learning_when_the_run_is_collected_was_left_behind_and_leaves() {
+        // The others declared it dead while it was away and finished the run:
+        // the coordinator collected it. It must not wait for a world that has
+        // gone for good.
+        let (mut n, _) = AgentNode::new(config(0, 2), NodeConfig::default(), s(0));
+        n.on_observation(&obs(0, None), s(1));
+        assert!(!n.is_done());
+        assert_eq!(
+            n.on_collected(&Collected { robots: vec![1] }),
+            vec![AgentEvent::Leave(Err(AgentFailure::RunOverWithout))]
+        );
+        // A process that has come back and waits for its first observation
+        // knows its own ways of giving up (its patience).
+        let mut cfg = config(0, 2);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        let (mut r, _) = AgentNode::rejoining(cfg, None, 7, NodeConfig::default(), s(0)).unwrap();
+        assert!(r.on_collected(&Collected { robots: vec![1] }).is_empty());
     }
 
     #[test]

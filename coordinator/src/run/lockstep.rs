@@ -54,7 +54,7 @@ pub enum Scripted {
         tick: u64,
     },
     /// SIGSTOP the agent of `robot` at tick `tick`, and SIGCONT it `duration`
-    /// later: its lease runs out after one lease; woken after more than two,
+    /// later: its lease runs out after one lease; woken after one or more,
     /// it notices and leaves (as `bus::PauseGuard` makes the binary do).
     Hang {
         /// The robot.
@@ -328,7 +328,10 @@ impl Mesh {
                 self.apply_script()?;
                 steps += 1;
                 if steps > limit {
-                    bail!("no end after {limit} messages: the protocol is stuck");
+                    bail!(
+                        "no end after {limit} messages: the protocol is stuck\n{}",
+                        self.describe()
+                    );
                 }
             }
             if self.finished() {
@@ -336,8 +339,9 @@ impl Mesh {
             }
             let Some(next) = self.next_deadline() else {
                 bail!(
-                    "nothing in flight and nothing due at {:.3} s: the run is stuck",
-                    self.now.as_secs_f64()
+                    "nothing in flight and nothing due at {:.3} s: the run is stuck\n{}",
+                    self.now.as_secs_f64(),
+                    self.describe()
                 );
             };
             self.now = self.now.max(next);
@@ -357,6 +361,55 @@ impl Mesh {
             fetched: self.fetched,
             seconds: self.now.as_secs_f64(),
         })
+    }
+
+    /// Where every process stands, for the error of a stuck run.
+    fn describe(&self) -> String {
+        let mut out = Vec::new();
+        match &self.world {
+            Some(w) => {
+                let l = w.node.lockstep();
+                let live: Vec<usize> = (0..self.config.robots).filter(|&r| l.is_live(r)).collect();
+                out.push(format!(
+                    "world: tick {}, running {}, live {live:?}, next timer {:?}",
+                    l.tick(),
+                    w.node.is_running(),
+                    w.node.poll_timeout()
+                ));
+            }
+            None => out.push("world: down".into()),
+        }
+        for (r, a) in self.agents.iter().enumerate() {
+            let Some(a) = a else {
+                out.push(format!(
+                    "agent {r}: gone ({:?})",
+                    self.left.get(&(r as RobotId))
+                ));
+                continue;
+            };
+            let st = a.node.status();
+            out.push(format!(
+                "agent {r}: {:?} iteration {} particles {:?} evaluations {} done {} left {} \
+                 hung {} lapsed {} next timer {:?}",
+                st.state,
+                st.iteration,
+                st.particles,
+                st.evaluations,
+                a.node.is_done(),
+                a.node.has_left(),
+                a.hung.is_some(),
+                a.lapsed,
+                a.node.poll_timeout()
+            ));
+        }
+        out.push(format!(
+            "coordinator: {}",
+            match &self.coordinator {
+                Some(c) => format!("up, following {}, over {}", c.following, c.over.is_some()),
+                None => "down".into(),
+            }
+        ));
+        out.join("\n")
     }
 
     fn finished(&self) -> bool {

@@ -1,0 +1,203 @@
+//! The soak's chaos in the in-process mesh of the real nodes, under the
+//! virtual clock: one run of 8 robots takes kills, restarts with `--rejoin`,
+//! planned leaves, stopped processes and world restarts one after the other,
+//! drawn at random from a seed, and must keep the invariants of SPEC §9.3
+//! (every particle held once at the end, every iteration done, each evaluation
+//! counted once: Np · Ni · (Nre + 1) plus one re-evaluation per particle
+//! handed back at a rejoin).
+
+use std::time::Duration;
+
+use coordinator::run::lockstep::{run_mesh, Scripted};
+use coordinator::RunConfig;
+use robot_agent::Schedule;
+
+fn config(seed: u64) -> RunConfig {
+    let mut c = RunConfig {
+        seed,
+        robots: 8,
+        eval_span_s: 2.0,
+        final_evaluations: 2,
+        final_span_s: 2.0,
+        ..RunConfig::default()
+    };
+    c.pso.population = 24;
+    c.pso.iterations = 8;
+    c.pso.schedule = Schedule::Asynchronous;
+    c.validate().unwrap();
+    c
+}
+
+/// A small generator for the scripts (splitmix64).
+struct Draw(u64);
+
+impl Draw {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+/// Faults every `gap` ticks on average up to tick `until`, one robot at a
+/// time: a killed robot is brought back before another fault.
+fn chaos(seed: u64, robots: u16, gap: u64, until: u64) -> Vec<Scripted> {
+    let mut d = Draw(seed);
+    let mut script = Vec::new();
+    let mut tick = 20;
+    while tick < until {
+        let robot = d.below(robots as u64) as u16;
+        match d.below(5) {
+            0 | 1 => {
+                script.push(Scripted::Kill { robot, tick });
+                tick += 1 + d.below(gap);
+                script.push(Scripted::Rejoin { robot, tick });
+            }
+            2 => script.push(Scripted::Leave { robot, tick }),
+            3 => script.push(Scripted::Hang {
+                robot,
+                tick,
+                duration: Duration::from_millis(500 + 500 * d.below(6)),
+            }),
+            _ => script.push(Scripted::WorldRestart {
+                tick,
+                down: Duration::from_millis(100 + 100 * d.below(5)),
+            }),
+        }
+        tick += 1 + d.below(2 * gap);
+    }
+    script
+}
+
+/// Runs the chaos of seeds 0..20 and prints what each run kept (`cargo
+/// nextest run -p coordinator --test chaos --run-ignored only explore
+/// --no-capture`): the invariants do not all hold yet (see the README).
+#[test]
+#[ignore]
+fn explore() {
+    for seed in 0..20u64 {
+        let c = config(seed);
+        let script = chaos(seed, 8, 150, 2500);
+        match run_mesh(&c, &script) {
+            Ok(mesh) => {
+                let r = &mesh.outcome.result;
+                let back: usize = r
+                    .membership
+                    .iter()
+                    .filter(|m| m.event == "rejoin")
+                    .map(|m| m.particles.len())
+                    .sum();
+                println!(
+                    "seed {seed}: faults {} held {:?} iters {} evals {} expected {} + {back} alarms {:?} left {:?}",
+                    script.len(),
+                    mesh.held().len(),
+                    r.iterations.len(),
+                    r.evaluations,
+                    c.pso.evaluations(),
+                    mesh.alarms,
+                    mesh.left.iter().filter(|(_, l)| l.is_err()).collect::<Vec<_>>()
+                );
+            }
+            Err(e) => println!("seed {seed}: faults {} ERROR {e:#}", script.len()),
+        }
+    }
+}
+
+fn fails(c: &RunConfig, script: &[Scripted]) -> Option<String> {
+    match run_mesh(c, script) {
+        Ok(mesh) => {
+            let r = &mesh.outcome.result;
+            let back: usize = r
+                .membership
+                .iter()
+                .filter(|m| m.event == "rejoin")
+                .map(|m| m.particles.len())
+                .sum();
+            let expected = c.pso.evaluations() + back as u64;
+            if mesh.held().len() != c.pso.population as usize {
+                Some(format!("held {:?}", mesh.held()))
+            } else if r.iterations.len() != c.pso.iterations as usize {
+                Some(format!("iterations {}", r.iterations.len()))
+            } else if r.evaluations != expected {
+                Some(format!("evaluations {} expected {expected}", r.evaluations))
+            } else {
+                None
+            }
+        }
+        Err(e) => Some(format!("{e:#}")),
+    }
+}
+
+/// The smallest script of seed `SEED` that still breaks an invariant (`SEED=3
+/// cargo nextest run -p coordinator --test chaos --run-ignored only minimize
+/// --no-capture`).
+#[test]
+#[ignore]
+fn minimize() {
+    let seed: u64 = std::env::var("SEED").unwrap().parse().unwrap();
+    let c = config(seed);
+    let mut script = chaos(seed, 8, 150, 2500);
+    let first = fails(&c, &script).expect("it passes");
+    println!("seed {seed}: {first}");
+    // Cut the script at the shortest failing prefix, then drop faults one by one.
+    let (mut lo, mut hi) = (0, script.len());
+    while lo + 1 < hi {
+        let mid = (lo + hi) / 2;
+        if fails(&c, &script[..mid]).is_some() {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    script.truncate(hi);
+    println!("  shortest failing prefix: {hi} faults");
+    let mut i = 0;
+    while i < script.len() {
+        let mut shorter = script.clone();
+        shorter.remove(i);
+        match fails(&c, &shorter) {
+            Some(why) => {
+                println!("  without {:?}: still {why}", script[i]);
+                script = shorter;
+            }
+            None => i += 1,
+        }
+    }
+    println!("minimal: {script:?}\n  {:?}", fails(&c, &script));
+}
+
+#[test]
+fn an_agent_stopped_for_more_than_its_lease_but_less_than_two_notices_it_and_leaves() {
+    // Found by the chaos above: stopped for 1.5 or 2 leases, the agent was
+    // declared dead and its particles adopted, but it woke without noticing
+    // (the limit was two leases). Near the end of the run it then saw every
+    // other agent leave, took all 24 particles for its own, and waited for
+    // ever for a world that had ended. Mid-run it held particles the others
+    // had adopted.
+    let c = config(8);
+    for (tick, ms) in [(600, 1500), (2387, 1500), (2387, 2000), (2900, 1200)] {
+        let what = format!("stopped {ms} ms at tick {tick}");
+        let script = [Scripted::Hang {
+            robot: 6,
+            tick,
+            duration: Duration::from_millis(ms),
+        }];
+        let mesh = run_mesh(&c, &script).unwrap_or_else(|e| panic!("{what}: {e:#}"));
+        let why = mesh.left[&6].clone().unwrap_err();
+        assert!(why.contains("stopped for"), "{what}: {why}");
+        assert_eq!(mesh.held(), (0..24).collect::<Vec<_>>(), "{what}");
+        assert_eq!(mesh.outcome.result.iterations.len(), 8, "{what}");
+        for r in (0..8u16).filter(|&r| r != 6) {
+            assert!(
+                mesh.left[&r].is_ok(),
+                "{what}: agent {r}: {:?}",
+                mesh.left[&r]
+            );
+        }
+    }
+}
