@@ -201,3 +201,32 @@ fn an_agent_stopped_for_more_than_its_lease_but_less_than_two_notices_it_and_lea
         }
     }
 }
+
+#[test]
+fn a_holder_killed_before_it_hands_a_rejoiners_particles_back_leaves_them_to_the_rejoiner() {
+    // Found by the chaos above (seed 3, minimised): robot 5 killed, its
+    // particles adopted by agent 6; robot 5 back, agent 6 to hand them back at
+    // the end of its step, and killed first. The others counted them as robot
+    // 5's already and the rejoiner waited for a hand-back that never came:
+    // particles 15 to 17 were held by nobody and the run never ended.
+    let c = config(3);
+    for kill in [160, 198, 260] {
+        let script = [
+            Scripted::Kill { robot: 5, tick: 20 },
+            Scripted::Rejoin {
+                robot: 5,
+                tick: 150,
+            },
+            Scripted::Kill {
+                robot: 6,
+                tick: kill,
+            },
+        ];
+        let what = format!("{script:?}");
+        let mesh = run_mesh(&c, &script).unwrap_or_else(|e| panic!("{what}: {e:#}"));
+        assert_eq!(mesh.held(), (0..24).collect::<Vec<_>>(), "{what}");
+        assert_eq!(mesh.outcome.result.iterations.len(), 8, "{what}");
+        assert_eq!(mesh.finals[&5].particles, vec![15, 16, 17], "{what}");
+        assert!(mesh.alarms.is_empty(), "{what}: {:?}", mesh.alarms);
+    }
+}

@@ -95,6 +95,12 @@ pub struct Learner {
     states: BTreeMap<ParticleId, ParticleState>,
     /// Which robot holds each particle.
     holder: Vec<RobotId>,
+    /// Particles on their way back to a robot that came back, in this agent's
+    /// view: (the holder that is to hand each back at the end of its step, the
+    /// robot it goes to). `holder` already names the robot it goes to; this
+    /// says who has it until the hand-back is heard, for when either dies
+    /// first.
+    handing: BTreeMap<ParticleId, (RobotId, RobotId)>,
     live: Vec<bool>,
     /// Robots that came back into the run (SPEC §9.3), this one included if
     /// it did: they adopt only when no other live agent can.
@@ -179,6 +185,7 @@ impl Learner {
             swarm: Swarm::new(cfg.pso.clone(), cfg.seed, held, k)
                 .with_record_ttl(cfg.record_ttl_s()),
             holder: (0..np).map(|p| (p / k) as RobotId).collect(),
+            handing: BTreeMap::new(),
             back: (0..cfg.robots)
                 .map(|r| rejoin.is_some() && r == cfg.robot)
                 .collect(),
@@ -327,6 +334,7 @@ impl Learner {
                     s.from = self.cfg.robot;
                     s.seq = self.next_seq();
                     self.holder[s.particle as usize] = s.holder;
+                    self.handing.remove(&s.particle);
                     self.queue.retain(|_, j| j.particle != s.particle);
                     self.states.insert(s.particle, s.clone());
                     out.push(Outgoing::State(s));
@@ -398,6 +406,14 @@ impl Learner {
         if newer {
             self.states.insert(state.particle, state.clone());
         }
+        if self
+            .handing
+            .get(&state.particle)
+            .is_some_and(|(_, to)| *to == state.holder)
+        {
+            // Handed back (or already carried on by the robot it went to).
+            self.handing.remove(&state.particle);
+        }
         let me = self.cfg.robot;
         let Some(rejoin) = self.rejoin.as_mut() else {
             return Vec::new();
@@ -460,7 +476,11 @@ impl Learner {
             .filter(|p| self.holder[*p as usize] == self.cfg.robot)
             .collect();
         for p in &theirs {
-            if self.holder[*p as usize] != self.cfg.robot {
+            let from = self.holder[*p as usize];
+            if from != r {
+                self.handing.insert(*p, (from, r));
+            }
+            if from != self.cfg.robot {
                 self.holder[*p as usize] = r;
             }
         }
@@ -485,6 +505,22 @@ impl Learner {
         // Particles this agent was about to hand back to it (at the end of
         // their step) stay here: it never had them, so nobody would adopt them.
         self.swarm.cancel_releases(robot);
+        // Particles on their way to it stay with the holder that was to hand
+        // them back (that holder cancelled the hand-back just above).
+        let to_dead: Vec<(ParticleId, RobotId)> = self
+            .handing
+            .iter()
+            .filter(|(_, (_, to))| *to == robot)
+            .map(|(p, (from, _))| (*p, *from))
+            .collect();
+        for (p, from) in to_dead {
+            self.handing.remove(&p);
+            self.holder[p as usize] = if self.live[from as usize] {
+                from
+            } else {
+                robot
+            };
+        }
         let n = self.live.len();
         // The next live agent in ring order that holds particles: its block is the
         // ring neighbour of the dead one's, so it is at most one iteration apart.
@@ -511,22 +547,69 @@ impl Learner {
         for p in &orphans {
             self.holder[*p as usize] = adopter as RobotId;
         }
-        if adopter != self.cfg.robot as usize || orphans.is_empty() {
+        // Particles the dead agent was to hand back to a robot that came back
+        // (at the end of their step), and died first: every agent counts them
+        // as that robot's already, and the robot waits for them, so nobody
+        // would take them (found by the chaos of the in-process mesh: the run
+        // could never end). The adopter takes them, from the dead agent's last
+        // published state if any, and hands them on; if the adopter is the
+        // robot they go to, it simply adopts them.
+        let in_transit: Vec<(ParticleId, RobotId)> = self
+            .handing
+            .iter()
+            .filter(|(_, (from, to))| *from == robot && self.live[*to as usize])
+            .map(|(p, (_, to))| (*p, *to))
+            .collect();
+        let adopter = adopter as RobotId;
+        let me = self.cfg.robot;
+        let mut release: Vec<(ParticleId, RobotId)> = Vec::new();
+        let mut adopt = orphans.clone();
+        for (p, to) in in_transit {
+            if to == adopter {
+                self.handing.remove(&p);
+                self.holder[p as usize] = to;
+                if to == me {
+                    if let Some(rejoin) = self.rejoin.as_mut() {
+                        rejoin.awaiting.retain(|a| *a != p);
+                    }
+                }
+            } else {
+                self.handing.insert(p, (adopter, to));
+                release.push((p, to));
+            }
+            if adopter == me {
+                adopt.push(p);
+            }
+        }
+        if adopter != me || adopt.is_empty() {
             return Vec::new();
         }
-        let states = orphans
+        let states = adopt
             .iter()
             .map(|p| (*p, self.states.get(p).cloned()))
             .collect();
-        match self.swarm.handle(Input::Adopt(states)) {
+        let mut out = match self.swarm.handle(Input::Adopt(states)) {
             Ok(outputs) => self.process(outputs),
             Err(e) => {
                 self.rejected += 1;
-                vec![Outgoing::Alarm(format!(
-                    "could not adopt particles {orphans:?} of agent {robot}: {e}; they are lost to the run"
-                ))]
+                return vec![Outgoing::Alarm(format!(
+                    "could not adopt particles {adopt:?} of agent {robot}: {e}; they are lost to \
+                     the run"
+                ))];
             }
+        };
+        let mut to_robots: Vec<RobotId> = release.iter().map(|(_, to)| *to).collect();
+        to_robots.sort_unstable();
+        to_robots.dedup();
+        for to in to_robots {
+            let particles = release
+                .iter()
+                .filter(|(_, t)| *t == to)
+                .map(|(p, _)| *p)
+                .collect();
+            out.extend(self.feed(Input::Release { particles, to }));
         }
+        out
     }
 
     /// The best personal best of the whole population after the last iteration,
