@@ -251,11 +251,23 @@ async fn learn(args: Args, id: RobotId) -> anyhow::Result<&'static str> {
     // Closed here, not left to the end of the process: closing writes out what
     // is still queued (a planned leave's notice and last records, a final
     // report), while a process that just exits drops them with its sockets.
-    if let Err(e) = session.close().await {
-        tracing::warn!(robot = id, "closing the bus session: {e}");
+    // Bounded: a soak saw a close that never returned (after a world and a
+    // coordinator were killed), and the process then held its token for ever.
+    match tokio::time::timeout(SESSION_CLOSE, session.close()).await {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => tracing::warn!(robot = id, "closing the bus session: {e}"),
+        Err(_) => tracing::warn!(
+            robot = id,
+            "the bus session did not close within {} s; leaving without it",
+            SESSION_CLOSE.as_secs()
+        ),
     }
     result
 }
+
+/// How long an agent's exit waits for its bus session to close (and write
+/// out what is queued).
+const SESSION_CLOSE: Duration = Duration::from_secs(3);
 
 /// [`learn`] on its open session.
 async fn learn_on(
