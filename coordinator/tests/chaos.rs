@@ -87,12 +87,7 @@ fn explore() {
         match run_mesh(&c, &script) {
             Ok(mesh) => {
                 let r = &mesh.outcome.result;
-                let back: usize = r
-                    .membership
-                    .iter()
-                    .filter(|m| m.event == "rejoin")
-                    .map(|m| m.particles.len())
-                    .sum();
+                let back = handed_back(&mesh);
                 println!(
                     "seed {seed}: faults {} held {:?} iters {} evals {} expected {} + {back} alarms {:?} left {:?}",
                     script.len(),
@@ -109,19 +104,24 @@ fn explore() {
     }
 }
 
+/// The particles handed back at the rejoins the summary lists.
+fn handed_back(mesh: &coordinator::run::lockstep::MeshResult) -> usize {
+    mesh.outcome
+        .result
+        .membership
+        .iter()
+        .filter(|m| m.event == "rejoin")
+        .map(|m| m.particles.len())
+        .sum()
+}
+
 /// What breaks an invariant in this run, if anything (`counts`: the
 /// evaluation count too).
 fn broken(c: &RunConfig, script: &[Scripted], counts: bool) -> Option<String> {
     match run_mesh(c, script) {
         Ok(mesh) => {
             let r = &mesh.outcome.result;
-            let back: usize = r
-                .membership
-                .iter()
-                .filter(|m| m.event == "rejoin")
-                .map(|m| m.particles.len())
-                .sum();
-            let expected = c.pso.evaluations() + back as u64;
+            let expected = c.pso.evaluations() + handed_back(&mesh) as u64;
             if mesh.held().len() != c.pso.population as usize {
                 Some(format!("held {:?}", mesh.held()))
             } else if r.iterations.len() != c.pso.iterations as usize {
