@@ -179,8 +179,9 @@ fn a_sigkilled_agent_in_a_radio_range_run_leaves_no_particle_behind() {
     procs
         .0
         .push(spawn("coordinator", "coordinator", &args, &dir));
+    // At once: this run lasts under a second of wall time here, so a kill
+    // after a fixed wait can come after its end (and CI once saw that).
     started(&procs.get("world").out);
-    std::thread::sleep(Duration::from_millis(800));
     procs.get("agent-2").kill();
     procs.finish(Duration::from_secs(240));
     let z = summary(&dir.join("out"));
