@@ -634,20 +634,12 @@ class Soak:
             self.fail(run, f"run {k}: particles held {held}, not 0..{a.population - 1} each once")
         base = a.population * a.iterations * 2  # limited-time.toml: Nre 1
         rejoins = [m for m in z["membership"] if m["event"] == "rejoin"]
-        # A rejoin whose process died before its final report is listed with
-        # what it held at its first report, or nothing if it never reported
-        # (`particles_from`): only a final report's list is exact. Each of the
-        # others re-evaluated at most one robot's block.
-        exact = [m for m in rejoins if m.get("particles_from") == "final report"]
-        handed = sum(len(m["particles"]) for m in exact)
-        unknown = len(rejoins) - len(exact)
+        # Every rejoin's list is exact (`particles_from`: its final report, or
+        # the reports that flag each personal best re-evaluated as handed back;
+        # one that never reported re-evaluated nothing that counts).
+        handed = sum(len(m["particles"]) for m in rejoins)
         block = math.ceil(a.population / a.robots)
-        if unknown and not run["attached"]:
-            low, high = base + handed, base + handed + unknown * block
-            if not low <= z["evaluations"] <= high:
-                self.fail(run, f"run {k}: {z['evaluations']} evaluations, not in [{low}, {high}] "
-                               f"({unknown} rejoins whose particles the summary does not know)")
-        elif run["attached"]:
+        if run["attached"]:
             # A re-attached coordinator hears only the membership events after it
             # came (a known gap): each rejoin hands back at most one robot's block.
             if not base <= z["evaluations"] <= base + run["rejoins"] * block:

@@ -114,6 +114,9 @@ mod tests {
     fn the_first_error_is_returned_and_stops_new_items() {
         let items: Vec<u32> = (0..1000).collect();
         let ran = AtomicUsize::new(0);
+        // Items after the failing one wait for it to fail: a worker that the
+        // scheduler holds back with item 10 cannot let the other run them all.
+        let failed = std::sync::atomic::AtomicBool::new(false);
         let r = try_map(
             &items,
             2,
@@ -121,8 +124,12 @@ mod tests {
             |_, i| {
                 ran.fetch_add(1, Ordering::Relaxed);
                 if *i == 10 {
+                    failed.store(true, Ordering::SeqCst);
                     Err(format!("item {i}"))
                 } else {
+                    while *i > 10 && !failed.load(Ordering::SeqCst) {
+                        std::thread::yield_now();
+                    }
                     Ok(*i)
                 }
             },

@@ -3,9 +3,8 @@
 //! `--rejoin`, planned leaves, stopped processes and world restarts one after
 //! the other, drawn at random from a seed, and must keep the invariants of
 //! SPEC §9.3: every particle held once at the end, every iteration done, no
-//! adoption refused. (The third, each evaluation counted once — Np · Ni ·
-//! (Nre + 1) plus one re-evaluation per particle handed back at a rejoin — does
-//! not hold yet under this much churn: `explore` prints the counts.)
+//! adoption refused, and each evaluation counted once: Np · Ni · (Nre + 1) plus
+//! one re-evaluation per particle handed back at a rejoin.
 
 use std::time::Duration;
 
@@ -77,29 +76,52 @@ fn chaos(seed: u64, robots: u16, gap: u64, until: u64) -> Vec<Scripted> {
 
 /// Runs the chaos of seeds 0..20 and prints what each run kept (`cargo
 /// nextest run -p coordinator --test chaos --run-ignored only explore
-/// --no-capture`): the invariants do not all hold yet (see the README).
+/// --no-capture`): the counts, each particle's evaluations beyond Np · Ni ·
+/// (Nre + 1) / Np, and the rejoins with the particles they took back.
 #[test]
 #[ignore]
 fn explore() {
     for seed in 0..20u64 {
         let c = config(seed);
         let script = chaos(seed, 8, 150, 2500);
-        match run_mesh(&c, &script) {
-            Ok(mesh) => {
-                let r = &mesh.outcome.result;
-                let back = handed_back(&mesh);
-                println!(
-                    "seed {seed}: faults {} held {:?} iters {} evals {} expected {} + {back} alarms {:?} left {:?}",
-                    script.len(),
-                    mesh.held().len(),
-                    r.iterations.len(),
-                    r.evaluations,
-                    c.pso.evaluations(),
-                    mesh.alarms,
-                    mesh.left.iter().filter(|(_, l)| l.is_err()).collect::<Vec<_>>()
-                );
+        let mesh = match run_mesh(&c, &script) {
+            Ok(mesh) => mesh,
+            Err(e) => {
+                println!("seed {seed}: faults {} ERROR {e:#}", script.len());
+                continue;
             }
-            Err(e) => println!("seed {seed}: faults {} ERROR {e:#}", script.len()),
+        };
+        let r = &mesh.outcome.result;
+        let back = handed_back(&mesh);
+        println!(
+            "seed {seed}: faults {} held {:?} iters {} evals {} expected {} + {back} alarms {:?} left {:?}",
+            script.len(),
+            mesh.held().len(),
+            r.iterations.len(),
+            r.evaluations,
+            c.pso.evaluations(),
+            mesh.alarms,
+            mesh.left.iter().filter(|(_, l)| l.is_err()).collect::<Vec<_>>()
+        );
+        let per = (c.pso.iterations * (c.pso.reevals + 1)) as i64;
+        let mut counts = std::collections::BTreeMap::new();
+        for r in &mesh.reports {
+            for p in &r.particles {
+                let e = counts.entry(p.particle).or_insert((0, 0));
+                *e = (*e).max((r.iteration, p.evaluations));
+            }
+        }
+        let extra: Vec<_> = counts
+            .iter()
+            .filter(|(_, (_, n))| *n as i64 != per)
+            .map(|(p, (k, n))| (*p, *k, *n as i64 - per))
+            .collect();
+        println!("   per particle (id, last step, extra): {extra:?}");
+        for m in r.membership.iter().filter(|m| m.event == "rejoin") {
+            println!(
+                "   rejoin {} at {} {:?} from {}",
+                m.robot, m.tick, m.particles, m.particles_from
+            );
         }
     }
 }
@@ -115,9 +137,8 @@ fn handed_back(mesh: &coordinator::run::lockstep::MeshResult) -> usize {
         .sum()
 }
 
-/// What breaks an invariant in this run, if anything (`counts`: the
-/// evaluation count too).
-fn broken(c: &RunConfig, script: &[Scripted], counts: bool) -> Option<String> {
+/// What breaks an invariant in this run, if anything.
+fn broken(c: &RunConfig, script: &[Scripted]) -> Option<String> {
     match run_mesh(c, script) {
         Ok(mesh) => {
             let r = &mesh.outcome.result;
@@ -128,7 +149,7 @@ fn broken(c: &RunConfig, script: &[Scripted], counts: bool) -> Option<String> {
                 Some(format!("iterations {}", r.iterations.len()))
             } else if !mesh.alarms.is_empty() {
                 Some(format!("alarms {:?}", mesh.alarms))
-            } else if counts && r.evaluations != expected {
+            } else if r.evaluations != expected {
                 Some(format!("evaluations {} expected {expected}", r.evaluations))
             } else {
                 None
@@ -144,7 +165,7 @@ fn broken(c: &RunConfig, script: &[Scripted], counts: bool) -> Option<String> {
 #[test]
 #[ignore]
 fn minimize() {
-    let fails = |c: &RunConfig, script: &[Scripted]| broken(c, script, true);
+    let fails = |c: &RunConfig, script: &[Scripted]| broken(c, script);
     let seed: u64 = std::env::var("SEED").unwrap().parse().unwrap();
     let c = config(seed);
     let mut script = chaos(seed, 8, 150, 2500);
@@ -238,14 +259,19 @@ fn a_holder_killed_before_it_hands_a_rejoiners_particles_back_leaves_them_to_the
 }
 
 #[test]
-fn chaos_of_kills_rejoins_leaves_stops_and_world_restarts_keeps_every_particle_held_once() {
+fn chaos_of_kills_rejoins_leaves_stops_and_world_restarts_holds_each_particle_and_counts_each_evaluation_once(
+) {
     // Before the fixes of this file's other tests, seeds 3, 4, 5 and 7 of
     // these never ended (particles held by nobody, or every particle taken by
-    // an agent the others had declared dead); seed 10 held some twice.
+    // an agent the others had declared dead); seed 10 held some twice. Before
+    // each particle's state carried its own count, 18 of seeds 0..20 counted
+    // from 12 too few to 36 too many evaluations; before a rejoiner's
+    // re-evaluated state won over the hand-back of the same step, an adopter
+    // could carry on from the hand-back and lose the re-evaluation.
     for seed in (0..8u64).chain([10]) {
         let c = config(seed);
         let script = chaos(seed, 8, 150, 2500);
-        if let Some(why) = broken(&c, &script, false) {
+        if let Some(why) = broken(&c, &script) {
             panic!("seed {seed}: {why}\n{script:?}");
         }
     }

@@ -60,6 +60,9 @@ pub struct ParticleState {
     pub best_fitness: f64,
     /// Evaluations behind that mean.
     pub best_evaluations: u32,
+    /// Evaluations of this particle so far, by every agent that held it
+    /// (what the run's evaluation count adds up, particle by particle).
+    pub evaluations: u32,
 }
 
 /// A planned leave (SPEC §9.3): the agent has published the state of every

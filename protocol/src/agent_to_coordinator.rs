@@ -13,6 +13,15 @@ pub struct ParticleSummary {
     pub best_fitness: f64,
     /// Evaluations behind that mean.
     pub best_evaluations: u32,
+    /// Evaluations of this particle so far, by whichever agents held it: the
+    /// count its state carries from holder to holder, so an evaluation redone
+    /// after a death (or done by a stopped agent after its particles were
+    /// adopted) is counted once.
+    pub evaluations: u32,
+    /// Whether this report ends the re-evaluation of a personal best handed
+    /// back to a robot that came back (SPEC §9.3): the coordinator lists the
+    /// particles of a rejoin from these.
+    pub handed_back: bool,
 }
 
 /// What one agent reports after each iteration.

@@ -8,7 +8,7 @@
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the wire format; bump it on any change of a message type.
-pub const PROTOCOL_VERSION: u16 = 5;
+pub const PROTOCOL_VERSION: u16 = 6;
 
 /// Upper bound on a decoded message, so hostile input cannot make us allocate much.
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
@@ -149,7 +149,7 @@ mod tests {
                                 with_final: bool, best in vec24()) {
             let reports = its.into_iter().map(|(robot, iteration, evaluations)| IterationReport {
                 robot, iteration, evaluations, since: 0,
-                particles: vec![ParticleSummary { particle: iteration, best_fitness: 0.5, best_evaluations: 2 }],
+                particles: vec![ParticleSummary { particle: iteration, best_fitness: 0.5, best_evaluations: 2, evaluations: 3, handed_back: false }],
             }).collect();
             let final_report = with_final.then(|| FinalReport { robot, best_particle: 3, best_fitness: 0.7,
                 best_evaluations: 4, best_weights: best.clone(), final_fitness: best, particles: vec![1, 2],
@@ -173,17 +173,17 @@ mod tests {
 
         #[test]
         fn states_round_trip(iteration: u32, particle: u32, position in vec24(), velocity in vec24(),
-                             best_position in vec24(), best_fitness in finite(), best_evaluations: u32) {
+                             best_position in vec24(), best_fitness in finite(), best_evaluations: u32, evaluations: u32) {
             round_trips(ParticleState { iteration, from: 0, seq: 0, holder: 0, epoch: 0, particle, position, velocity, best_position,
-                                        best_fitness, best_evaluations });
+                                        best_fitness, best_evaluations, evaluations });
         }
 
         #[test]
         fn reports_round_trip(robot: u16, iteration: u32, evaluations: u64,
-                              ps in prop::collection::vec((any::<u32>(), finite(), any::<u32>()), 0..10)) {
+                              ps in prop::collection::vec((any::<u32>(), finite(), any::<u32>(), any::<u32>(), any::<bool>()), 0..10)) {
             round_trips(IterationReport { robot, iteration, evaluations, since: 0,
-                particles: ps.into_iter().map(|(particle, best_fitness, best_evaluations)|
-                    ParticleSummary { particle, best_fitness, best_evaluations }).collect() });
+                particles: ps.into_iter().map(|(particle, best_fitness, best_evaluations, evaluations, handed_back)|
+                    ParticleSummary { particle, best_fitness, best_evaluations, evaluations, handed_back }).collect() });
         }
 
         #[test]

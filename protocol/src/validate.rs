@@ -372,6 +372,8 @@ mod tests {
                 particle: 4,
                 best_fitness: 0.5,
                 best_evaluations: 2,
+                evaluations: 4,
+                handed_back: false,
             }],
         };
         let mut h = History {

@@ -396,13 +396,15 @@ impl Learner {
     }
 
     /// A particle state from another agent: kept if it is the newest (by
-    /// ownership epoch, then iteration), for an adoption; one handed back to
+    /// ownership epoch, then step, then evaluations), for an adoption; one handed back to
     /// this agent is taken.
     pub fn on_state(&mut self, state: ParticleState) -> Vec<Outgoing> {
-        let newer = self
-            .states
-            .get(&state.particle)
-            .is_none_or(|s| (s.epoch, s.iteration) < (state.epoch, state.iteration));
+        let newer = self.states.get(&state.particle).is_none_or(|s| {
+            // At the same step, the one with more evaluations: a rejoiner's
+            // re-evaluated state after the hand-back that preceded it.
+            (s.epoch, s.iteration, s.evaluations)
+                < (state.epoch, state.iteration, state.evaluations)
+        });
         if newer {
             self.states.insert(state.particle, state.clone());
         }

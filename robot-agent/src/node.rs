@@ -1049,6 +1049,8 @@ mod tests {
                         particle: p % 6,
                         best_fitness: 0.1,
                         best_evaluations: 1,
+                        evaluations: 2,
+                        handed_back: false,
                     })
                     .collect(),
             });

@@ -97,6 +97,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
         best_position: vec![0.25; 24],
         best_fitness: 0.5,
         best_evaluations: 1,
+        evaluations: 4,
     };
     let report = IterationReport {
         robot: 1,
@@ -107,6 +108,8 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
             particle: 3,
             best_fitness: 0.5,
             best_evaluations: 2,
+            evaluations: 6,
+            handed_back: false,
         }],
     };
     let fin = FinalReport {

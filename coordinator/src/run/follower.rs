@@ -565,28 +565,36 @@ impl Follower {
             };
             e.tick = since;
             e.sim_s = since as f64 * self.control_period;
-            // Its final report says what it took back; a process that died
-            // before it, what it held at its first report.
+            // Its final report says what it took back; for a process that
+            // died before it, its reports say which personal bests it
+            // re-evaluated as handed back (those count in the evaluations).
             let fin = self
                 .finals
                 .get(&e.robot)
                 .and_then(|f| f.rejoined.clone())
                 .filter(|(tick, _)| *tick == since);
-            let first = || {
-                self.reports
+            let reported = || {
+                let mut ps: Vec<u32> = self
+                    .reports
                     .iter()
                     .filter(|r| r.robot == e.robot && r.since == since)
-                    .min_by_key(|r| r.iteration)
+                    .flat_map(|r| r.particles.iter().filter(|p| p.handed_back))
+                    .map(|p| p.particle)
+                    .collect();
+                ps.sort_unstable();
+                ps.dedup();
+                ps
             };
-            let (particles, from) = match (fin, first()) {
+            let heard = self
+                .reports
+                .iter()
+                .any(|r| r.robot == e.robot && r.since == since);
+            let (particles, from) = match (fin, heard) {
                 (Some((_, particles)), _) => (particles, "final report"),
-                (None, Some(r)) => (
-                    r.particles.iter().map(|p| p.particle).collect(),
-                    "first report",
-                ),
+                (None, true) => (reported(), "reports"),
                 // Known from a final report a later process of the robot
                 // replaced, and no iteration report of its own.
-                (None, None) => (Vec::new(), "none"),
+                (None, false) => (Vec::new(), "none"),
             };
             e.particles = particles;
             e.particles_from = from.into();
@@ -725,6 +733,8 @@ mod tests {
                     particle,
                     best_fitness: 0.1 * particle as f64,
                     best_evaluations: 2,
+                    evaluations: 2 * iteration,
+                    handed_back: false,
                 })
                 .collect(),
         }
@@ -767,11 +777,16 @@ mod tests {
         };
         f.on_leaving(&leave, s(1.0));
         f.on_joining(&join(1), s(2.0));
-        // The first process back reports once, from tick 100, then dies.
-        f.on_report(IterationReport {
+        // The first process back re-evaluates the personal bests of 2 and 3
+        // handed back to it, from tick 100, reports once more, then dies.
+        let mut back = IterationReport {
             since: 100,
             ..report(1, 1, &[2, 3])
-        });
+        };
+        for p in &mut back.particles {
+            p.handed_back = true;
+        }
+        f.on_report(back);
         f.on_report(IterationReport {
             since: 100,
             ..report(1, 2, &[2, 3, 4])
@@ -797,12 +812,7 @@ mod tests {
         let from: Vec<&str> = m.iter().map(|e| e.particles_from.as_str()).collect();
         assert_eq!(
             from,
-            [
-                "leave notice",
-                "first report",
-                "leave notice",
-                "final report"
-            ]
+            ["leave notice", "reports", "leave notice", "final report"]
         );
         assert_eq!(m.iter().filter(|e| e.event == "leave").count(), 2);
         let first = m.iter().find(|e| e.event == "rejoin").unwrap();

@@ -144,6 +144,8 @@ pub struct MeshResult {
     pub outcome: Outcome,
     /// The final reports the coordinator took, by robot.
     pub finals: BTreeMap<RobotId, FinalReport>,
+    /// The iteration reports it had then, in arrival order.
+    pub reports: Vec<protocol::IterationReport>,
     /// The statistics of each world that finished a run (the last one's last).
     pub worlds: Vec<Stats>,
     /// Why each agent process ended (`Ok`: it left as it should; `Err`: with
@@ -241,6 +243,7 @@ pub struct Mesh {
     timed: Vec<(Duration, Timed)>,
     result_outcome: Option<Outcome>,
     finals: BTreeMap<RobotId, FinalReport>,
+    reports: Vec<protocol::IterationReport>,
     worlds: Vec<Stats>,
     left: BTreeMap<RobotId, Result<Leaving, String>>,
     alarms: Vec<String>,
@@ -292,6 +295,7 @@ impl Mesh {
             timed: Vec::new(),
             result_outcome: None,
             finals: BTreeMap::new(),
+            reports: Vec::new(),
             worlds: Vec::new(),
             left: BTreeMap::new(),
             alarms: Vec::new(),
@@ -353,6 +357,7 @@ impl Mesh {
         Ok(MeshResult {
             outcome,
             finals: self.finals,
+            reports: self.reports,
             worlds: self.worlds,
             left: self.left,
             alarms: self.alarms,
@@ -865,6 +870,7 @@ impl Mesh {
             if c.follower.is_over() {
                 let outcome = c.follower.outcome(&self.config, now)?;
                 self.finals = c.follower.finals().clone();
+                self.reports = c.follower.reports().to_vec();
                 c.over = Some((outcome, now));
                 c.next_release = now;
             } else if c.follower.all_gone() {

@@ -92,8 +92,9 @@ pub struct Membership {
     pub particles: Vec<u32>,
     /// Where `particles` (and a rejoin's tick) come from: `leave notice`;
     /// for a rejoin, the returning process's `final report` (exact), or, for
-    /// one that died before its end, its `first report` (what it held after
-    /// the hand-back), or `none` (it died before it reported: tick 0, no
-    /// particles known).
+    /// one that died before its end, its `reports` (the personal bests it
+    /// re-evaluated as handed back, each flagged in its report: exact too), or
+    /// `none` (it died before it reported: tick 0, and no re-evaluation of
+    /// its counts).
     pub particles_from: String,
 }

@@ -48,27 +48,38 @@ impl IterationRow {
 /// Rows from iteration reports: an iteration's row is complete when the reports
 /// received for it cover the whole population (an adopter's report of a redone
 /// iteration may come after the others').
+///
+/// A row's evaluations add up, particle by particle, the count each
+/// particle's state carries at that iteration (the highest reported for it: a
+/// rejoiner's re-evaluation of a personal best adds one). An evaluation that
+/// did not reach the particle's state (in flight when its agent died, or done
+/// by a stopped agent whose particles were adopted meanwhile) is not counted,
+/// and one redone by an adopter is counted once (SPEC §9.3).
 pub fn rows_from_reports(reports: &[IterationReport], population: u32) -> Vec<IterationRow> {
     let mut by_iteration: BTreeMap<u32, Vec<&IterationReport>> = BTreeMap::new();
     for r in reports {
         by_iteration.entry(r.iteration).or_default().push(r);
     }
-    // Per agent process (a robot's, from the tick it came in at).
-    let mut latest_evals: BTreeMap<(RobotId, u64), u64> = BTreeMap::new();
+    // Per particle, its count at the latest iteration reported so far.
+    let mut counts: BTreeMap<u32, u32> = BTreeMap::new();
     let mut rows = Vec::new();
     for (it, rs) in by_iteration {
         let mut fitness: BTreeMap<u32, f64> = BTreeMap::new();
+        let mut now: BTreeMap<u32, u32> = BTreeMap::new();
         for r in &rs {
-            latest_evals.insert((r.robot, r.since), r.evaluations);
             for p in &r.particles {
                 fitness.insert(p.particle, p.best_fitness);
+                let n = now.entry(p.particle).or_insert(0);
+                *n = (*n).max(p.evaluations);
             }
         }
+        counts.extend(now);
         if fitness.len() != population as usize {
             continue;
         }
         let v: Vec<f64> = fitness.into_values().collect();
-        rows.push(IterationRow::of(it, latest_evals.values().sum(), &v));
+        let evaluations = counts.values().map(|&n| n as u64).sum();
+        rows.push(IterationRow::of(it, evaluations, &v));
     }
     rows
 }
@@ -125,6 +136,9 @@ mod tests {
                     particle,
                     best_fitness,
                     best_evaluations: 1,
+                    // Nre = 1: two evaluations per iteration.
+                    evaluations: 2 * iteration,
+                    handed_back: false,
                 })
                 .collect(),
         }
@@ -150,6 +164,32 @@ mod tests {
         assert_eq!(second.holders, BTreeMap::from([(0, vec![0, 1, 2, 3])]));
         assert_eq!((second.best, second.best_so_far), (0.75, 0.9));
         assert_eq!(second.iteration, 2);
+    }
+
+    #[test]
+    fn an_evaluation_redone_by_an_adopter_or_a_stopped_agent_counts_once() {
+        let mut reports = vec![
+            report(0, 1, 4, &[(0, 0.1), (1, 0.2)]),
+            report(1, 1, 4, &[(2, 0.3), (3, 0.4)]),
+            // Agent 1 was stopped past its lease: agent 0 adopted its particles
+            // and redid their second iteration, and agent 1, woken, reported
+            // its own second iteration of them too.
+            report(0, 2, 8, &[(0, 0.5), (1, 0.6)]),
+            report(0, 2, 12, &[(2, 0.7), (3, 0.8)]),
+            report(1, 2, 8, &[(2, 0.7), (3, 0.8)]),
+        ];
+        let rows = rows_from_reports(&reports, 4);
+        assert_eq!(rows[1].evaluations, 4 * 2 * 2, "each particle's two steps");
+        // A rejoiner re-evaluated particle 3's personal best once.
+        reports.push(report(1, 2, 1, &[]));
+        reports.last_mut().unwrap().particles = vec![ParticleSummary {
+            particle: 3,
+            best_fitness: 0.8,
+            best_evaluations: 2,
+            evaluations: 5,
+            handed_back: false,
+        }];
+        assert_eq!(rows_from_reports(&reports, 4)[1].evaluations, 17);
     }
 
     #[test]

@@ -17,9 +17,22 @@ pub struct Particle {
     pub best_fitness: f64,
     /// Number of those evaluations.
     pub best_evaluations: u32,
+    /// Evaluations of this particle so far, by every holder.
+    pub evaluations: u32,
 }
 
 impl Particle {
+    /// Its summary for an iteration report.
+    pub fn summary(&self) -> protocol::ParticleSummary {
+        protocol::ParticleSummary {
+            particle: self.id,
+            best_fitness: self.best_fitness,
+            best_evaluations: self.best_evaluations,
+            evaluations: self.evaluations,
+            handed_back: false,
+        }
+    }
+
     /// The particle as its published state after `iteration` (for an adopter).
     pub fn state(&self, iteration: u32) -> ParticleState {
         ParticleState {
@@ -34,6 +47,7 @@ impl Particle {
             best_position: self.best_position.clone(),
             best_fitness: self.best_fitness,
             best_evaluations: self.best_evaluations,
+            evaluations: self.evaluations,
         }
     }
 }
@@ -47,6 +61,7 @@ impl From<ParticleState> for Particle {
             best_position: s.best_position,
             best_fitness: s.best_fitness,
             best_evaluations: s.best_evaluations,
+            evaluations: s.evaluations,
         }
     }
 }

@@ -505,6 +505,7 @@ impl Swarm {
                 .get_mut(&job.particle)
                 .expect("jobs are only made for held particles");
             personal_best(p, job.kind, f);
+            p.evaluations += 1;
             self.evaluations += 1;
         }
         let mut out = Vec::new();
@@ -535,15 +536,7 @@ impl Swarm {
         out.push(Output::IterationDone(IterationSummary {
             iteration: self.iteration,
             evaluations: self.evaluations,
-            particles: self
-                .particles
-                .values()
-                .map(|p| ParticleSummary {
-                    particle: p.id,
-                    best_fitness: p.best_fitness,
-                    best_evaluations: p.best_evaluations,
-                })
-                .collect(),
+            particles: self.particles.values().map(Particle::summary).collect(),
         }));
         if self.iteration >= self.params.iterations {
             self.phase = Phase::Finished;

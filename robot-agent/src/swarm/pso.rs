@@ -101,6 +101,7 @@ pub fn initial(params: &PsoParams, seed: u64, id: ParticleId) -> Particle {
         velocity,
         best_fitness: f64::NEG_INFINITY,
         best_evaluations: 0,
+        evaluations: 0,
     }
 }
 

@@ -31,7 +31,7 @@
 
 use std::collections::BTreeMap;
 
-use protocol::{ParticleBest, ParticleId, ParticleState, ParticleSummary, RobotId};
+use protocol::{ParticleBest, ParticleId, ParticleState, RobotId};
 
 use super::held::Particle;
 use super::params::Topology;
@@ -200,8 +200,9 @@ impl Swarm {
             };
             personal_best(p, kind, f);
         }
+        p.evaluations += track.results.len() as u32;
         self.evaluations += track.results.len() as u64;
-        let mut out = self.publish(id, k);
+        let mut out = self.publish(id, k, track.reevaluating);
         let steps = self.steps();
         let t = steps.tracks.get_mut(&id).expect("held");
         t.reevaluating = false;
@@ -225,7 +226,7 @@ impl Swarm {
     /// (an agent's particles end their steps at different times, and one
     /// taken over later carries on from where its state was; the
     /// coordinator's rows take the latest of each).
-    fn publish(&mut self, id: ParticleId, k: u32) -> Vec<Output> {
+    fn publish(&mut self, id: ParticleId, k: u32, handed_back: bool) -> Vec<Output> {
         let p = self.particles.get(&id).expect("held").clone();
         let epoch = self.steps().epochs.get(&id).copied().unwrap_or(0);
         let mut out = Vec::new();
@@ -260,10 +261,9 @@ impl Swarm {
         out.push(Output::IterationDone(IterationSummary {
             iteration: k,
             evaluations: self.evaluations,
-            particles: vec![ParticleSummary {
-                particle: id,
-                best_fitness: p.best_fitness,
-                best_evaluations: p.best_evaluations,
+            particles: vec![protocol::ParticleSummary {
+                handed_back,
+                ..p.summary()
             }],
         }));
         out
@@ -520,11 +520,7 @@ impl Swarm {
             },
         );
         let weights = p.best_position.clone();
-        let summary = ParticleSummary {
-            particle: id,
-            best_fitness: p.best_fitness,
-            best_evaluations: p.best_evaluations,
-        };
+        let summary = p.summary();
         self.particles.insert(p);
         if reevaluate {
             self.steps().tracks.insert(

@@ -404,6 +404,7 @@ fn an_adoption_takes_every_particle_and_says_which_state_did_not_fit() {
             best_position: p.best_position.clone(),
             best_fitness: 0.5,
             best_evaluations: 2,
+            evaluations: 4,
         }
     };
     // An id outside the population refuses the whole adoption.
@@ -490,6 +491,8 @@ proptest! {
         prop_assert_eq!(s.evaluations(), params.evaluations());
         prop_assert!(max_speed <= vmax);
         for p in s.particles() {
+            // Each particle counts its own: Ni · (Nre + 1).
+            prop_assert_eq!(p.evaluations, ni * (nre + 1));
             // Noise-free: the best's fitness is exactly its own value.
             prop_assert!((p.best_fitness - sphere(&p.best_position)).abs() < 1e-9);
             prop_assert!(p.best_evaluations >= 1);
@@ -664,6 +667,12 @@ fn without_a_staleness_bound_a_slow_robot_holds_nobody_back() {
     for swarms in [&bounded, &free] {
         let evaluations: u64 = swarms.iter().map(Swarm::evaluations).sum();
         assert_eq!(evaluations, params.evaluations(), "every evaluation, once");
+        let counted: u64 = swarms
+            .iter()
+            .flat_map(Swarm::particles)
+            .map(|p| p.evaluations as u64)
+            .sum();
+        assert_eq!(counted, params.evaluations(), "and by each particle");
     }
     // Everyone waits for the slow one with s = 0, nobody with s = ∞; the slow
     // agent's own work sets the end in both.
@@ -921,6 +930,7 @@ fn over_the_radio_a_heard_record_counts_until_its_time_to_live_is_over() {
             .map(|id| {
                 let mut p = initial(&params, 5, id);
                 personal_best(&mut p, JobKind::Position, 0.0);
+                p.evaluations = 1;
                 let nb = nbest(&p);
                 pso::move_particle(&params, 5, &mut p, &nb, 2);
                 p
