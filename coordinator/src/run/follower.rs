@@ -253,19 +253,27 @@ impl Follower {
     }
 
     /// Takes a report, once (a history and the live stream may both bring it).
-    pub fn on_report(&mut self, r: IterationReport) {
+    /// A report of a process that came back, whose notice this coordinator
+    /// never had, brings it back too.
+    pub fn on_report(&mut self, r: IterationReport) -> Vec<Note> {
+        let mut notes = Vec::new();
         if self.seen.insert(encode(&r)) {
-            self.came_in_at(r.robot, r.since);
+            notes.extend(self.came_in_at(r.robot, r.since));
             self.reports.push(r);
         }
+        notes
     }
 
     /// A process of `robot` that came into the run at world tick `since` was
     /// heard from: the newest rejoin of that robot not yet matched to a process
-    /// is its (a process is heard only after its return was).
-    fn came_in_at(&mut self, robot: RobotId, since: u64) {
-        if since == 0 {
-            return;
+    /// is its (a process is heard only after its return was). Without one, its
+    /// notice did not reach this coordinator (zenoh had no link to it yet when
+    /// it was sent, or it came before this coordinator attached): its reports
+    /// say it came back, and it is waited for again.
+    fn came_in_at(&mut self, robot: RobotId, since: u64) -> Option<Note> {
+        let r = robot as usize;
+        if since == 0 || r >= self.robots {
+            return None;
         }
         let of_robot = |i: &usize| {
             let e = &self.membership[*i];
@@ -275,14 +283,29 @@ impl Follower {
             .filter(of_robot)
             .any(|i| self.rejoin_since[i] == Some(since));
         if known {
-            return;
+            return None;
         }
         if let Some(i) = (0..self.membership.len())
             .filter(of_robot)
             .rfind(|i| self.rejoin_since[*i].is_none())
         {
             self.rejoin_since[i] = Some(since);
+            return None;
         }
+        self.dead[r] = false;
+        self.left[r] = false;
+        self.agents[r] = true;
+        self.rejoin_since.push(Some(since));
+        self.membership.push(crate::run::result::Membership {
+            event: "rejoin".into(),
+            robot,
+            tick: since,
+            sim_s: since as f64 * self.control_period,
+            wall_s: None,
+            particles: Vec::new(),
+            particles_from: "none".into(),
+        });
+        Some(Note::Rejoining(r))
     }
 
     /// The final reports taken so far, by robot.
@@ -451,6 +474,18 @@ impl Follower {
         if self.agents[r] && !self.left[r] && !self.dead[r] {
             return Vec::new();
         }
+        if !self.finals.is_empty() {
+            // The final test has run: there is nothing to come back to (the
+            // world takes nobody back now), and waiting for this process's
+            // final report would hold the run's end until it gave up.
+            return vec![Note::RejoinRefused(
+                r,
+                format!(
+                    "agent {r} came back after the learning ended (final reports are in): \
+                     nothing to rejoin; ignored"
+                ),
+            )];
+        }
         self.dead[r] = false;
         self.left[r] = false;
         self.agents[r] = true;
@@ -481,7 +516,7 @@ impl Follower {
                 outages = h.outages;
             }
             for r in h.reports {
-                self.on_report(r);
+                let _ = self.on_report(r);
             }
             if let Some(fin) = h.final_report {
                 self.on_final(fin);
@@ -817,15 +852,25 @@ mod tests {
         assert_eq!(m.iter().filter(|e| e.event == "leave").count(), 2);
         let first = m.iter().find(|e| e.event == "rejoin").unwrap();
         assert_eq!(first.sim_s, 100.0 * f.control_period);
-        // A third process that dies before it reports is listed, with nothing
-        // known of it.
+        // A third process, after the final report: nothing to come back to.
         f.on_leaving(&leave, s(5.0));
-        f.on_joining(&join(3), s(6.0));
+        let notes = f.on_joining(&join(3), s(6.0));
+        assert!(
+            matches!(notes[..], [Note::RejoinRefused(1, _)]),
+            "{notes:?}"
+        );
+        let m = f.membership_now();
+        assert_eq!(m.iter().filter(|e| e.event == "rejoin").count(), 2);
+        // In another run, a process that dies before it reports is listed,
+        // with nothing known of it.
+        let mut f = Follower::new(&config(), s(0.0));
+        everyone(&mut f);
+        f.on_leaving(&leave, s(1.0));
+        f.on_joining(&join(1), s(2.0));
         let m = f.membership_now();
         let last = m.iter().rfind(|e| e.event == "rejoin").unwrap();
         assert_eq!((last.tick, last.particles.len()), (0, 0), "{m:?}");
         assert_eq!(last.particles_from, "none");
-        assert_eq!(m.iter().filter(|e| e.event == "rejoin").count(), 3);
     }
 
     fn everyone(f: &mut Follower) {
@@ -881,6 +926,63 @@ mod tests {
         assert_eq!(default_stall_after(&c), s(60.0));
         c.world.robot.pause_s = [0.0, 10.0];
         assert_eq!(default_stall_after(&c), s(10.0 * 4.0 * 10.5));
+    }
+
+    #[test]
+    fn a_rejoin_whose_notice_never_came_is_heard_from_its_reports() {
+        // The soak saw it: zenoh had no link from the new process to the
+        // coordinator when it sent its notice; the world took it back.
+        let mut f = Follower::new(&config(), s(10.0));
+        everyone(&mut f);
+        f.on_alive(Role::Agent, 1, false, s(12.5));
+        assert_eq!(
+            f.on_alive(Role::Agent, 1, true, s(13.0)),
+            vec![Note::DeadReappeared(1)]
+        );
+        f.on_final(fin(0, vec![0, 1]));
+        f.on_final(fin(2, vec![4, 5]));
+        assert!(f.is_over(), "agent 1 is dead, its robot not back");
+        // A notice that comes now comes too late: the final test has run.
+        let late = protocol::Joining {
+            robot: 1,
+            epoch: 2,
+            at_tick: 0,
+            body: "sim".into(),
+            dim: 24,
+        };
+        let notes = f.on_joining(&late, s(14.0));
+        assert!(
+            matches!(notes[..], [Note::RejoinRefused(1, _)]),
+            "{notes:?}"
+        );
+        assert!(f.is_over(), "nobody to wait for");
+        assert!(f.membership_now().is_empty());
+        // Its reports say it came back before the end: it did.
+        let mut back = IterationReport {
+            since: 300,
+            ..report(1, 2, &[2])
+        };
+        back.particles[0].handed_back = true;
+        assert_eq!(f.on_report(back.clone()), vec![Note::Rejoining(1)]);
+        assert!(f.on_report(back).is_empty(), "once");
+        assert!(!f.is_over(), "agent 1 is back and waited for");
+        let m = f.membership_now();
+        assert_eq!(m.len(), 1, "{m:?}");
+        assert_eq!(
+            (m[0].event.as_str(), m[0].robot, m[0].tick),
+            ("rejoin", 1, 300)
+        );
+        assert_eq!(
+            (m[0].particles.clone(), m[0].particles_from.as_str()),
+            (vec![2], "reports")
+        );
+        assert_eq!(m[0].wall_s, None, "not known: its notice never came");
+        f.on_final(FinalReport {
+            rejoined: Some((300, vec![2, 3])),
+            ..fin(1, vec![2, 3])
+        });
+        assert!(f.is_over());
+        assert_eq!(f.membership_now().len(), 1);
     }
 
     #[test]

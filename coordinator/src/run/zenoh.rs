@@ -307,8 +307,9 @@ impl<'a> Edge<'a> {
                     "dead_reappeared",
                     Some(r),
                     format!(
-                        "agent {r} reappeared after it was declared dead: its particles are adopted; \
-                         ignored (start it with --rejoin to bring its robot back)"
+                        "agent {r} reappeared after it was declared dead, with no notice of coming \
+                         back: its particles are adopted; ignored unless its reports say it rejoined \
+                         (start it with --rejoin to bring its robot back)"
                     ),
                 ),
                 Note::Left(r, tick, ps) => (
@@ -385,7 +386,8 @@ impl<'a> Edge<'a> {
                 }
                 Some(sample) = self.reports.recv() => {
                     if let Some(r) = self.inbox.take::<IterationReport>(&sample) {
-                        follower.on_report(r);
+                        let notes = follower.on_report(r);
+                        self.tell(notes);
                         self.catch_up(follower, progress).await;
                     }
                 }
