@@ -640,8 +640,9 @@ class Soak:
         handed = sum(len(m["particles"]) for m in rejoins)
         block = math.ceil(a.population / a.robots)
         if run["attached"]:
-            # A re-attached coordinator hears only the membership events after it
-            # came (a known gap): each rejoin hands back at most one robot's block.
+            # A re-attached coordinator may not hear of a rejoin from before it
+            # came (its reports tell it only of a process that reported): each
+            # rejoin hands back at most one robot's block.
             if not base <= z["evaluations"] <= base + run["rejoins"] * block:
                 self.fail(run, f"run {k}: {z['evaluations']} evaluations, not in "
                                f"[{base}, {base + run['rejoins'] * block}]")

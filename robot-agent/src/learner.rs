@@ -396,8 +396,8 @@ impl Learner {
     }
 
     /// A particle state from another agent: kept if it is the newest (by
-    /// ownership epoch, then step, then evaluations), for an adoption; one handed back to
-    /// this agent is taken.
+    /// ownership epoch, then step, then evaluations), for an adoption; one
+    /// handed back to this agent is taken.
     pub fn on_state(&mut self, state: ParticleState) -> Vec<Outgoing> {
         let newer = self.states.get(&state.particle).is_none_or(|s| {
             // At the same step, the one with more evaluations: a rejoiner's
