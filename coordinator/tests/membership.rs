@@ -11,7 +11,7 @@ use coordinator::run::result::{RunResult, Silent};
 use coordinator::RunConfig;
 use protocol::ScriptedLeave;
 use robot_agent::node::Leaving;
-use robot_agent::swarm::block;
+use robot_agent::swarm::{block, home};
 use robot_agent::Schedule;
 
 fn small(robots: usize, population: u32) -> RunConfig {
@@ -423,4 +423,130 @@ fn a_rejoiner_no_link_reaches_gives_up_before_its_wait_stops_the_run() {
         assert_eq!(lost.len(), 1, "{what}: {:?}", mesh.outcome.faults);
         assert!(mesh.lost > 0, "{what}: the script cut some records");
     }
+}
+
+/// A run of 4 robots that may grow to 5 (`max_robots`).
+fn joinable() -> RunConfig {
+    let mut c = small(4, 12);
+    c.max_robots = Some(5);
+    c.validate().unwrap();
+    c
+}
+
+#[test]
+fn a_robot_that_was_not_in_the_start_joins_and_takes_its_share_of_the_particles() {
+    let c = joinable();
+    let np = c.pso.population;
+    // The joiner's share: ⌊12 / 5⌋ = 2, the last particle of blocks 0 and 1.
+    let share = home(np, 4, 5, 4);
+    assert_eq!(share, [2, 5]);
+    for tick in [0, 300, 900] {
+        let what = format!("a join at tick {tick}");
+        let mesh = run_mesh(&c, &[Scripted::Rejoin { robot: 4, tick }]).unwrap();
+        assert_eq!(mesh.held(), (0..np).collect::<Vec<_>>(), "{what}");
+        let joiner = &mesh.finals[&4];
+        assert_eq!(
+            joiner.particles, share,
+            "{what}: the joiner holds its share"
+        );
+        for r in 0..4u16 {
+            assert_eq!(
+                mesh.finals[&r].particles,
+                home(np, 4, 5, r as u32),
+                "{what}: robot {r} holds its block but for what it handed over"
+            );
+        }
+        let result = &mesh.outcome.result;
+        assert_eq!(
+            result.evaluations,
+            c.pso.evaluations() + share.len() as u64,
+            "{what}: each evaluation once, plus the re-evaluations of the particles handed over"
+        );
+        let joins: Vec<_> = result
+            .membership
+            .iter()
+            .map(|m| (m.event.as_str(), m.robot, m.particles.clone()))
+            .collect();
+        assert_eq!(joins, [("join", 4, share.clone())], "{what}");
+        assert!(
+            result.membership[0].tick > 0,
+            "{what}: it came in during the run"
+        );
+        assert!(mesh.alarms.is_empty(), "{what}: {:?}", mesh.alarms);
+        assert_eq!(mesh.dropped, 0, "{what}");
+    }
+}
+
+#[test]
+fn a_run_that_may_grow_and_nobody_joins_is_the_run_of_its_start() {
+    // Nobody joins: the robot that might is parked out of the arena, and the
+    // run is the 4-robot run bit for bit (the same placements, the same blocks).
+    let alone = run_mesh(&small(4, 12), &[]).unwrap();
+    let joinable = run_mesh(&joinable(), &[]).unwrap();
+    assert_same(
+        &alone.outcome.result,
+        &joinable.outcome.result,
+        "nobody joined",
+    );
+    assert!(!joinable.finals.contains_key(&4));
+}
+
+#[test]
+fn a_joiner_that_dies_is_adopted_and_one_that_comes_back_takes_its_share_again() {
+    let c = joinable();
+    let np = c.pso.population;
+    let script = [
+        Scripted::Rejoin {
+            robot: 4,
+            tick: 200,
+        },
+        Scripted::Kill {
+            robot: 4,
+            tick: 600,
+        },
+        Scripted::Rejoin {
+            robot: 4,
+            tick: 800,
+        },
+    ];
+    let mesh = run_mesh(&c, &script).unwrap();
+    assert_eq!(mesh.held(), (0..np).collect::<Vec<_>>());
+    assert_eq!(mesh.finals[&4].particles, home(np, 4, 5, 4));
+    let events: Vec<&str> = mesh
+        .outcome
+        .result
+        .membership
+        .iter()
+        .map(|m| m.event.as_str())
+        .collect();
+    assert_eq!(events, ["join", "rejoin"]);
+    assert_eq!(
+        mesh.outcome.result.evaluations,
+        c.pso.evaluations() + 2 * home(np, 4, 5, 4).len() as u64
+    );
+}
+
+#[test]
+fn only_the_asynchronous_schedule_may_grow_and_only_up_to_max_robots() {
+    let mut c = small(4, 12);
+    c.pso.schedule = Schedule::Synchronous;
+    c.max_robots = Some(5);
+    let e = c.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("`max_robots`") && e.contains("asynchronous"),
+        "{e}"
+    );
+    let mut c = small(4, 12);
+    c.max_robots = Some(3);
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("`max_robots`") && e.contains("between"), "{e}");
+    // An id past `max_robots` is no robot of the run.
+    let c = joinable();
+    let e = robot_agent::config::AgentConfig::from_experiment(5, &c.experiment("t"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no robot 5") && e.contains("1 that may join"),
+        "{e}"
+    );
 }

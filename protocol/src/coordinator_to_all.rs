@@ -24,7 +24,8 @@ pub struct Experiment {
     pub run: String,
     /// Run seed: every random stream derives from it.
     pub seed: u64,
-    /// Robots (and agents) of the run, ids `0..robots`.
+    /// Robots (and agents) of the run's start, ids `0..robots`; robots with
+    /// ids from here up to [`Limits::robots`] may join it while it runs.
     pub robots: RobotId,
     /// What every message of the run must respect.
     pub limits: Limits,
@@ -68,7 +69,8 @@ pub struct LeaveRequest {
 /// computes them once and hands them out in the [`Experiment`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Limits {
-    /// Number of robots: robot ids are below it.
+    /// Number of robots the run may hold: robot ids are below it (those of
+    /// its start, [`Experiment::robots`], and those that may join it).
     pub robots: u16,
     /// Population: particle ids are below it.
     pub population: u32,

@@ -272,7 +272,9 @@ impl Validate for Experiment {
         if !is_run_name(&self.run) {
             return Err(Invalid::Range("run name"));
         }
-        if self.robots == 0 || l.robots != self.robots {
+        // The limits' robots are those the run may hold: its start's and
+        // those that may join it (`max_robots`).
+        if self.robots == 0 || l.robots < self.robots {
             return Err(Invalid::Robot(self.robots));
         }
         if l.population == 0 {

@@ -14,8 +14,12 @@ use crate::swarm::PsoParams;
 pub struct AgentConfig {
     /// This robot.
     pub robot: RobotId,
-    /// Robots in the run.
+    /// Robots in the run at its start, ids `0..robots`.
     pub robots: u16,
+    /// Robots that may join the run after its start (SPEC §9.3), ids
+    /// `robots..robots + joiners` (the experiment's `max_robots`).
+    #[serde(default)]
+    pub joiners: u16,
     /// Run seed.
     pub seed: u64,
     /// Optimiser parameters (validated).
@@ -44,6 +48,16 @@ pub struct AgentConfig {
 }
 
 impl AgentConfig {
+    /// Robots the run may hold: those of its start and those that may join.
+    pub fn max_robots(&self) -> u16 {
+        self.robots + self.joiners
+    }
+
+    /// Whether this robot is not one of the run's start but may join it.
+    pub fn is_joiner(&self) -> bool {
+        self.robot >= self.robots
+    }
+
     /// How long a heard record stays in a neighbourhood (`topology = "range"`),
     /// s: `pso.record_ttl_s`, by default twice the evaluation span (SPEC §9.2).
     pub fn record_ttl_s(&self) -> f64 {
@@ -227,13 +241,30 @@ impl AgentConfig {
                 );
             }
         }
-        if robot >= e.robots {
+        // Ids from `robots` on are of robots that may join (`max_robots`).
+        let max_robots = l.robots.max(e.robots);
+        if robot >= max_robots {
+            let may_join = if max_robots > e.robots {
+                format!(" and {} that may join", max_robots - e.robots)
+            } else {
+                String::new()
+            };
             return bad(
                 "robots",
                 format!(
-                    "is {}, so there is no robot {robot} (ids 0..{})",
+                    "is {}{may_join}, so there is no robot {robot} (ids 0..{})",
                     e.robots,
-                    e.robots.saturating_sub(1)
+                    max_robots.saturating_sub(1)
+                ),
+            );
+        }
+        if max_robots > e.robots && v.pso.schedule != crate::swarm::Schedule::Asynchronous {
+            return bad(
+                "max_robots",
+                format!(
+                    "is {max_robots}, more than the {} robots of the start, but the schedule is \
+                     `synchronous`, which cannot take a robot in during a run",
+                    e.robots
                 ),
             );
         }
@@ -252,6 +283,7 @@ impl AgentConfig {
         Ok(AgentConfig {
             robot,
             robots: e.robots,
+            joiners: max_robots - e.robots,
             seed: e.seed,
             pso: v.pso,
             eval_ticks: e.eval_ticks,

@@ -22,7 +22,7 @@ use protocol::{
 use crate::config::AgentConfig;
 use crate::evaluation::Evaluation;
 use crate::swarm::Swarm;
-use crate::swarm::{block, slots_per_phase, Input, Job, Output, Schedule};
+use crate::swarm::{block, home, slots_per_phase, Input, Job, Output, Schedule};
 
 /// What the agent sends.
 #[derive(Debug, Clone, PartialEq)]
@@ -153,9 +153,8 @@ impl Learner {
                     .into(),
             });
         }
-        let mine = block(cfg.pso.population, cfg.robots as u32, cfg.robot as u32);
         let rejoin = Rejoin {
-            awaiting: mine.collect(),
+            awaiting: home_of(&cfg, cfg.robot),
             ..Rejoin::default()
         };
         let mut learner = Learner::holding(cfg, 0..0, Some(rejoin));
@@ -181,12 +180,13 @@ impl Learner {
         let np = cfg.pso.population;
         let k = slots_per_phase(np, cfg.robots as u32);
         Learner {
-            live: vec![true; cfg.robots as usize],
+            // Robots that may join are out of the run until they do.
+            live: (0..cfg.max_robots()).map(|r| r < cfg.robots).collect(),
             swarm: Swarm::new(cfg.pso.clone(), cfg.seed, held, k)
                 .with_record_ttl(cfg.record_ttl_s()),
             holder: (0..np).map(|p| (p / k) as RobotId).collect(),
             handing: BTreeMap::new(),
-            back: (0..cfg.robots)
+            back: (0..cfg.max_robots())
                 .map(|r| rejoin.is_some() && r == cfg.robot)
                 .collect(),
             cfg,
@@ -469,9 +469,7 @@ impl Learner {
         }
         self.live[r as usize] = true;
         self.back[r as usize] = true;
-        let np = self.cfg.pso.population;
-        let n = self.cfg.robots as u32;
-        let theirs: Vec<ParticleId> = block(np, n, r as u32).collect();
+        let theirs = home_of(&self.cfg, r);
         let mine: Vec<ParticleId> = theirs
             .iter()
             .copied()
@@ -746,4 +744,16 @@ impl Learner {
                 .and_then(|r| Some((r.at_tick?, r.taken.clone()))),
         }))
     }
+}
+
+/// The particles robot `r` holds once every robot of the run is in it: its
+/// block, but for those of the robots that may join; for one of those, its
+/// share ([`home`]). Handed to it when it joins or comes back.
+fn home_of(cfg: &AgentConfig, r: RobotId) -> Vec<ParticleId> {
+    home(
+        cfg.pso.population,
+        cfg.robots as u32,
+        cfg.max_robots() as u32,
+        r as u32,
+    )
 }

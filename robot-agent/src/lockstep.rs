@@ -104,7 +104,7 @@ pub struct LockstepAgent {
 impl LockstepAgent {
     /// The agent of `cfg.robot`, with the jobs of iteration 1 queued.
     pub fn new(cfg: AgentConfig) -> (LockstepAgent, Vec<Outgoing>) {
-        let robots = cfg.robots as usize;
+        let robots = cfg.max_robots() as usize;
         let (learner, out) = Learner::new(cfg);
         let mut agent = LockstepAgent::around(learner);
         agent.gate.taken = Some(vec![0; robots]);
@@ -319,7 +319,7 @@ impl LockstepAgent {
             // Back in a run in progress: the records counted so far are the
             // past; this process numbers its own after its predecessor's.
             let mut taken = obs.records.clone();
-            taken.resize(self.learner.config().robots as usize, 0);
+            taken.resize(self.learner.config().max_robots() as usize, 0);
             self.learner
                 .continue_numbering(taken.get(me).copied().unwrap_or(0));
             self.gate.taken = Some(taken);
@@ -575,6 +575,7 @@ mod tests {
         AgentConfig {
             robot,
             robots,
+            joiners: 0,
             seed: 3,
             pso: PsoParams {
                 population: 2 * robots as u32,

@@ -874,6 +874,7 @@ mod tests {
         AgentConfig {
             robot,
             robots,
+            joiners: 0,
             seed: 1,
             pso: PsoParams {
                 population: 2 * robots as u32,

@@ -365,6 +365,7 @@ mod tests {
         AgentConfig {
             robot,
             robots,
+            joiners: 0,
             seed: 5,
             pso: PsoParams {
                 population: 2 * robots as u32,

@@ -166,8 +166,15 @@ impl Default for KheperaConfig {
 pub struct WorldConfig {
     /// Side of the square arena, m.
     pub arena_side: f64,
-    /// Number of robots sharing the arena.
+    /// Number of robots sharing the arena: those of the run's start and those
+    /// that may join it (`joiners`).
     pub robots: usize,
+    /// Of `robots`, how many (the last ids) are robots that may join the run
+    /// after its start (SPEC §9.3; the experiment's `max_robots`, set from the
+    /// experiment, not from the world's section): out of the arena until their
+    /// agent joins, and not waited for at the start.
+    #[serde(skip)]
+    pub joiners: usize,
     /// Control period, s: one sensor read and one command per period.
     pub control_period: f64,
     /// Physics steps per control period.
@@ -213,6 +220,7 @@ impl Default for WorldConfig {
             robot: KheperaConfig::default(),
             leaves: Vec::new(),
             radio_range_m: None,
+            joiners: 0,
         }
     }
 }
@@ -297,12 +305,21 @@ impl WorldConfig {
                 problem: format!("must be between 1 and {}, got {}", u16::MAX, self.robots),
             });
         }
-        protocol::ScriptedLeave::check(&self.leaves, self.robots).map_err(|problem| {
-            ConfigError {
+        if self.joiners >= self.robots {
+            return Err(ConfigError {
+                field: "robots",
+                problem: format!(
+                    "has {} robots that may join of {}: at least one must start the run",
+                    self.joiners, self.robots
+                ),
+            });
+        }
+        protocol::ScriptedLeave::check(&self.leaves, self.robots - self.joiners).map_err(
+            |problem| ConfigError {
                 field: "leaves",
                 problem,
-            }
-        })?;
+            },
+        )?;
         if self.substeps == 0 {
             return Err(ConfigError {
                 field: "substeps",
@@ -348,6 +365,11 @@ impl WorldConfig {
             });
         }
         Ok(())
+    }
+
+    /// Robots of the run's start: ids `0..starters()` (the others may join).
+    pub fn starters(&self) -> usize {
+        self.robots - self.joiners.min(self.robots)
     }
 
     /// Ticks in an evaluation of `span` seconds: round(span / control period) (SPEC §1).

@@ -33,7 +33,10 @@ use crate::world::{Wheels, World};
 /// against the experiment's limits; and the run seed.
 pub fn world_from_experiment(e: &protocol::Experiment) -> Result<(WorldConfig, u64), ConfigError> {
     let mut c = WorldConfig::from_section(&e.world)?;
-    c.robots = e.robots as usize;
+    // Ids up to the limits' are of robots that may join (`max_robots`).
+    let max_robots = e.limits.robots.max(e.robots) as usize;
+    c.robots = max_robots;
+    c.joiners = max_robots - e.robots as usize;
     c.radio_range_m = e.radio_range_m;
     c.validate()?;
     if c.robot.max_wheel_speed != e.limits.max_wheel_speed {

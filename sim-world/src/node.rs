@@ -231,6 +231,12 @@ impl WorldNode {
         self.gone.len()
     }
 
+    /// Robots of the run's start (the others may join it later): the first
+    /// start waits for these.
+    fn starters(&self) -> usize {
+        self.lockstep.world().config().starters()
+    }
+
     /// A robot's agent appeared (`up`) or went.
     pub fn on_agent(&mut self, robot: usize, up: bool, now: Duration) -> Vec<WorldEvent> {
         if robot >= self.robots() {
@@ -319,7 +325,11 @@ impl WorldNode {
     /// Before the start: a robot is live when its agent is there, and, in a
     /// restart, has had an observation of the run.
     fn sync_waiting(&mut self, robot: usize) {
-        let live = self.alive[robot] && (!self.restart || self.started[robot]);
+        // One that may join is not of the start: it comes in by its notice.
+        let starter = robot < self.starters();
+        let live = self.alive[robot]
+            && (starter || self.restart)
+            && (!self.restart || self.started[robot]);
         self.lockstep.set_live(robot, live);
     }
 
@@ -418,7 +428,7 @@ impl WorldNode {
             return Vec::new();
         };
         let live = self.lockstep.live_count();
-        let everyone = live == self.robots();
+        let everyone = live >= self.starters();
         let go = if self.restart {
             everyone || (live > 0 && now.saturating_sub(last_arrival) >= self.config.settle)
         } else if everyone {

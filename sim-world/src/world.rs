@@ -136,10 +136,18 @@ impl World {
             config,
             seed,
         };
+        // Robots that may join are out of the arena until they do: not placed.
+        let starters = world.config.starters();
+        for r in starters..n {
+            world.alive[r] = false;
+        }
         world.begin_slot(SlotId {
             iteration: 0,
             slot: 0,
         });
+        for r in starters..n {
+            world.take_out(r);
+        }
         Ok(world)
     }
 

@@ -278,3 +278,74 @@ fn a_sigkilled_agent_restarted_and_one_asked_to_leave_take_their_particles_back(
     assert!(m[2].2 > 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A robot that was not in the run's start joins it (SPEC §9.3,
+/// `--max-robots`): a fifth agent process, started with a new id while four
+/// learn, comes in without `--rejoin`, is handed its share of the particles
+/// (⌊12 / 5⌋ = 2, the last of blocks 0 and 1), re-evaluates their personal
+/// bests once, and holds them at the end; nobody is declared dead.
+#[test]
+fn a_fifth_agent_joins_a_four_robot_run_and_ends_up_holding_particles() {
+    let dir = temp("join");
+    let (mut procs, endpoint) = swarm("join", 4, &dir);
+    let mut args = run_args(4, 12, 30, 4.0, &dir.join("out"));
+    args.extend(strings(&[
+        "--schedule",
+        "asynchronous",
+        "--max-robots",
+        "5",
+    ]));
+    args.extend(zenoh_args("join", &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    let world = procs.get("world").out.clone();
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while !events(&world).iter().any(|e| e["event"] == "started") {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the world never started"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let joiner = strings(&[
+        "--run",
+        "join",
+        "--id",
+        "4",
+        "--connect",
+        &endpoint,
+        "--patience",
+        "60",
+    ]);
+    procs.0.push(spawn("robot-agent", "agent-4", &joiner, &dir));
+    procs.finish(Duration::from_secs(300));
+    let z = summary(&dir.join("out"));
+    assert_eq!(held(&z), (0..12).collect::<Vec<u64>>(), "{}", z["holders"]);
+    assert_eq!(
+        z["holders"]["4"],
+        serde_json::json!([2, 5]),
+        "{}",
+        z["holders"]
+    );
+    assert_eq!(
+        z["holders"]["0"],
+        serde_json::json!([0, 1]),
+        "{}",
+        z["holders"]
+    );
+    assert_eq!(
+        z["holders"]["1"],
+        serde_json::json!([3, 4]),
+        "{}",
+        z["holders"]
+    );
+    assert_eq!(z["evaluations"], 12 * 30 * 2 + 2);
+    let faults = z["faults"].as_array().unwrap();
+    assert!(faults.is_empty(), "{faults:?}");
+    let m = membership(&z);
+    assert_eq!(m.len(), 1, "{m:?}");
+    assert_eq!((m[0].0.as_str(), m[0].1), ("join", 4), "{m:?}");
+    assert!(m[0].2 > 0, "it came in during the run: {m:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -16,6 +16,12 @@ pub struct RunConfig {
     pub seed: u64,
     /// Robots learning at once in the arena.
     pub robots: usize,
+    /// Robots the run may hold (SPEC §9.3): agents with ids from `robots` up
+    /// to `max_robots - 1` may join it after its start, and the particles are
+    /// rebalanced (each takes ⌊Np / max_robots⌋). Unset: `robots`, nobody joins.
+    /// The asynchronous schedule only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_robots: Option<usize>,
     /// Evaluation span te, s.
     pub eval_span_s: f64,
     /// Evaluations of the final test of the best controller.
@@ -47,6 +53,7 @@ impl Default for RunConfig {
             name: "run".into(),
             seed: 1,
             robots: 1,
+            max_robots: None,
             eval_span_s: 150.0,
             final_evaluations: 40,
             final_span_s: 30.0,
@@ -74,6 +81,10 @@ pub struct Overrides {
     /// Robots learning at once in the arena.
     #[arg(long, value_name = "N")]
     pub robots: Option<usize>,
+    /// Robots the run may hold: agents with ids from N_START (`--robots`) up
+    /// to N - 1 may join it while it runs (the asynchronous schedule).
+    #[arg(long = "max-robots", value_name = "N")]
+    pub max_robots: Option<usize>,
     /// Population size Np.
     #[arg(long, value_name = "NP")]
     pub population: Option<u32>,
@@ -266,6 +277,9 @@ impl RunConfig {
         if let Some(v) = o.robots {
             self.robots = v;
         }
+        if let Some(v) = o.max_robots {
+            self.max_robots = Some(v);
+        }
         o.apply_pso(&mut self.pso);
         if let Some(v) = o.eval_span_s {
             self.eval_span_s = v;
@@ -321,7 +335,30 @@ impl RunConfig {
                 );
             }
         }
-        self.world.robots = self.robots;
+        let max_robots = self.max_robots();
+        if max_robots < self.robots || max_robots > u16::MAX as usize {
+            return invalid(
+                "max_robots",
+                format!(
+                    "must be between `robots` ({}) and {}, got {max_robots}",
+                    self.robots,
+                    u16::MAX
+                ),
+            );
+        }
+        if max_robots > self.robots && self.pso.schedule != Schedule::Asynchronous {
+            return invalid(
+                "max_robots",
+                format!(
+                    "is {max_robots}, more than the {} robots of the start, but robots join a run \
+                     in progress only in the asynchronous schedule: set `pso.schedule = \
+                     \"asynchronous\"`",
+                    self.robots
+                ),
+            );
+        }
+        self.world.robots = max_robots;
+        self.world.joiners = max_robots - self.robots;
         // The world waits for a robot due back by the script.
         self.world.leaves.clone_from(&self.leave);
         if !self.leave.is_empty() && self.body.kind != robot_agent::body::Kind::Sim {
@@ -407,7 +444,8 @@ impl RunConfig {
     /// What every message of this run must respect.
     pub fn limits(&self) -> protocol::Limits {
         protocol::Limits {
-            robots: self.robots as u16,
+            // Ids are below it: those of the start and those that may join.
+            robots: self.max_robots() as u16,
             population: self.pso.population,
             dim: self.pso.dim,
             iterations: self.pso.iterations,
@@ -445,6 +483,11 @@ impl RunConfig {
             });
         }
         Ok(c)
+    }
+
+    /// Robots the run may hold: `max_robots`, by default `robots`.
+    pub fn max_robots(&self) -> usize {
+        self.max_robots.unwrap_or(self.robots)
     }
 
     /// Control ticks of one learning evaluation.

@@ -50,6 +50,8 @@ pub enum Note {
     Left(usize, u64, Vec<u32>),
     /// A new process of this robot's agent comes back into the run.
     Rejoining(usize),
+    /// A robot that was not in the run's start joins it (`max_robots`).
+    Joining(usize),
     /// A process of a robot of another body or controller tried to come back.
     RejoinRefused(usize, String),
 }
@@ -110,7 +112,10 @@ pub fn default_stall_after(config: &RunConfig) -> Duration {
 /// The books of one run.
 #[derive(Debug, Clone)]
 pub struct Follower {
+    /// Robots of the run's start.
     robots: usize,
+    /// Robots the run may hold: ids from `robots` on may join it.
+    max_robots: usize,
     population: u32,
     started: Duration,
     slots_per_iteration: u64,
@@ -164,15 +169,17 @@ impl Follower {
     /// The books of `config` (validated), opened at `now`.
     pub fn new(config: &RunConfig, now: Duration) -> Follower {
         let robots = config.robots;
+        let max_robots = config.max_robots();
         Follower {
             robots,
+            max_robots,
             population: config.pso.population,
             started: now,
             slots_per_iteration: config.pso.population.div_ceil(robots as u32) as u64
                 * (config.pso.reevals as u64 + 1),
             iterations: config.pso.iterations,
             final_evaluations: config.final_evaluations as u64,
-            agents: vec![false; robots],
+            agents: vec![false; max_robots],
             // Real bodies need no world: it is never waited for.
             world: !config.body.kind.needs_world(),
             worldless: !config.body.kind.needs_world(),
@@ -182,8 +189,10 @@ impl Follower {
             finals: BTreeMap::new(),
             faults: Vec::new(),
             rows_seen: 0,
-            dead: vec![false; robots],
-            left: vec![false; robots],
+            dead: vec![false; max_robots],
+            // A robot that may join is out of the run until it does, as one
+            // that left: its process appearing, or going, is no fault.
+            left: (0..max_robots).map(|r| r >= robots).collect(),
             membership: Vec::new(),
             rejoin_since: Vec::new(),
             control_period: config.world.control_period,
@@ -233,7 +242,7 @@ impl Follower {
 
     /// Whether the world and every agent are there (to start following).
     pub fn everyone_is_there(&self) -> bool {
-        self.world && self.agents.iter().all(|a| *a)
+        self.world && self.agents[..self.robots].iter().all(|a| *a)
     }
 
     /// Whether the world is up, and the robots whose agent has not appeared.
@@ -272,12 +281,12 @@ impl Follower {
     /// say it came back, and it is waited for again.
     fn came_in_at(&mut self, robot: RobotId, since: u64) -> Option<Note> {
         let r = robot as usize;
-        if since == 0 || r >= self.robots {
+        if since == 0 || r >= self.max_robots {
             return None;
         }
         let of_robot = |i: &usize| {
             let e = &self.membership[*i];
-            e.event == "rejoin" && e.robot == robot
+            (e.event == "rejoin" || e.event == "join") && e.robot == robot
         };
         let known = (0..self.membership.len())
             .filter(of_robot)
@@ -292,12 +301,13 @@ impl Follower {
             self.rejoin_since[i] = Some(since);
             return None;
         }
+        let (event, note) = self.coming_in(r);
         self.dead[r] = false;
         self.left[r] = false;
         self.agents[r] = true;
         self.rejoin_since.push(Some(since));
         self.membership.push(crate::run::result::Membership {
-            event: "rejoin".into(),
+            event: event.into(),
             robot,
             tick: since,
             sim_s: since as f64 * self.control_period,
@@ -305,7 +315,18 @@ impl Follower {
             particles: Vec::new(),
             particles_from: "none".into(),
         });
-        Some(Note::Rejoining(r))
+        Some(note)
+    }
+
+    /// What robot `r` coming into the run is: a join, the first time a robot
+    /// that was not in the run's start comes in; otherwise a rejoin.
+    fn coming_in(&self, r: usize) -> (&'static str, Note) {
+        let before = self.membership.iter().any(|e| e.robot as usize == r);
+        if r >= self.robots && !before {
+            ("join", Note::Joining(r))
+        } else {
+            ("rejoin", Note::Rejoining(r))
+        }
     }
 
     /// The final reports taken so far, by robot.
@@ -332,7 +353,7 @@ impl Follower {
     /// iteration under way, or their end once every iteration is in.
     pub fn stall(&self, waited: Duration, bound: Duration) -> Stall {
         let k = self.iteration_under_way();
-        let live = (0..self.robots).filter(|r| self.agents[*r] && !self.dead[*r]);
+        let live = (0..self.max_robots).filter(|r| self.agents[*r] && !self.dead[*r]);
         let (iteration, waiting_for) = if k > self.iterations {
             let w = live
                 .filter(|r| !self.finals.contains_key(&(*r as RobotId)))
@@ -355,8 +376,12 @@ impl Follower {
             iteration,
             waiting_for,
             world_up: (!self.worldless).then_some(self.world),
-            gone: (0..self.robots)
+            // A robot that may join and has not is not gone.
+            gone: (0..self.max_robots)
                 .filter(|r| self.dead[*r] || (self.left[*r] && !self.agents[*r]))
+                .filter(|r| {
+                    *r < self.robots || self.membership.iter().any(|e| e.robot as usize == *r)
+                })
                 .collect(),
         }
     }
@@ -400,7 +425,7 @@ impl Follower {
             }
             Role::Agent => {
                 let r = id as usize;
-                if r >= self.robots {
+                if r >= self.max_robots {
                     return notes;
                 }
                 if !up && self.left[r] {
@@ -434,7 +459,7 @@ impl Follower {
     /// An agent's notice of a planned leave, at `now`.
     pub fn on_leaving(&mut self, l: &protocol::Leaving, now: Duration) -> Vec<Note> {
         let r = l.robot as usize;
-        if r >= self.robots || self.left[r] {
+        if r >= self.max_robots || self.left[r] {
             return Vec::new();
         }
         self.left[r] = true;
@@ -457,7 +482,7 @@ impl Follower {
     /// is refused (the world and the agents refuse it too).
     pub fn on_joining(&mut self, j: &protocol::Joining, now: Duration) -> Vec<Note> {
         let r = j.robot as usize;
-        if r >= self.robots {
+        if r >= self.max_robots {
             return Vec::new();
         }
         let kind = if self.worldless { None } else { Some("sim") };
@@ -486,13 +511,14 @@ impl Follower {
                 ),
             )];
         }
+        let (event, note) = self.coming_in(r);
         self.dead[r] = false;
         self.left[r] = false;
         self.agents[r] = true;
         self.finals.remove(&(r as RobotId));
         self.rejoin_since.push(None);
         self.membership.push(crate::run::result::Membership {
-            event: "rejoin".into(),
+            event: event.into(),
             robot: j.robot,
             tick: 0,
             sim_s: 0.0,
@@ -500,7 +526,7 @@ impl Follower {
             particles: Vec::new(),
             particles_from: "none".into(),
         });
-        vec![Note::Rejoining(r)]
+        vec![note]
     }
 
     /// Catches up on a run in progress from the agents' histories, for a
@@ -558,7 +584,7 @@ impl Follower {
     /// live agent has sent its own.
     pub fn is_over(&self) -> bool {
         !self.finals.is_empty()
-            && (0..self.robots)
+            && (0..self.max_robots)
                 .filter(|r| self.agents[*r])
                 .all(|r| self.finals.contains_key(&(r as RobotId)))
     }
@@ -645,7 +671,17 @@ impl Follower {
             let (Some(who), FaultKind::AgentLost { adopted, .. }) = (f.who, &mut f.kind) else {
                 continue;
             };
-            let own = block(config.pso.population, self.robots as u32, who.id);
+            // Its first particles: its block, or a joiner's share.
+            let own: Vec<u32> = if (who.id as usize) < self.robots {
+                block(config.pso.population, self.robots as u32, who.id).collect()
+            } else {
+                robot_agent::swarm::home(
+                    config.pso.population,
+                    self.robots as u32,
+                    self.max_robots as u32,
+                    who.id,
+                )
+            };
             *adopted = Some(
                 self.finals
                     .iter()

@@ -289,7 +289,7 @@ impl Mesh {
             tokens: BTreeSet::new(),
             world: None,
             epoch: 0,
-            agents: (0..config.robots).map(|_| None).collect(),
+            agents: (0..config.max_robots()).map(|_| None).collect(),
             coordinator: None,
             script,
             timed: Vec::new(),
@@ -374,7 +374,9 @@ impl Mesh {
         match &self.world {
             Some(w) => {
                 let l = w.node.lockstep();
-                let live: Vec<usize> = (0..self.config.robots).filter(|&r| l.is_live(r)).collect();
+                let live: Vec<usize> = (0..self.config.max_robots())
+                    .filter(|&r| l.is_live(r))
+                    .collect();
                 out.push(format!(
                     "world: tick {}, running {}, live {live:?}, next timer {:?}",
                     l.tick(),

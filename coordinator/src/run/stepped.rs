@@ -36,7 +36,8 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
     let experiment = config.experiment(&config.name);
     let (world_config, seed) =
         world_from_experiment(&experiment).expect("the world config was validated");
-    let n = world_config.robots;
+    // The robots of the start (those that may join are not scripted here).
+    let n = world_config.starters();
     let world = World::new(world_config, seed).expect("the world config was validated");
     let mut s = Stepped {
         agents: Vec::with_capacity(n),

@@ -66,14 +66,14 @@ pub async fn open(
     let zargs = &zargs.member(run, bus::secure::Identity::Coordinator);
     if let Some(m) = zargs.secured()? {
         let manifest = bus::secure::check(&m)?;
-        if (manifest.robots as usize) < config.robots {
+        if (manifest.robots as usize) < config.max_robots() {
             anyhow::bail!(
-                "the certificates in {} are for {} robots, the run has {}: make them with \
+                "the certificates in {} are for {} robots, the run may hold {}: make them with \
                  `coordinator certs --run {run} --robots {}`",
                 m.dir.display(),
                 manifest.robots,
-                config.robots,
-                config.robots
+                config.max_robots(),
+                config.max_robots()
             );
         }
     }
@@ -321,6 +321,11 @@ impl<'a> Edge<'a> {
                     "agent_rejoining",
                     Some(r),
                     format!("agent {r} is coming back into the run; its particles will be handed back"),
+                ),
+                Note::Joining(r) => (
+                    "agent_joining",
+                    Some(r),
+                    format!("agent {r} joins the run (it was not in its start); particles will be handed to it"),
                 ),
                 Note::RejoinRefused(r, why) => ("rejoin_refused", Some(r), why),
             };

@@ -40,7 +40,7 @@ pub use params::{ParamError, PsoParams, Schedule, Topology};
 use pso::{best_ref, initial, personal_best};
 pub use pso::{neighbourhood, neighbourhood_size, neighbours, Neighbours};
 use schedule::BySlot;
-pub use schedule::{block, slots_per_phase, Job, JobKind};
+pub use schedule::{block, home, slots_per_phase, Job, JobKind};
 
 /// What the swarm is told.
 #[derive(Debug, Clone, PartialEq)]

@@ -26,6 +26,40 @@ pub fn block(population: u32, agents: u32, agent: u32) -> Range<u32> {
     lo..hi
 }
 
+/// The particles robot `robot` holds when every robot of a run that starts
+/// with `robots` and may grow to `max_robots` is in it (SPEC §9.3): a robot
+/// of the start holds its [`block`] but for the particles the robots that may
+/// join take; a robot that joins (id `robots..max_robots`) takes ⌊Np /
+/// max_robots⌋, one at a time from the end of the largest block left (the
+/// lowest robot on a tie), the first joiner first. The particles are handed
+/// to it when it joins, and back to it when it comes back: a fixed rule of
+/// (Np, robots, max_robots), so every agent agrees on it whatever it heard.
+/// With `max_robots == robots` it is the block.
+pub fn home(population: u32, robots: u32, max_robots: u32, robot: u32) -> Vec<u32> {
+    let mut blocks: Vec<Vec<u32>> = (0..robots)
+        .map(|r| block(population, robots, r).collect())
+        .collect();
+    let share = population / max_robots.max(1);
+    let mut joined: Vec<Vec<u32>> = Vec::new();
+    for _ in robots..max_robots {
+        let mut mine = Vec::new();
+        for _ in 0..share {
+            let largest = (0..blocks.len())
+                .max_by_key(|r| (blocks[*r].len(), std::cmp::Reverse(*r)))
+                .filter(|r| !blocks[*r].is_empty());
+            if let Some(r) = largest {
+                mine.extend(blocks[r].pop());
+            }
+        }
+        mine.sort_unstable();
+        joined.push(mine);
+    }
+    match robot.checked_sub(robots) {
+        None => blocks.get(robot as usize).cloned().unwrap_or_default(),
+        Some(j) => joined.get(j as usize).cloned().unwrap_or_default(),
+    }
+}
+
 /// k = ⌈Np / agents⌉: slots in one phase of an iteration.
 pub fn slots_per_phase(population: u32, agents: u32) -> u32 {
     population.div_ceil(agents.max(1))

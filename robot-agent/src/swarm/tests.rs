@@ -35,6 +35,38 @@ fn blocks_are_contiguous_and_cover_the_population() {
 }
 
 #[test]
+fn the_homes_of_a_run_that_may_grow_split_the_population_once_and_evenly() {
+    // Nobody may join: the blocks.
+    for r in 0..3 {
+        assert_eq!(home(10, 3, 3, r), block(10, 3, r).collect::<Vec<_>>());
+    }
+    // 24 particles on 8 robots, a 9th may join: it takes ⌊24 / 9⌋ = 2, the
+    // last of blocks 0 and 1.
+    assert_eq!(home(24, 8, 9, 8), [2, 5]);
+    assert_eq!(home(24, 8, 9, 0), [0, 1]);
+    assert_eq!(home(24, 8, 9, 2), [6, 7, 8]);
+    for (np, robots, max) in [(24, 8, 9), (24, 8, 16), (10, 3, 7), (5, 2, 8), (100, 1, 4)] {
+        let mut all: Vec<u32> = (0..max).flat_map(|r| home(np, robots, max, r)).collect();
+        all.sort_unstable();
+        assert_eq!(all, (0..np).collect::<Vec<_>>(), "{np} {robots} {max}");
+        let sizes: Vec<usize> = (0..max).map(|r| home(np, robots, max, r).len()).collect();
+        let share = (np / max) as usize;
+        assert!(
+            sizes[robots as usize..].iter().all(|s| *s == share),
+            "{sizes:?}"
+        );
+        let most = *sizes.iter().max().unwrap();
+        let least_start = *sizes[..robots as usize].iter().min().unwrap();
+        assert!(
+            most - least_start <= 1 || share == 0,
+            "{np} {robots} {max}: {sizes:?}"
+        );
+    }
+    // Past the run's robots: nothing.
+    assert!(home(24, 8, 9, 9).is_empty());
+}
+
+#[test]
 fn ring_neighbours_are_by_index_and_cross_agent_boundaries() {
     assert_eq!(neighbourhood(10, 0), [9, 0, 1]);
     assert_eq!(neighbourhood(10, 9), [8, 9, 0]);

@@ -314,7 +314,19 @@ async fn learn_on(
         recovery_ticks: (cfg.body.recovery_s / cfg.control_period_s).round() as u64,
         max_bus_failures: args.body.max_bus_failures,
     });
-    let (node, first) = match (args.rejoin, rt) {
+    // A robot that may join (an id from the run's `robots` up to its
+    // `max_robots`) comes into the run in progress as a rejoiner does: it
+    // holds nothing until its share of the particles is handed to it.
+    let rejoin = args.rejoin || cfg.is_joiner();
+    if cfg.is_joiner() {
+        tracing::info!(
+            robot = id,
+            robots = cfg.robots,
+            max_robots = cfg.max_robots(),
+            "joining the run in progress"
+        );
+    }
+    let (node, first) = match (rejoin, rt) {
         (true, rt) => {
             // This process's own number, to tell it from the one before.
             let process = std::time::SystemTime::now()
@@ -376,7 +388,7 @@ async fn learn_on(
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut started_token = None;
-    if args.rejoin {
+    if rejoin {
         linked_to_the_others(session, &run, id, experiment.robots).await?;
     }
     let edge = Edge {
@@ -615,7 +627,7 @@ const REJOIN_LINKS_WAIT: Duration = Duration::from_secs(5);
 const REJOIN_SETTLE: Duration = Duration::from_secs(1);
 
 /// Waits until this new process of robot `me` sees the liveliness token of
-/// every other agent of the run (or [`REJOIN_LINKS_WAIT`]), then
+/// every other agent of the run's start, ids `0..robots` (or [`REJOIN_LINKS_WAIT`]), then
 /// [`REJOIN_SETTLE`]. Peers do not relay and this process reaches the others
 /// through gossip after it reaches the world: a record another agent publishes
 /// before it knows this process's subscriptions never arrives, and once the
@@ -644,7 +656,7 @@ async fn linked_to_the_others(
             _ => None,
         })
         .collect();
-        if seen.len() + 1 >= robots as usize {
+        if (0..robots as u32).all(|r| r == me as u32 || seen.contains(&r)) {
             tokio::time::sleep(REJOIN_SETTLE).await;
             return Ok(());
         }
