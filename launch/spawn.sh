@@ -3,7 +3,7 @@
 # coordinator, each a separate process talking over zenoh on loopback.
 #
 #   launch/spawn.sh N [--run NAME] [--out DIR] [--port P] [--realtime] [--view [ADDR]]
-#                     [--secure [DIR]] [--away S] [coordinator run options...]
+#                     [--secure [DIR]] [--away S] [--join S] [coordinator run options...]
 #
 # With no options, N robots run the limited-time experiment of SPEC §7
 # (experiments/limited-time.toml: Np 24, Ni 30, te 20 s, Nre 1). Options after N are
@@ -26,8 +26,11 @@
 # a planned leave (its particles adopted, its robot out of the arena), and after
 # --away S seconds (default 5) a new process started with --rejoin brings the
 # robot back; an agent that leaves by the experiment's [[leave]] (or --leave
-# ROBOT,AT_S,FOR_S) comes back the same way. The script exits with the
-# coordinator's status.
+# ROBOT,AT_S,FOR_S) comes back the same way. With `--max-robots M` (the
+# asynchronous schedule), robots N..M-1 may join the run while it learns: --join S
+# starts their agents S seconds after the others (without it, start one by hand
+# with the printed command); each is handed its share of the particles. The
+# script exits with the coordinator's status.
 set -euo pipefail
 
 usage() { sed -n '2,/^set -e/{/^#/p}' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
@@ -43,6 +46,7 @@ view=""
 port=""
 secure=""
 away=5""
+join=""
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --run) run=$2; shift 2 ;;
@@ -56,11 +60,26 @@ while [[ $# -gt 0 ]]; do
     --away)
       [[ $# -ge 2 && "$2" =~ ^[0-9]+([.][0-9]+)?$ ]] || { echo "spawn.sh: --away needs a number of seconds" >&2; exit 2; }
       away=$2; shift 2 ;;
+    --join)
+      [[ $# -ge 2 && "$2" =~ ^[0-9]+([.][0-9]+)?$ ]] || { echo "spawn.sh: --join needs a number of seconds" >&2; exit 2; }
+      join=$2; shift 2 ;;
     -h|--help) usage ;;
     *) pass+=("$1"); shift ;;
   esac
 done
 out=${out:-runs/$run}
+# Robots that may join (`--max-robots M` among the coordinator's options).
+max=$n
+for ((k = 0; k < ${#pass[@]}; k++)); do
+  case "${pass[$k]}" in
+    --max-robots) max=${pass[$((k + 1))]:-$n} ;;
+    --max-robots=*) max=${pass[$k]#--max-robots=} ;;
+  esac
+done
+[[ "$max" =~ ^[0-9]+$ ]] || { echo "spawn.sh: --max-robots needs a number of robots, got '$max'" >&2; exit 2; }
+if [[ -n "$join" && "$max" -le "$n" ]]; then
+  echo "spawn.sh: --join starts the robots that may join: give --max-robots M (more than $n)" >&2; exit 2
+fi
 bin=${SWARM_BIN:-$root/target/release}
 if [[ -z "${SWARM_BIN:-}" ]]; then
   echo "building (release) if needed..." >&2
@@ -75,7 +94,7 @@ scheme=tcp
 secure_flags=()
 if [[ -n "$secure" ]]; then
   [[ "$secure" == auto ]] && secure="$out/certs"
-  "$bin/coordinator" certs --run "$run" --robots "$n" --out "$secure" >&2
+  "$bin/coordinator" certs --run "$run" --robots "$(( max > n ? max : n ))" --out "$secure" >&2
   scheme=quic
   secure_flags=(--secure "$secure")
 fi
@@ -111,6 +130,12 @@ for ((i = 0; i < n; i++)); do
   agent "$i" &
   pids+=($!); agents+=($!)
 done
+if [[ -n "$join" ]]; then
+  for ((i = n; i < max; i++)); do
+    ( sleep "$join"; echo "agent $i joins the run"; agent "$i" ) &
+    pids+=($!); agents+=($!)
+  done
+fi
 if [[ ${#pass[@]} -eq 0 ]]; then
   pass=(--config "$root/experiments/limited-time.toml")
 fi
@@ -135,6 +160,9 @@ echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoin
 echo "rehearse a battery swap:       kill -TERM <agent pid>, or $bin/coordinator leave --run $run --robot K --connect $endpoint ${secure_flags[*]}"
 echo "                               (asynchronous schedule: it leaves, and is back in $away s)"
 echo "bring a killed agent K back:   $bin/robot-agent --run $run --id K --connect $endpoint ${secure_flags[*]} --rejoin >>$out/logs/agent-K.log 2>&1 &"
+if [[ "$max" -gt "$n" ]]; then
+  echo "add robot K ($n..$((max - 1))):        $bin/robot-agent --run $run --id K --connect $endpoint ${secure_flags[*]} >>$out/logs/agent-K.log 2>&1 &"
+fi
 echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out ${secure_flags[*]}"
 wait $coordinator
 status=$?

@@ -550,3 +550,40 @@ fn only_the_asynchronous_schedule_may_grow_and_only_up_to_max_robots() {
         "{e}"
     );
 }
+
+#[test]
+fn a_scripted_join_is_the_same_run_in_the_local_driver_and_the_mesh() {
+    for (at_s, robot) in [(6.0, 4u16), (20.0, 4)] {
+        let mut c = joinable();
+        c.join = vec![protocol::ScriptedJoin { robot, at_s }];
+        c.validate().unwrap();
+        let what = format!("robot {robot} joins at {at_s} s");
+        let local = run_learning(&c, &LocalOptions::default(), &Silent);
+        let mesh = run_mesh(&c, &[]).unwrap();
+        assert_same(&mesh.outcome.result, &local, &what);
+        let m = &local.membership;
+        assert_eq!(m.len(), 1, "{what}: {m:?}");
+        assert_eq!((m[0].event.as_str(), m[0].robot), ("join", robot), "{what}");
+        let period = c.world.control_period;
+        assert_eq!(
+            m[0].tick,
+            (at_s / period).round() as u64 + 1,
+            "{what}: in at the end of the tick it is due, seen from the next"
+        );
+        assert_eq!(m[0].particles, home(12, 4, 5, 4), "{what}");
+        assert_eq!(
+            local.evaluations,
+            c.pso.evaluations() + 2,
+            "{what}: plus the re-evaluations of the two particles handed over"
+        );
+        assert_eq!(mesh.finals[&robot].particles, home(12, 4, 5, 4), "{what}");
+        assert!(mesh.outcome.faults.is_empty(), "{what}");
+    }
+    // A join of a robot of the start, or of one past `max_robots`, is refused.
+    for robot in [2u16, 5] {
+        let mut c = joinable();
+        c.join = vec![protocol::ScriptedJoin { robot, at_s: 5.0 }];
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("`join`") && e.contains("4..5"), "{e}");
+    }
+}

@@ -164,3 +164,51 @@ impl ScriptedLeave {
         Ok(())
     }
 }
+
+/// A scripted join (the experiment's `[[join]]`, SPEC §9.3): robot `robot`, not
+/// one of the run's start (an id from `robots` up to `max_robots`), comes into
+/// the run at `at_s` simulated seconds; the world waits for its agent there, so
+/// that the run is the same whichever process comes in how fast.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScriptedJoin {
+    /// The robot.
+    pub robot: RobotId,
+    /// When it comes in, simulated seconds from the start of the run.
+    pub at_s: f64,
+}
+
+impl ScriptedJoin {
+    /// The world tick it comes in at, with control period `period` s.
+    pub fn at_tick(&self, period: f64) -> u64 {
+        (self.at_s / period).round() as u64
+    }
+
+    /// Checks a script for a run of `robots` robots at its start that may hold
+    /// `max_robots`: each entry a robot that may join, once, at a positive
+    /// finite time. The error names the entry (1-based) and what is wrong.
+    pub fn check(script: &[ScriptedJoin], robots: usize, max_robots: usize) -> Result<(), String> {
+        for (i, j) in script.iter().enumerate() {
+            let n = i + 1;
+            let r = j.robot as usize;
+            if r < robots || r >= max_robots {
+                return Err(format!(
+                    "join {n}: robot {r} is not one that may join the run (ids {robots}..{max_robots}: \
+                     from `robots` up to `max_robots`)"
+                ));
+            }
+            if !(j.at_s.is_finite() && j.at_s > 0.0) {
+                return Err(format!(
+                    "join {n}: `at_s` must be a positive number of simulated seconds, got {}",
+                    j.at_s
+                ));
+            }
+            if script[..i].iter().any(|k| k.robot == j.robot) {
+                return Err(format!(
+                    "join {n}: robot {r} joins once (it is in the run after)"
+                ));
+            }
+        }
+        Ok(())
+    }
+}

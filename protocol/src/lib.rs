@@ -31,7 +31,9 @@ pub mod telemetry;
 pub mod validate;
 pub mod world_to_agent;
 
-pub use agent_to_agent::{Joining, Leaving, ParticleBest, ParticleState, ScriptedLeave};
+pub use agent_to_agent::{
+    Joining, Leaving, ParticleBest, ParticleState, ScriptedJoin, ScriptedLeave,
+};
 pub use agent_to_coordinator::{
     FinalReport, History, IterationReport, Outage, ParticleSummary, ScheduleStats, TickTiming,
 };

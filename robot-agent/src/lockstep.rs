@@ -322,6 +322,12 @@ impl LockstepAgent {
             taken.resize(self.learner.config().max_robots() as usize, 0);
             self.learner
                 .continue_numbering(taken.get(me).copied().unwrap_or(0));
+            // Records heard before this process came in are of that past too:
+            // a process started at its return has none of them, and what it
+            // needs of them the holders publish again when it is back.
+            self.gate
+                .pending
+                .retain(|(from, seq), _| taken.get(*from as usize).is_none_or(|t| seq > t));
             self.gate.taken = Some(taken);
         }
         // A robot back in the run: what its earlier process published and

@@ -198,6 +198,10 @@ pub struct WorldConfig {
     /// same whichever process comes back how fast.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub leaves: Vec<protocol::ScriptedLeave>,
+    /// Scripted joins (the experiment's `[[join]]`, set by the coordinator):
+    /// the world waits for a robot that joins by the script at its time.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub joins: Vec<protocol::ScriptedJoin>,
     /// The radio's range, m, when the swarm's neighbours are those in range
     /// (`pso.radio_range_m` with `pso.topology = "range"`, set from the
     /// experiment, not from the world's section): observations say whom each
@@ -219,6 +223,7 @@ impl Default for WorldConfig {
             wall_ir_reflectance: 1.0,
             robot: KheperaConfig::default(),
             leaves: Vec::new(),
+            joins: Vec::new(),
             radio_range_m: None,
             joiners: 0,
         }
@@ -314,6 +319,12 @@ impl WorldConfig {
                 ),
             });
         }
+        protocol::ScriptedJoin::check(&self.joins, self.starters(), self.robots).map_err(
+            |problem| ConfigError {
+                field: "joins",
+                problem,
+            },
+        )?;
         protocol::ScriptedLeave::check(&self.leaves, self.robots - self.joiners).map_err(
             |problem| ConfigError {
                 field: "leaves",

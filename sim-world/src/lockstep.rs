@@ -101,6 +101,11 @@ impl Lockstep {
     /// Lockstep around `world`; `epoch` names this incarnation of the world.
     pub fn new(world: World, epoch: u64) -> Lockstep {
         let n = world.config().robots;
+        // A robot that joins by the script is waited for at its time.
+        let period = world.config().control_period;
+        let due_back = (world.config().joins.iter())
+            .map(|j| (j.robot as usize, j.at_tick(period)))
+            .collect();
         Lockstep {
             world,
             epoch,
@@ -115,7 +120,7 @@ impl Lockstep {
             coming_back: Vec::new(),
             joined: Vec::new(),
             left: Vec::new(),
-            due_back: Vec::new(),
+            due_back,
             steps: 0,
             slots: 0,
         }
@@ -162,6 +167,10 @@ impl Lockstep {
         self.world.set_alive(r, live);
         if !live {
             self.commands[r] = None;
+        } else {
+            // An agent of the run (one that joined by the script, reconnecting
+            // to a restarted world) is not waited for again.
+            self.due_back.retain(|(q, _)| *q != r);
         }
     }
 

@@ -315,6 +315,7 @@ fn print_outcome(out: &Path, summary: &Summary) {
     for m in &summary.membership {
         let what = match m.event.as_str() {
             "leave" => "left (a planned leave); its particles adopted",
+            "join" => "joined the run; its share of the particles handed to it",
             _ => "came back; particles handed back",
         };
         println!(

@@ -45,6 +45,11 @@ pub struct RunConfig {
     /// The asynchronous schedule and simulated bodies only.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub leave: Vec<protocol::ScriptedLeave>,
+    /// Scripted joins (`[[join]] robot = 8, at_s = 1200`, simulated seconds;
+    /// SPEC §9.3): a robot that may join (`max_robots`) comes into the run at
+    /// `at_s`; the world waits for its agent there. Simulated bodies only.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub join: Vec<protocol::ScriptedJoin>,
 }
 
 impl Default for RunConfig {
@@ -62,6 +67,7 @@ impl Default for RunConfig {
             world: WorldConfig::default(),
             body: robot_agent::body::BodyConfig::default(),
             leave: Vec::new(),
+            join: Vec::new(),
         }
     }
 }
@@ -150,6 +156,21 @@ pub struct Overrides {
     /// `[[leave]]`; the asynchronous schedule only).
     #[arg(long = "leave", value_name = "ROBOT,AT_S,FOR_S", value_parser = parse_leave)]
     pub leave: Option<Vec<protocol::ScriptedLeave>>,
+    /// A scripted join: robot ROBOT (one of `--max-robots`) comes into the run
+    /// at AT_S simulated seconds (again for more; replaces the file's
+    /// `[[join]]`).
+    #[arg(long = "join", value_name = "ROBOT,AT_S", value_parser = parse_join)]
+    pub join: Option<Vec<protocol::ScriptedJoin>>,
+}
+
+/// Parses `--join ROBOT,AT_S`.
+fn parse_join(s: &str) -> Result<protocol::ScriptedJoin, String> {
+    let bad = || format!("`{s}`: give ROBOT,AT_S (simulated seconds), e.g. 8,1200");
+    let (robot, at) = s.split_once(',').ok_or_else(bad)?;
+    Ok(protocol::ScriptedJoin {
+        robot: robot.trim().parse().map_err(|_| bad())?,
+        at_s: at.trim().parse().map_err(|_| bad())?,
+    })
 }
 
 /// Parses `--leave ROBOT,AT_S,FOR_S`.
@@ -299,6 +320,9 @@ impl RunConfig {
         if let Some(v) = &o.leave {
             self.leave.clone_from(v);
         }
+        if let Some(v) = &o.join {
+            self.join.clone_from(v);
+        }
     }
 
     /// Checks every value; call once after overrides. Fills `world.robots`.
@@ -361,6 +385,16 @@ impl RunConfig {
         self.world.joiners = max_robots - self.robots;
         // The world waits for a robot due back by the script.
         self.world.leaves.clone_from(&self.leave);
+        self.world.joins.clone_from(&self.join);
+        if !self.join.is_empty() && self.body.kind != robot_agent::body::Kind::Sim {
+            return invalid(
+                "join",
+                format!(
+                    "scripts robots of a simulated world; a `{}` body joins when its agent starts",
+                    self.body.kind
+                ),
+            );
+        }
         if !self.leave.is_empty() && self.body.kind != robot_agent::body::Kind::Sim {
             return invalid(
                 "leave",
@@ -372,15 +406,11 @@ impl RunConfig {
             );
         }
         self.world.validate().map_err(|e| ConfigError::Invalid {
-            field: if e.field == "robots" || e.field == "leaves" {
-                if e.field == "leaves" {
-                    "leave"
-                } else {
-                    "robots"
-                }
-                .to_string()
-            } else {
-                format!("world.{}", e.field)
+            field: match e.field {
+                "leaves" => "leave".to_string(),
+                "joins" => "join".to_string(),
+                "robots" => "robots".to_string(),
+                other => format!("world.{other}"),
             },
             problem: e.problem,
         })?;

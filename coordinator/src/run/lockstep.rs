@@ -318,6 +318,11 @@ impl Mesh {
         for r in 0..self.config.robots as RobotId {
             self.start_agent(r)?;
         }
+        // As launch/spawn.sh --join: the agents of the robots that join by the
+        // script start with the others (the world takes them in at their time).
+        for j in self.config.join.clone() {
+            self.start_rejoiner(j.robot)?;
+        }
         // A run needs at most every slot of every iteration plus waits; this bound
         // only turns a protocol bug into an error instead of a hang.
         let c = &self.config;

@@ -36,11 +36,12 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
     let experiment = config.experiment(&config.name);
     let (world_config, seed) =
         world_from_experiment(&experiment).expect("the world config was validated");
-    // The robots of the start (those that may join are not scripted here).
+    // The robots of the start; those that may join come in by the script.
     let n = world_config.starters();
+    let max = world_config.robots;
     let world = World::new(world_config, seed).expect("the world config was validated");
     let mut s = Stepped {
-        agents: Vec::with_capacity(n),
+        agents: Vec::with_capacity(max),
         lockstep: Lockstep::new(world, 1),
         mail: VecDeque::new(),
         books: Books::default(),
@@ -52,10 +53,11 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
         let cfg =
             AgentConfig::from_experiment(r, &experiment).expect("the experiment was validated");
         let (agent, out) = LockstepAgent::new(cfg);
-        s.agents.push(agent);
+        s.agents.push(Some(agent));
         s.mail.extend(out.into_iter().map(|o| (r, o)));
         s.lockstep.set_live(r as usize, true);
     }
+    s.agents.resize_with(max, || None);
     let total = config.pso.evaluations() + config.final_evaluations as u64;
     progress.start(total, "evaluations");
     let last = config.pso.iterations;
@@ -67,18 +69,22 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
         s.deliver();
         if s.agents
             .iter()
+            .flatten()
             .all(|a| a.has_left() || a.learner().is_done())
         {
             break;
         }
         if let Some(r) = s.lockstep.awaited() {
-            // The robot that left is due back: a new agent brings it.
+            // The robot that left is due back, or one joins by the script: a
+            // new agent brings it.
             let cfg = AgentConfig::from_experiment(r as RobotId, &experiment)
                 .expect("the experiment was validated");
             let (agent, out) =
                 LockstepAgent::rejoining(cfg, 1).expect("leaves need the asynchronous schedule");
-            retired += s.agents[r].learner().swarm().evaluations();
-            s.agents[r] = agent;
+            if let Some(old) = &s.agents[r] {
+                retired += old.learner().swarm().evaluations();
+            }
+            s.agents[r] = Some(agent);
             s.mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
             s.deliver();
         }
@@ -86,7 +92,10 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
             for r in &obs.joined {
                 s.books.joined(*r, obs.tick, config, started);
             }
-            let out = s.agents[obs.robot as usize].on_observation(&obs);
+            let Some(agent) = s.agents[obs.robot as usize].as_mut() else {
+                continue;
+            };
+            let out = agent.on_observation(&obs);
             s.mail.extend(out.into_iter().map(|o| (obs.robot, o)));
         }
         s.deliver();
@@ -118,6 +127,7 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
         let evaluations: u64 = retired
             + s.agents
                 .iter()
+                .flatten()
                 .map(|a| a.learner().swarm().evaluations())
                 .sum::<u64>();
         progress.advance(evaluations.saturating_sub(counted));
@@ -133,7 +143,8 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
 
 /// The world, the agents and the messages between them.
 struct Stepped<'a> {
-    agents: Vec<LockstepAgent>,
+    /// By robot; `None` for a robot that may join and has not.
+    agents: Vec<Option<LockstepAgent>>,
     lockstep: Lockstep,
     mail: VecDeque<(RobotId, Outgoing)>,
     books: Books,
@@ -182,6 +193,7 @@ impl Stepped<'_> {
             };
             // A record goes to every other agent.
             for (r, a) in self.agents.iter_mut().enumerate() {
+                let Some(a) = a else { continue };
                 if r != from as usize {
                     let out = a.on_record(record.clone());
                     self.mail.extend(out.into_iter().map(|o| (r as RobotId, o)));
@@ -205,8 +217,8 @@ fn left(l: &protocol::Leaving, config: &RunConfig, started: Instant) -> Membersh
 }
 
 /// Whether any agent is in an evaluation (its robot drives this tick).
-fn driving(agents: &[LockstepAgent]) -> bool {
-    agents.iter().any(|a| a.assignment().is_some())
+fn driving(agents: &[Option<LockstepAgent>]) -> bool {
+    agents.iter().flatten().any(|a| a.assignment().is_some())
 }
 
 /// What reached the coordinator's side.
@@ -224,10 +236,17 @@ impl Books {
         let seen = self
             .membership
             .iter()
-            .any(|m| m.event == "rejoin" && m.robot == r && m.tick == tick);
+            .any(|m| m.event != "leave" && m.robot == r && m.tick == tick);
+        // A robot not of the start comes in first by a join.
+        let before = self.membership.iter().any(|m| m.robot == r);
+        let event = if r as usize >= config.robots && !before {
+            "join"
+        } else {
+            "rejoin"
+        };
         if !seen {
             self.membership.push(Membership {
-                event: "rejoin".into(),
+                event: event.into(),
                 robot: r,
                 tick,
                 sim_s: tick as f64 * config.world.control_period,
@@ -286,7 +305,7 @@ impl Books {
 
 /// Each rejoin's particles, from the final report of the agent that came back.
 pub fn fill_rejoined(membership: &mut [Membership], finals: &BTreeMap<RobotId, FinalReport>) {
-    for m in membership.iter_mut().filter(|m| m.event == "rejoin") {
+    for m in membership.iter_mut().filter(|m| m.event != "leave") {
         let back = finals
             .get(&m.robot)
             .and_then(|f| f.rejoined.as_ref())
