@@ -349,3 +349,59 @@ fn a_fifth_agent_joins_a_four_robot_run_and_ends_up_holding_particles() {
     assert!(m[0].2 > 0, "it came in during the run: {m:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A scripted join (`--join 4,10`) carried out by real processes: the fifth
+/// agent starts with the others (as `launch/spawn.sh --join 0` does), the world
+/// takes its robot in at 10 simulated seconds, and the run is the local
+/// driver's bit for bit.
+#[test]
+fn a_scripted_join_carried_out_by_real_processes_is_the_local_drivers_run_bit_for_bit() {
+    let dir = temp("sjoin");
+    let extra = strings(&[
+        "--schedule",
+        "asynchronous",
+        "--max-robots",
+        "5",
+        "--join",
+        "4,10",
+    ]);
+    let (mut procs, endpoint) = swarm("sjoin", 4, &dir);
+    let mut args = run_args(4, 12, 5, 2.0, &dir.join("out"));
+    args.extend(extra.iter().cloned());
+    args.extend(zenoh_args("sjoin", &endpoint));
+    procs
+        .0
+        .push(spawn("coordinator", "coordinator", &args, &dir));
+    let joiner = strings(&[
+        "--run",
+        "sjoin",
+        "--id",
+        "4",
+        "--connect",
+        &endpoint,
+        "--patience",
+        "60",
+    ]);
+    procs.0.push(spawn("robot-agent", "agent-4", &joiner, &dir));
+    procs.finish(Duration::from_secs(240));
+    let z = summary(&dir.join("out"));
+    let l = local_with(4, 12, 5, 2.0, &dir.join("local"), &extra);
+    assert_same_learning(&z, &l);
+    assert_eq!(membership(&z), membership(&l));
+    let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
+    let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
+    assert_eq!(zi, li);
+    let m = membership(&z);
+    assert_eq!(m.len(), 1, "{m:?}");
+    // In at the end of tick round(10 / 0.032) = 313, seen from the next.
+    assert_eq!((m[0].0.as_str(), m[0].1, m[0].2), ("join", 4, 314));
+    assert_eq!(m[0].3, serde_json::json!([2, 5]));
+    assert_eq!(z["holders"]["4"], serde_json::json!([2, 5]));
+    assert_eq!(z["evaluations"], 12 * 5 * 2 + 2);
+    assert!(
+        z["faults"].as_array().unwrap().is_empty(),
+        "{}",
+        z["faults"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
