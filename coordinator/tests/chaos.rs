@@ -132,7 +132,7 @@ fn handed_back(mesh: &coordinator::run::lockstep::MeshResult) -> usize {
         .result
         .membership
         .iter()
-        .filter(|m| m.event == "rejoin")
+        .filter(|m| m.event == "rejoin" || m.event == "join")
         .map(|m| m.particles.len())
         .sum()
 }
@@ -167,8 +167,12 @@ fn broken(c: &RunConfig, script: &[Scripted]) -> Option<String> {
 fn minimize() {
     let fails = |c: &RunConfig, script: &[Scripted]| broken(c, script);
     let seed: u64 = std::env::var("SEED").unwrap().parse().unwrap();
-    let c = config(seed);
-    let mut script = chaos(seed, 8, 150, 2500);
+    // JOIN=1: the chaos of a run that robots join.
+    let (c, mut script) = if std::env::var("JOIN").is_ok() {
+        joining_chaos(seed)
+    } else {
+        (config(seed), chaos(seed, 8, 150, 2500))
+    };
     let first = fails(&c, &script).expect("it passes");
     println!("seed {seed}: {first}");
     // Cut the script at the shortest failing prefix, then drop faults one by one.
@@ -274,5 +278,60 @@ fn chaos_of_kills_rejoins_leaves_stops_and_world_restarts_holds_each_particle_an
         if let Some(why) = broken(&c, &script) {
             panic!("seed {seed}: {why}\n{script:?}");
         }
+    }
+}
+
+/// The chaos of `seed` in a run of 8 robots that may grow to 10: robots 8 and
+/// 9 join at random ticks before 600, and from then on take their part of the
+/// faults with the others (killed and brought back, leaving, stopped).
+fn joining_chaos(seed: u64) -> (RunConfig, Vec<Scripted>) {
+    let mut c = config(seed);
+    c.max_robots = Some(10);
+    c.validate().unwrap();
+    let mut d = Draw(seed ^ 0x5eed);
+    let joins = [(8, 40 + d.below(200)), (9, 300 + d.below(200))];
+    let mut script: Vec<Scripted> = joins
+        .iter()
+        .map(|&(robot, tick)| Scripted::Rejoin { robot, tick })
+        .collect();
+    let joined = |robot: u16, tick: u64| joins.iter().all(|&(r, t)| r != robot || tick > t + 100);
+    script.extend(chaos(seed, 10, 150, 2500).into_iter().filter(|f| match *f {
+        Scripted::Kill { robot, tick }
+        | Scripted::Leave { robot, tick }
+        | Scripted::Rejoin { robot, tick }
+        | Scripted::Hang { robot, tick, .. } => joined(robot, tick),
+        _ => true,
+    }));
+    (c, script)
+}
+
+#[test]
+fn chaos_with_two_robots_joining_holds_each_particle_and_counts_each_evaluation_once() {
+    // Seeds 0..40 passed here (about 25 s); seed 13 first found a Hang of an
+    // agent already stopped (a faster run than the script meant) restarting
+    // its pause clock, so that it never noticed: a bug of the test bed, fixed.
+    for seed in 0..8u64 {
+        let (c, script) = joining_chaos(seed);
+        if let Some(why) = broken(&c, &script) {
+            panic!("seed {seed}: {why}\n{script:?}");
+        }
+        // Both came in, and took part in the faults after.
+        let mesh = run_mesh(&c, &script).unwrap();
+        let m = &mesh.outcome.result.membership;
+        for robot in [8, 9] {
+            assert!(
+                m.iter().any(|e| e.event == "join" && e.robot == robot),
+                "seed {seed}: robot {robot} never joined: {m:?}"
+            );
+        }
+        let later = script.iter().skip(2).filter(|f| {
+            matches!(f, Scripted::Kill { robot, .. } | Scripted::Leave { robot, .. }
+                | Scripted::Hang { robot, .. } if *robot >= 8)
+        });
+        println!(
+            "seed {seed}: {} faults, {} of them on the joiners",
+            script.len(),
+            later.count()
+        );
     }
 }

@@ -931,6 +931,12 @@ impl Mesh {
                     robot, duration, ..
                 } => {
                     if let Some(a) = self.agents[robot as usize].as_mut() {
+                        if a.hung.is_some() {
+                            // SIGSTOP of a stopped process does nothing (the
+                            // ticks of a run can pass faster than the script
+                            // meant, while the others go on without it).
+                            continue;
+                        }
                         let _ = a.pause.tick(self.now);
                         a.hung = Some((self.now, self.now + duration));
                         self.timed
