@@ -161,7 +161,7 @@ echo "rehearse a battery swap:       kill -TERM <agent pid>, or $bin/coordinator
 echo "                               (asynchronous schedule: it leaves, and is back in $away s)"
 echo "bring a killed agent K back:   $bin/robot-agent --run $run --id K --connect $endpoint ${secure_flags[*]} --rejoin >>$out/logs/agent-K.log 2>&1 &"
 if [[ "$max" -gt "$n" ]]; then
-  echo "add robot K ($n..$((max - 1))):        $bin/robot-agent --run $run --id K --connect $endpoint ${secure_flags[*]} >>$out/logs/agent-K.log 2>&1 &"
+  echo "add robot K (ids $n to $((max - 1))):  $bin/robot-agent --run $run --id K --connect $endpoint ${secure_flags[*]} >>$out/logs/agent-K.log 2>&1 &"
 fi
 echo "re-attach a killed coordinator: $bin/coordinator attach --run $run --connect $endpoint --out $out ${secure_flags[*]}"
 wait $coordinator
