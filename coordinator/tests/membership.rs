@@ -5,6 +5,8 @@
 //! agent at the end, the rejoiner holding its own again, the evaluation count
 //! exact); and what cannot come back is refused with a clear error.
 
+use std::time::Duration;
+
 use coordinator::run::local::{run_learning, LocalOptions};
 use coordinator::run::lockstep::{run_mesh, MeshResult, Scripted};
 use coordinator::run::result::{RunResult, Silent};
@@ -586,4 +588,68 @@ fn a_scripted_join_is_the_same_run_in_the_local_driver_and_the_mesh() {
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("`join`") && e.contains("4..5"), "{e}");
     }
+}
+
+#[test]
+fn a_coordinator_that_attaches_after_a_join_and_a_rejoin_lists_both_from_the_reports() {
+    // The first coordinator dies after robot 4 joined and robot 1 came back;
+    // the one that attaches never had their notices: it hears both from the
+    // histories' reports (their `since`) and the final reports.
+    let c = joinable();
+    let np = c.pso.population;
+    let script = [
+        Scripted::Rejoin {
+            robot: 4,
+            tick: 150,
+        },
+        Scripted::Kill {
+            robot: 1,
+            tick: 300,
+        },
+        Scripted::Rejoin {
+            robot: 1,
+            tick: 400,
+        },
+        Scripted::Attach {
+            tick: 700,
+            after: Duration::from_secs(2),
+        },
+    ];
+    let mesh = run_mesh(&c, &script).unwrap();
+    let r = &mesh.outcome.result;
+    assert_eq!(mesh.held(), (0..np).collect::<Vec<_>>());
+    let mut m: Vec<(&str, u16, Vec<u32>)> = r
+        .membership
+        .iter()
+        .map(|e| {
+            let mut ps = e.particles.clone();
+            ps.sort_unstable();
+            (e.event.as_str(), e.robot, ps)
+        })
+        .collect();
+    m.sort_by_key(|e| e.1);
+    assert_eq!(
+        m,
+        [
+            ("rejoin", 1, home(np, 4, 5, 1)),
+            ("join", 4, home(np, 4, 5, 4))
+        ],
+        "{:?}",
+        r.membership
+    );
+    assert!(
+        r.membership.iter().all(|e| e.tick > 0),
+        "{:?}",
+        r.membership
+    );
+    assert_eq!(r.evaluations, c.pso.evaluations() + 2 + 2);
+    let kinds: Vec<String> = mesh
+        .outcome
+        .faults
+        .iter()
+        .map(|f| format!("{:?}", f.kind))
+        .collect();
+    // The kill before the attach is not known to the new coordinator: the
+    // histories carry the reports, not the deaths of a process replaced since.
+    assert_eq!(kinds, ["Reattached"]);
 }
