@@ -432,6 +432,13 @@ impl Follower {
                     self.agents[r] = false;
                     return notes;
                 }
+                if up && self.left[r] {
+                    // A process of a robot out of the run (it left, or may
+                    // join): in the run once its notice or its reports say
+                    // it came in, not before, so that the run's end never
+                    // waits for one that was not taken in.
+                    return notes;
+                }
                 if !up && self.agents[r] && !self.finals.contains_key(&(r as RobotId)) {
                     self.faults.push(Fault {
                         who: Some(Who::agent(r as RobotId)),
