@@ -33,12 +33,32 @@ pub fn bin(name: &str) -> PathBuf {
     path
 }
 
-/// A free TCP port on loopback.
+/// A free port on loopback (TCP and UDP, for QUIC), below Linux's ephemeral
+/// range (32768-60999): a port the kernel hands out for a bind to port 0 (as
+/// every zenoh session's own listener asks) could be taken by another test's
+/// process between this check and the world's bind, which then fails with
+/// "address already in use" (seen once here in a full run of the tests).
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos() as u64);
+    let mut x = (std::process::id() as u64) << 32 ^ now ^ NEXT.fetch_add(1, Ordering::Relaxed);
+    for _ in 0..1000 {
+        // splitmix64: spread the tries over the range.
+        x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = x;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        let port = 20_000 + ((z ^ (z >> 31)) % 12_000) as u16;
+        let free = std::net::TcpListener::bind(("127.0.0.1", port)).is_ok()
+            && std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok();
+        if free {
+            return port;
+        }
+    }
+    panic!("no free port in 20000..32000 on loopback")
 }
 
 /// A fresh folder for one test.
