@@ -18,7 +18,11 @@ one fault at a time, each recovered before the next) it:
                     swap): the agent ends with the status of a planned leave,
                     and a new process brings it back;
   knock             an outside client with a foreign run's certificates asks a
-                    robot to leave: it must be refused, and the robot stays.
+                    robot to leave: it must be refused, and the robot stays;
+  join              starts the agent of a robot that was not in the run's start
+                    (each run may hold N + 1, `--max-robots`): it joins, is
+                    handed its share of the particles, and from then on takes
+                    its part of the other faults (once per run).
 
 A cut link between hosts is not among them: tests/tests/crosshost.rs cuts one
 in a routed three-namespace network.
@@ -54,6 +58,7 @@ KINDS = [
     "agent-stop",
     "leave",
     "knock",
+    "join",
 ]
 CRASH_SIGNALS = {
     signal.SIGSEGV,
@@ -272,13 +277,17 @@ class Soak:
             "outcome": None,
             "wall_s": None,
         }
+        # With joins, a robot that was not in the start may join each run.
+        run["joiner"] = a.robots if "join" in a.kinds else None
+        run["joined"] = False
+        most = a.robots + (1 if run["joiner"] is not None else 0)
         scheme = "tcp" if a.plain else "quic"
         run["endpoint"] = f"{scheme}/127.0.0.1:{port}"
         run["secure"] = []
         if not a.plain:
             certs = folder / "certs"
             subprocess.run(
-                [str(self.bin / "coordinator"), "certs", "--run", name, "--robots", str(a.robots),
+                [str(self.bin / "coordinator"), "certs", "--run", name, "--robots", str(most),
                  "--out", str(certs)],
                 check=True, capture_output=True,
             )
@@ -300,7 +309,7 @@ class Soak:
                "--schedule", "asynchronous", "--population", str(a.population),
                "--iterations", str(a.iterations), "--eval-span", str(a.eval_span),
                "--final-evals", "3", "--final-span", "4", "--seed", str(1000 + k),
-               "--patience", "60"] + run["secure"]
+               "--patience", "60", "--max-robots", str(most)] + run["secure"]
         p = Proc(self, "coordinator", "coordinator", cmd, folder)
         p.role = "coordinator"
         self.add(run, "coordinator", p)
@@ -323,17 +332,20 @@ class Soak:
         p.role = "world"
         self.add(run, "world", p)
 
-    def start_agent(self, run, i, rejoin):
+    def start_agent(self, run, i, rejoin, joiner=False):
         # A process that comes back just as the run ends finds no world: it
         # gives up after its patience, which the soak accepts (see `exited`).
+        # A joiner (an id past the start's) comes in as a rejoiner does, by
+        # its id alone (no --rejoin).
+        late = rejoin or joiner
         cmd = [str(self.bin / "robot-agent"), "--run", run["name"], "--id", str(i), "--connect",
-               run["endpoint"], "--patience", "30" if rejoin else "60"] + run["secure"]
+               run["endpoint"], "--patience", "30" if late else "60"] + run["secure"]
         if rejoin:
             cmd.append("--rejoin")
         role = f"agent-{i}"
         p = Proc(self, "agent", self.again(run, role), cmd, Path(run["folder"]), robot=i)
         p.role = role
-        p.rejoiner = rejoin
+        p.rejoiner = late
         self.add(run, role, p)
 
     def inject(self, run):
@@ -341,10 +353,13 @@ class Soak:
         kinds = list(a.kinds)
         if run["attached"] and "coordinator-kill" in kinds:
             kinds.remove("coordinator-kill")  # one kill of the coordinator per run
+        if run["joined"] and "join" in kinds:
+            kinds.remove("join")  # one join per run
         if not kinds:
             return
         procs = run["procs"]
-        alive = [i for i in range(a.robots) if procs[f"agent-{i}"].alive()]
+        robots = range(a.robots + (1 if run["joined"] else 0))
+        alive = [i for i in robots if procs[f"agent-{i}"].alive()]
         if not alive:
             return
         kind = self.rng.choice(kinds)
@@ -387,6 +402,15 @@ class Soak:
             self.command(run, "leave", robot, fault, [
                 str(self.bin / "coordinator"), "leave", "--run", run["name"], "--robot",
                 str(robot), "--connect", run["endpoint"], "--patience", "20"] + run["secure"])
+        elif kind == "join":
+            robot = run["joiner"]
+            fault["robot"] = robot
+            run["joined"] = True
+            self.say(f"  fault: agent {robot} joins the run (not in its start)")
+            self.start_agent(run, robot, rejoin=False, joiner=True)
+            run["rejoins"] += 1
+            # Checked with the run: its join listed and its particles counted.
+            self.survived(fault)
         elif kind == "knock":
             foreign = self.out / "foreign-certs"
             if not foreign.exists():
@@ -633,7 +657,7 @@ class Soak:
         if held != list(range(a.population)):
             self.fail(run, f"run {k}: particles held {held}, not 0..{a.population - 1} each once")
         base = a.population * a.iterations * 2  # limited-time.toml: Nre 1
-        rejoins = [m for m in z["membership"] if m["event"] == "rejoin"]
+        rejoins = [m for m in z["membership"] if m["event"] in ("rejoin", "join")]
         # Every rejoin's list is exact (`particles_from`: its final report, or
         # the reports that flag each personal best re-evaluated as handed back;
         # one that never reported re-evaluated nothing that counts).
