@@ -318,15 +318,17 @@ impl Follower {
         Some(note)
     }
 
-    /// What robot `r` coming into the run is: a join, the first time a robot
-    /// that was not in the run's start comes in; otherwise a rejoin.
+    /// What robot `r` coming into the run is ([`Membership::coming_in`]), and
+    /// its note.
     fn coming_in(&self, r: usize) -> (&'static str, Note) {
-        let before = self.membership.iter().any(|e| e.robot as usize == r);
-        if r >= self.robots && !before {
-            ("join", Note::Joining(r))
+        let event =
+            crate::run::result::Membership::coming_in(r as RobotId, self.robots, &self.membership);
+        let note = if event == "join" {
+            Note::Joining(r)
         } else {
-            ("rejoin", Note::Rejoining(r))
-        }
+            Note::Rejoining(r)
+        };
+        (event, note)
     }
 
     /// The final reports taken so far, by robot.

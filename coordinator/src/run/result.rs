@@ -75,8 +75,9 @@ pub struct RunResult {
 /// `summary.json`'s `membership` lists it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Membership {
-    /// `leave` (a planned leave) or `rejoin` (a new process brought the robot
-    /// back).
+    /// `leave` (a planned leave), `rejoin` (a new process brought the robot
+    /// back) or `join` (a robot not of the run's start came in, the first
+    /// time; [`Membership::coming_in`]).
     pub event: String,
     /// The robot.
     pub robot: RobotId,
@@ -97,4 +98,18 @@ pub struct Membership {
     /// `none` (it died before it reported: tick 0, and no re-evaluation of
     /// its counts).
     pub particles_from: String,
+}
+
+impl Membership {
+    /// The event of robot `robot` coming into a run that started with
+    /// `robots` robots and has seen `before`: `join` the first time a robot
+    /// not of the start comes in, otherwise `rejoin`.
+    pub fn coming_in(robot: RobotId, robots: usize, before: &[Membership]) -> &'static str {
+        let seen = before.iter().any(|m| m.robot == robot);
+        if robot as usize >= robots && !seen {
+            "join"
+        } else {
+            "rejoin"
+        }
+    }
 }

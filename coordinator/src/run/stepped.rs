@@ -237,13 +237,7 @@ impl Books {
             .membership
             .iter()
             .any(|m| m.event != "leave" && m.robot == r && m.tick == tick);
-        // A robot not of the start comes in first by a join.
-        let before = self.membership.iter().any(|m| m.robot == r);
-        let event = if r as usize >= config.robots && !before {
-            "join"
-        } else {
-            "rejoin"
-        };
+        let event = Membership::coming_in(r, config.robots, &self.membership);
         if !seen {
             self.membership.push(Membership {
                 event: event.into(),
