@@ -273,6 +273,108 @@ fn sigterm_mid_evaluation_is_a_planned_leave_that_stops_both_wheels() {
     }
 }
 
+/// The case the leave and rejoin exist for (SPEC §9.3): a Khepera III taken
+/// out of a run for a battery swap and put back, with no world. Its agent is
+/// SIGTERMed mid-run (a planned leave: the wheels stop, the others adopt its
+/// particles), a new agent process on the same robot comes back with
+/// `--rejoin` and is handed its particles again; meanwhile a fourth robot,
+/// not in the run's start (`max_robots = 4`), joins it and takes its share.
+/// Records count when they arrive, so the run is not reproducible, but its
+/// invariants are: every particle held once at the end, each by its home,
+/// and every evaluation counted once (plus one re-evaluation of each particle
+/// taken back or taken on).
+#[test]
+fn a_khepera3_away_for_a_battery_swap_comes_back_with_its_particles_and_a_fourth_joins() {
+    let dir = temp("k3-swap");
+    let arena = Arena::new(4, 1.0, Duration::from_millis(16), 5);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = config(
+        &dir,
+        "name = \"swap\"\nseed = 5\nrobots = 3\nmax_robots = 4\neval_span_s = 1.0\n\
+         final_evaluations = 2\nfinal_span_s = 1.0\n[pso]\npopulation = 8\niterations = 6\n\
+         reevals = 0\nschedule = \"asynchronous\"\n[world]\ncontrol_period = 0.016\n\
+         [body]\nkind = \"khepera3\"\nrecovery_s = 0.25\n",
+    );
+    let out = dir.join("out");
+    let mut procs = Procs(vec![coordinator("swap", &cfg, &endpoint, &out, &dir)]);
+    for r in 0..3 {
+        procs
+            .0
+            .push(agent("swap", r, "khepera3", &arena.i2c(r), &endpoint, &dir));
+    }
+    wait_for_event(&dir.join("agent-1.out"), "ready", Duration::from_secs(60));
+    // A few evaluations in, robot 1 is taken out: its wheels stop.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while arena.robot(1).set_point(0) == 0 && arena.robot(1).set_point(1) == 0 {
+        assert!(Instant::now() < deadline, "robot 1's wheels never turned");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_secs(3));
+    signal("-TERM", procs.get("agent-1").pid());
+    let status = procs.get("agent-1").wait(Duration::from_secs(10));
+    assert_eq!(status.code(), Some(3), "a planned leave: {status}");
+    procs.get("agent-1").expect = e2e::Expect::Anything;
+    let k = arena.robot(1);
+    assert_eq!((k.set_point(0), k.set_point(1)), (0, 0), "robot 1 left");
+    // The swap, then the same robot back with a new process; and robot 3
+    // joins.
+    std::thread::sleep(Duration::from_secs(1));
+    let mut back = agent_args("swap", 1, "khepera3", &arena.i2c(1), &endpoint);
+    back.push("--rejoin".into());
+    procs
+        .0
+        .push(spawn("robot-agent", "agent-1-back", &back, &dir));
+    procs
+        .0
+        .push(agent("swap", 3, "khepera3", &arena.i2c(3), &endpoint, &dir));
+    procs.finish(Duration::from_secs(240));
+    let s = summary(&out);
+    let mut held: Vec<u64> = s["holders"]
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
+        .collect();
+    held.sort_unstable();
+    assert_eq!(held, (0..8).collect::<Vec<u64>>(), "{}", s["holders"]);
+    // Blocks [0, 1, 2], [3, 4, 5], [6, 7]; the joiner takes ⌊8 / 4⌋ = 2, the
+    // last of blocks 0 and 1.
+    for (r, home) in [
+        ("0", vec![0, 1]),
+        ("1", vec![3, 4]),
+        ("2", vec![6, 7]),
+        ("3", vec![2, 5]),
+    ] {
+        assert_eq!(s["holders"][r], serde_json::json!(home), "{}", s["holders"]);
+    }
+    assert_eq!(s["evaluations"], 8 * 6 + 2 + 2);
+    let events: Vec<(String, u64)> = s["membership"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            (
+                m["event"].as_str().unwrap().to_string(),
+                m["robot"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    for e in [("leave", 1), ("rejoin", 1), ("join", 3)] {
+        assert!(
+            events.contains(&(e.0.to_string(), e.1)),
+            "{e:?} in {events:?}"
+        );
+    }
+    assert_eq!(events.len(), 3, "{events:?}");
+    assert_eq!(s["faults"].as_array().unwrap().len(), 0, "{}", s["faults"]);
+    // Every robot's wheels stopped at the end.
+    for r in 0..4 {
+        let k = arena.robot(r);
+        assert_eq!((k.set_point(0), k.set_point(1)), (0, 0), "robot {r}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Sends `signal` to `pid`.
 fn signal(signal: &str, pid: u32) {
     assert!(Command::new("kill")
