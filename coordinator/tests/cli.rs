@@ -197,6 +197,84 @@ fn benchmark_writes_one_row_per_run() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// `compare` of two tables: runs of one configuration from other seeds are not
+/// told apart; runs of a much shorter search are, and `--fail-on-difference`
+/// then exits with 1; tables that cannot be compared say why.
+#[test]
+fn compare_tells_a_changed_configuration_from_other_seeds_of_the_same() {
+    let dir = temp_dir("compare");
+    let bench = |name: &str, iterations: &str, seed: &str| {
+        let out = dir.join(name);
+        let o = coordinator()
+            .args(["benchmark", "--function", "sphere", "--population", "10"])
+            .args(["--iterations", iterations, "--runs", "20", "--seed", seed])
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    let (a, b, c) = (
+        bench("a", "40", "1"),
+        bench("b", "40", "101"),
+        bench("c", "2", "1"),
+    );
+    let json = |x: &PathBuf, y: &PathBuf| -> serde_json::Value {
+        let o = coordinator()
+            .arg("compare")
+            .arg(x)
+            .arg(y.join("runs.csv"))
+            .arg("--json")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let same = json(&a, &b);
+    let row = &same["rows"][0];
+    assert_eq!(
+        (row["point"].as_str(), row["n_a"].as_u64()),
+        (Some("sphere"), Some(20))
+    );
+    assert_eq!(row["measure"], "best_value");
+    // Samples of one distribution: a p this low would come one time in a thousand.
+    assert!(row["mann_whitney_p"].as_f64().unwrap() > 1e-3, "{same}");
+    let changed = json(&a, &c);
+    assert_eq!(changed["differ"], 1, "{changed}");
+    assert!(changed["rows"][0]["mann_whitney_p"].as_f64().unwrap() < 1e-6);
+    let o = coordinator()
+        .arg("compare")
+        .arg(&a)
+        .arg(&c)
+        .arg("--fail-on-difference")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("differs"));
+    // A folder with no table, and a sweep's table against a benchmark's.
+    let o = coordinator()
+        .arg("compare")
+        .arg(&a)
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("runs.csv"));
+    let sweep = dir.join("sweep.csv");
+    std::fs::write(&sweep, "experiment,point,final_fitness_mean\nx,p,0.5\n").unwrap();
+    let o = coordinator()
+        .arg("compare")
+        .arg(&a)
+        .arg(&sweep)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("`function`") && e.contains("`point`"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A smoke test: the benchmark runs and prints its shape; speed is never asserted.
 #[test]
 fn smoke_bench_sim_prints_one_json_object_per_robot_count() {

@@ -11,6 +11,7 @@ mod bench_sim;
 mod bench_study;
 mod benchmark;
 mod certs;
+mod compare;
 mod leave;
 mod merge;
 mod plan;
@@ -27,6 +28,7 @@ pub use bench_sim::BenchSimArgs;
 pub use bench_study::BenchStudyArgs;
 pub use benchmark::BenchmarkArgs;
 pub use certs::CertsArgs;
+pub use compare::CompareArgs;
 pub use leave::LeaveArgs;
 pub use merge::MergeArgs;
 pub use plan::PlanArgs;
@@ -78,6 +80,11 @@ pub enum Command {
     Sweep(SweepArgs),
     /// Joins the folders of several shards of one sweep into one.
     Merge(MergeArgs),
+    /// Two tables of runs (sweep or benchmark folders, or their runs.csv)
+    /// compared point by point and measure by measure, by the Mann-Whitney U
+    /// and Kolmogorov-Smirnov tests: are the results after a change the same
+    /// as before?
+    Compare(CompareArgs),
     /// Figures, tables and tests of a sweep folder, as markdown with images.
     Report(ReportArgs),
     /// A zenoh router for runs whose processes cannot reach each other directly
@@ -107,6 +114,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::BenchStudy(a) => a.execute(),
         Command::Sweep(a) => a.execute(),
         Command::Merge(a) => a.execute(),
+        Command::Compare(a) => a.execute(),
         Command::Report(a) => a.execute(),
         Command::Router(a) => a.execute(),
         Command::View(a) => a.execute(),

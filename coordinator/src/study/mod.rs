@@ -10,7 +10,10 @@
 //! - [`functions`]: the benchmark functions of SPEC §6 and their runs with the
 //!   same swarm.
 //! - [`plan`]: the time-budget guidelines of SPEC §7.
+//! - [`compare`]: two tables of runs compared point by point (before and
+//!   after a change).
 
+pub mod compare;
 pub mod exec;
 pub mod functions;
 pub mod grid;
