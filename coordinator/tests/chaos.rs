@@ -126,6 +126,41 @@ fn explore() {
     }
 }
 
+/// Every seed of `SEEDS` (`a..b`, default `0..100`) through [`broken`], in the
+/// chaos above or, with `JOIN=1`, in that of a run robots join; prints each
+/// seed that breaks an invariant and a tally, and fails if any did (`SEEDS=0..500
+/// JOIN=1 cargo nextest run -p coordinator --test chaos --run-ignored only
+/// many_seeds --no-capture`). A seed it names is minimised with `minimize`.
+#[test]
+#[ignore]
+fn many_seeds() {
+    let range = std::env::var("SEEDS").unwrap_or_else(|_| "0..100".into());
+    let (a, b) = range
+        .split_once("..")
+        .and_then(|(a, b)| Some((a.parse::<u64>().ok()?, b.parse::<u64>().ok()?)))
+        .expect("SEEDS is a range a..b");
+    let join = std::env::var("JOIN").is_ok();
+    let mut bad = Vec::new();
+    for seed in a..b {
+        let (c, script) = if join {
+            joining_chaos(seed)
+        } else {
+            (config(seed), chaos(seed, 8, 150, 2500))
+        };
+        if let Some(why) = broken(&c, &script) {
+            println!("seed {seed}: {why}");
+            bad.push(seed);
+        }
+    }
+    println!(
+        "{} of {} seeds broke an invariant{}: {bad:?}",
+        bad.len(),
+        b.saturating_sub(a),
+        if join { " (with joins)" } else { "" }
+    );
+    assert!(bad.is_empty());
+}
+
 /// The particles handed back at the rejoins the summary lists.
 fn handed_back(mesh: &coordinator::run::lockstep::MeshResult) -> usize {
     mesh.outcome
@@ -165,7 +200,14 @@ fn broken(c: &RunConfig, script: &[Scripted]) -> Option<String> {
 #[test]
 #[ignore]
 fn minimize() {
-    let fails = |c: &RunConfig, script: &[Scripted]| broken(c, script);
+    // A shorter script counts only if it breaks the run the same way (a stuck
+    // run must not be minimised into one whose script takes every robot out).
+    let kind = |why: &str| why.split(':').next().unwrap_or_default().to_string();
+    let seen = std::cell::OnceCell::new();
+    let fails = |c: &RunConfig, script: &[Scripted]| {
+        let why = broken(c, script)?;
+        (kind(seen.get_or_init(|| why.clone())) == kind(&why)).then_some(why)
+    };
     let seed: u64 = std::env::var("SEED").unwrap().parse().unwrap();
     // JOIN=1: the chaos of a run that robots join.
     let (c, mut script) = if std::env::var("JOIN").is_ok() {
