@@ -413,3 +413,20 @@ pub fn held(z: &serde_json::Value) -> Vec<u64> {
     held.sort();
     held
 }
+
+/// The summary's membership events: (event, robot, tick, particles), in its order.
+pub fn membership(z: &serde_json::Value) -> Vec<(String, u64, u64, serde_json::Value)> {
+    z["membership"]
+        .as_array()
+        .expect("membership")
+        .iter()
+        .map(|m| {
+            (
+                m["event"].as_str().unwrap().to_string(),
+                m["robot"].as_u64().unwrap(),
+                m["tick"].as_u64().unwrap(),
+                m["particles"].clone(),
+            )
+        })
+        .collect()
+}

@@ -9,7 +9,9 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use e2e::khepera::{Arena, Khepera4};
-use e2e::{bin, free_port, spawn, strings, summary, temp, wait, wait_for_event, Procs};
+use e2e::{
+    bin, free_port, held, membership, spawn, strings, summary, temp, wait, wait_for_event, Procs,
+};
 
 /// A worldless run: the coordinator listens, the agents connect to it.
 fn config(dir: &Path, text: &str) -> String {
@@ -329,14 +331,7 @@ fn a_khepera3_away_for_a_battery_swap_comes_back_with_its_particles_and_a_fourth
         .push(agent("swap", 3, "khepera3", &arena.i2c(3), &endpoint, &dir));
     procs.finish(Duration::from_secs(240));
     let s = summary(&out);
-    let mut held: Vec<u64> = s["holders"]
-        .as_object()
-        .unwrap()
-        .values()
-        .flat_map(|ps| ps.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
-        .collect();
-    held.sort_unstable();
-    assert_eq!(held, (0..8).collect::<Vec<u64>>(), "{}", s["holders"]);
+    assert_eq!(held(&s), (0..8).collect::<Vec<u64>>(), "{}", s["holders"]);
     // Blocks [0, 1, 2], [3, 4, 5], [6, 7]; the joiner takes ⌊8 / 4⌋ = 2, the
     // last of blocks 0 and 1.
     for (r, home) in [
@@ -348,16 +343,9 @@ fn a_khepera3_away_for_a_battery_swap_comes_back_with_its_particles_and_a_fourth
         assert_eq!(s["holders"][r], serde_json::json!(home), "{}", s["holders"]);
     }
     assert_eq!(s["evaluations"], 8 * 6 + 2 + 2);
-    let events: Vec<(String, u64)> = s["membership"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|m| {
-            (
-                m["event"].as_str().unwrap().to_string(),
-                m["robot"].as_u64().unwrap(),
-            )
-        })
+    let events: Vec<(String, u64)> = membership(&s)
+        .into_iter()
+        .map(|(event, robot, _, _)| (event, robot))
         .collect();
     for e in [("leave", 1), ("rejoin", 1), ("join", 3)] {
         assert!(

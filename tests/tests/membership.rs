@@ -17,17 +17,6 @@ fn summary(dir: &Path) -> Value {
     serde_json::from_str(&text).unwrap()
 }
 
-fn held(z: &Value) -> Vec<u64> {
-    let mut all: Vec<u64> = z["holders"]
-        .as_object()
-        .unwrap()
-        .values()
-        .flat_map(|v| v.as_array().unwrap().iter().map(|p| p.as_u64().unwrap()))
-        .collect();
-    all.sort_unstable();
-    all
-}
-
 fn rejoiner(run: &str, robot: usize, endpoint: &str, dir: &Path, extra: &[&str]) -> Proc {
     let mut args = strings(&[
         "--run",
@@ -42,22 +31,6 @@ fn rejoiner(run: &str, robot: usize, endpoint: &str, dir: &Path, extra: &[&str])
     ]);
     args.extend(strings(extra));
     spawn("robot-agent", &format!("agent-{robot}-again"), &args, dir)
-}
-
-fn membership(z: &Value) -> Vec<(String, u64, u64, Value)> {
-    z["membership"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|m| {
-            (
-                m["event"].as_str().unwrap().to_string(),
-                m["robot"].as_u64().unwrap(),
-                m["tick"].as_u64().unwrap(),
-                m["particles"].clone(),
-            )
-        })
-        .collect()
 }
 
 /// `coordinator leave` for `robot` of `run`, run to its end.
