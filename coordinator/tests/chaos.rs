@@ -142,11 +142,7 @@ fn many_seeds() {
     let join = std::env::var("JOIN").is_ok();
     let mut bad = Vec::new();
     for seed in a..b {
-        let (c, script) = if join {
-            joining_chaos(seed)
-        } else {
-            (config(seed), chaos(seed, 8, 150, 2500))
-        };
+        let (c, script) = run_of(seed, join);
         if let Some(why) = broken(&c, &script) {
             println!("seed {seed}: {why}");
             bad.push(seed);
@@ -159,6 +155,16 @@ fn many_seeds() {
         if join { " (with joins)" } else { "" }
     );
     assert!(bad.is_empty());
+}
+
+/// The run and the script of `seed`: the chaos above, or with `join` that of
+/// a run robots join.
+fn run_of(seed: u64, join: bool) -> (RunConfig, Vec<Scripted>) {
+    if join {
+        joining_chaos(seed)
+    } else {
+        (config(seed), chaos(seed, 8, 150, 2500))
+    }
 }
 
 /// The particles handed back at the rejoins the summary lists.
@@ -210,11 +216,7 @@ fn minimize() {
     };
     let seed: u64 = std::env::var("SEED").unwrap().parse().unwrap();
     // JOIN=1: the chaos of a run that robots join.
-    let (c, mut script) = if std::env::var("JOIN").is_ok() {
-        joining_chaos(seed)
-    } else {
-        (config(seed), chaos(seed, 8, 150, 2500))
-    };
+    let (c, mut script) = run_of(seed, std::env::var("JOIN").is_ok());
     let first = fails(&c, &script).expect("it passes");
     println!("seed {seed}: {first}");
     // Cut the script at the shortest failing prefix, then drop faults one by one.

@@ -91,11 +91,11 @@ pub struct Row {
     pub point: String,
     /// The measure (a column of `runs.csv`).
     pub measure: String,
-    /// Runs in the first table, and in the second.
+    /// Runs in the first table.
     pub n_a: usize,
     /// Runs in the second table.
     pub n_b: usize,
-    /// Medians.
+    /// Median of the first.
     pub median_a: f64,
     /// Median of the second.
     pub median_b: f64,
