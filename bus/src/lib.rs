@@ -422,12 +422,24 @@ impl Inbox {
         }
     }
 
+    /// The robot whose agent process came into the run in progress, if `key`
+    /// is its `back` token ([`keys::back`]) and the robot is of this run.
+    pub fn back(&self, key: &str) -> Option<protocol::RobotId> {
+        match keys::parse(&self.run, key) {
+            Some(Key::Back(r)) if r < self.limits.robots => Some(r),
+            _ => None,
+        }
+    }
+
     /// Who a liveliness token of this run belongs to: its role and id, the id
     /// within the run (robots below the robot count), or `None` (counted).
     pub fn alive(&self, key: &str) -> Option<(Role, u32)> {
         let parsed = match keys::parse(&self.run, key) {
             Some(Key::Alive(role, id)) => Some((role, id)),
             Some(Key::Started(r)) => Some((Role::Agent, r as u32)),
+            // A process that came back says so beside its `alive` token: for
+            // the agents ([`Inbox::back`]), no liveliness of its own.
+            Some(Key::Back(_)) => return None,
             _ => None,
         };
         match parsed {

@@ -13,7 +13,7 @@
 //! | from | may put | liveliness tokens | queryables and replies |
 //! |---|---|---|---|
 //! | `world` | every robot's observations, arena telemetry, faults | `alive/world/0` | none |
-//! | `agent-k` | robot k's commands, reports, final report, leave and join notices, status; any best or state; faults | `alive/agent/k`, `started/k` | the experiment, `history/k`, bests and states (a record asked for again) |
+//! | `agent-k` | robot k's commands, reports, final report, leave and join notices, status; any best or state; faults | `alive/agent/k`, `started/k`, `alive/agent/k/back` | the experiment, `history/k`, bests and states (a record asked for again) |
 //! | `coordinator` | collected, curve rows, faults, requests to leave (`coordinator leave`) | `alive/coordinator/0` | the experiment |
 //! | `viewer` | nothing | none | none |
 //!
@@ -345,6 +345,7 @@ fn grants(run: &str, robots: u16) -> Vec<Grant> {
             vec![
                 keys::alive(run, Role::Agent, k as u32),
                 keys::started(run, k),
+                keys::back(run, k),
             ],
             // The experiment, its history, and its records asked for again.
             vec![
@@ -478,7 +479,14 @@ mod tests {
             .filter(|(f, m, _)| f == "ingress" && m == "liveliness_token")
             .map(|(_, _, k)| k)
             .collect();
-        assert_eq!(tokens, ["swarm/r/alive/agent/3", "swarm/r/started/3"]);
+        assert_eq!(
+            tokens,
+            [
+                "swarm/r/alive/agent/3",
+                "swarm/r/started/3",
+                "swarm/r/alive/agent/3/back"
+            ]
+        );
         // It serves the experiment, its history, and its records asked for again.
         let serves: Vec<String> = allowed(&acl, "agent-3")
             .into_iter()

@@ -379,3 +379,157 @@ fn chaos_with_two_robots_joining_holds_each_particle_and_counts_each_evaluation_
         );
     }
 }
+
+#[test]
+fn a_process_back_in_the_run_knows_who_died_left_and_came_back_before_it_started() {
+    // Found by `many_seeds` (each script minimised): a process that came back
+    // heard none of what happened before it started. It counted agents dead
+    // since as live, so that when the last other holder died it named a dead
+    // one the adopter and nobody adopted (seed 24: the run never ended); it
+    // took every robot it found as one of the start, and named as adopter one
+    // that the others passed over as come back too (seed 20); and it had no
+    // state of particles published before its return, so it adopted them
+    // from their start and lost their evaluations (seed 59). It now takes
+    // who is in the run from liveliness and who came back from their `back`
+    // tokens, and the holders publish their states again for it.
+    use Scripted::{Kill, Leave, Rejoin, WorldRestart};
+    let hang = |robot, tick, ms| Scripted::Hang {
+        robot,
+        tick,
+        duration: Duration::from_millis(ms),
+    };
+    let down = Duration::from_millis;
+    let scripts: [(u64, Vec<Scripted>); 3] = [
+        (
+            24,
+            vec![
+                Kill {
+                    robot: 1,
+                    tick: 501,
+                },
+                Kill {
+                    robot: 6,
+                    tick: 737,
+                },
+                Kill {
+                    robot: 2,
+                    tick: 1010,
+                },
+                Kill {
+                    robot: 0,
+                    tick: 1179,
+                },
+                Kill {
+                    robot: 5,
+                    tick: 1525,
+                },
+                hang(4, 1843, 1500),
+                Kill {
+                    robot: 7,
+                    tick: 2062,
+                },
+                Rejoin {
+                    robot: 7,
+                    tick: 2083,
+                },
+                Kill {
+                    robot: 3,
+                    tick: 2139,
+                },
+            ],
+        ),
+        (
+            20,
+            vec![
+                Leave {
+                    robot: 1,
+                    tick: 369,
+                },
+                Kill {
+                    robot: 0,
+                    tick: 527,
+                },
+                Rejoin {
+                    robot: 0,
+                    tick: 668,
+                },
+                hang(5, 830, 3000),
+                Kill {
+                    robot: 6,
+                    tick: 1590,
+                },
+                Rejoin {
+                    robot: 6,
+                    tick: 1669,
+                },
+                hang(4, 1756, 3000),
+                Leave {
+                    robot: 3,
+                    tick: 1759,
+                },
+                Leave {
+                    robot: 7,
+                    tick: 1937,
+                },
+                Leave {
+                    robot: 2,
+                    tick: 2121,
+                },
+            ],
+        ),
+        (
+            59,
+            vec![
+                Kill {
+                    robot: 0,
+                    tick: 190,
+                },
+                Rejoin {
+                    robot: 0,
+                    tick: 293,
+                },
+                Kill {
+                    robot: 5,
+                    tick: 418,
+                },
+                Rejoin {
+                    robot: 5,
+                    tick: 441,
+                },
+                Leave {
+                    robot: 6,
+                    tick: 931,
+                },
+                hang(0, 1151, 2500),
+                WorldRestart {
+                    tick: 1332,
+                    down: down(300),
+                },
+                hang(4, 1531, 1500),
+                Kill {
+                    robot: 1,
+                    tick: 1826,
+                },
+                Rejoin {
+                    robot: 1,
+                    tick: 1970,
+                },
+                hang(2, 2198, 1500),
+                hang(3, 2315, 2000),
+                Kill {
+                    robot: 7,
+                    tick: 2393,
+                },
+                Rejoin {
+                    robot: 7,
+                    tick: 2506,
+                },
+            ],
+        ),
+    ];
+    for (seed, script) in scripts {
+        if let Some(why) = broken(&config(seed), &script) {
+            panic!("seed {seed}: {why}\n{script:?}");
+        }
+    }
+}

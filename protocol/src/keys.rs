@@ -106,6 +106,8 @@ pub enum Key {
     LeaveRequest(RobotId),
     /// `swarm/<run>/alive/<role>/<id>`.
     Alive(Role, u32),
+    /// `swarm/<run>/alive/agent/<id>/back`.
+    Back(RobotId),
     /// `swarm/<run>/config`.
     Config,
     /// `swarm/<run>/collected`.
@@ -136,6 +138,7 @@ impl Key {
             Key::Join(r) => join(run, r),
             Key::LeaveRequest(r) => leave_request(run, r),
             Key::Alive(role, id) => alive(run, role, id),
+            Key::Back(r) => back(run, r),
             Key::Config => config(run),
             Key::Collected => collected(run),
             Key::TelemetryArena => telemetry::arena(run),
@@ -169,6 +172,7 @@ pub fn parse(run: &str, key: &str) -> Option<Key> {
         ["leave", id] => robot(id).map(Key::Leave),
         ["join", id] => robot(id).map(Key::Join),
         ["alive", role, id] => Some(Key::Alive(Role::from_name(role)?, id.parse().ok()?)),
+        ["alive", "agent", id, "back"] => robot(id).map(Key::Back),
         ["config"] => Some(Key::Config),
         ["collected"] => Some(Key::Collected),
         ["telemetry", "arena"] => Some(Key::TelemetryArena),
@@ -228,6 +232,14 @@ pub fn final_report(run: &str, robot: RobotId) -> String {
 /// `swarm/<run>/alive/<role>/<id>`: liveliness token of one process.
 pub fn alive(run: &str, role: Role, id: u32) -> String {
     format!("swarm/{run}/alive/{}/{id}", role.name())
+}
+
+/// `swarm/<run>/alive/agent/<id>/back`: liveliness token of an agent process
+/// that came into a run in progress (a rejoin or a join, SPEC §9.3), beside
+/// its `alive` token: a process that comes back later learns from it which
+/// of the agents it finds came back too, as the others count them.
+pub fn back(run: &str, robot: RobotId) -> String {
+    format!("swarm/{run}/alive/agent/{robot}/back")
 }
 
 /// `swarm/<run>/config`: the queryable holding the experiment (served by the
@@ -422,6 +434,7 @@ mod tests {
         assert_eq!(alive("r1", Role::Agent, 7), "swarm/r1/alive/agent/7");
         assert_eq!(config("r1"), "swarm/r1/config");
         assert_eq!(started("r1", 2), "swarm/r1/started/2");
+        assert_eq!(back("r1", 2), "swarm/r1/alive/agent/2/back");
         assert_eq!(history("r1", 2), "swarm/r1/history/2");
         assert_eq!(collected("r1"), "swarm/r1/collected");
     }
@@ -443,6 +456,7 @@ mod tests {
             Key::Alive(Role::World, 0),
             Key::Alive(Role::Agent, 12),
             Key::Alive(Role::Coordinator, 0),
+            Key::Back(6),
             Key::Config,
             Key::Collected,
             Key::TelemetryArena,

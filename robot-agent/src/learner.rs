@@ -12,7 +12,7 @@
 //! - [`crate::realtime::RealtimeAgent`] runs it on a [`crate::body::Body`] at the
 //!   control period of the wall clock.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use protocol::{
     Command, FinalReport, IterationReport, ParticleBest, ParticleId, ParticleState, RobotId,
@@ -185,10 +185,10 @@ impl Learner {
             swarm: Swarm::new(cfg.pso.clone(), cfg.seed, held, k)
                 .with_record_ttl(cfg.record_ttl_s()),
             holder: (0..np).map(|p| (p / k) as RobotId).collect(),
-            handing: BTreeMap::new(),
             back: (0..cfg.max_robots())
                 .map(|r| rejoin.is_some() && r == cfg.robot)
                 .collect(),
+            handing: BTreeMap::new(),
             cfg,
             queue: BTreeMap::new(),
             bests: BTreeMap::new(),
@@ -392,6 +392,56 @@ impl Learner {
             .is_none_or(|b| (b.iteration, b.epoch) < (best.iteration, best.epoch));
         if newer {
             self.bests.insert(best.particle, best.clone());
+            // Its publisher holds it (or held it when it published).
+            self.heard_holder(best.particle, best.from);
+        }
+    }
+
+    /// The other robot that came back (and is live) whose home `p` is, if any.
+    fn back_home(&self, p: ParticleId) -> Option<RobotId> {
+        let me = self.cfg.robot as usize;
+        (0..self.live.len())
+            .filter(|b| *b != me && self.back[*b] && self.live[*b])
+            .map(|b| b as RobotId)
+            .find(|b| home_of(&self.cfg, *b).contains(&p))
+    }
+
+    /// A process that came back knows who holds a particle only from its
+    /// newest record, the holders' own or those they publish again for it
+    /// (it heard none of the adoptions before it started); the others follow
+    /// every change of holder as it happens. Not for a particle on its way
+    /// to another robot, nor one this agent holds. One of its own block it
+    /// waits for is held by the agent that is to hand it back: if that agent
+    /// dies first, this one knows whose particles they were.
+    fn heard_holder(&mut self, p: ParticleId, holder: RobotId) {
+        let me = self.cfg.robot;
+        let Some(rejoin) = self.rejoin.as_ref() else {
+            return;
+        };
+        if holder == me || (holder as usize) >= self.live.len() {
+            return;
+        }
+        if rejoin.awaiting.contains(&p) {
+            // On its way back here, as the others count it.
+            self.handing.insert(p, (holder, me));
+            return;
+        }
+        if let Some(b) = self.back_home(p) {
+            // Of another robot that came back: the others count it as that
+            // robot's from its return, and on its way there until it is.
+            self.holder[p as usize] = b;
+            if holder == b {
+                self.handing.remove(&p);
+            } else {
+                self.handing.insert(p, (holder, b));
+            }
+            return;
+        }
+        let Some(h) = self.holder.get_mut(p as usize) else {
+            return;
+        };
+        if *h != me && !self.handing.contains_key(&p) {
+            *h = holder;
         }
     }
 
@@ -407,6 +457,7 @@ impl Learner {
         });
         if newer {
             self.states.insert(state.particle, state.clone());
+            self.heard_holder(state.particle, state.holder);
         }
         if self
             .handing
@@ -430,6 +481,42 @@ impl Learner {
         rejoin.taken.push(state.particle);
         self.holder[state.particle as usize] = me;
         self.feed(Input::TakeBack(vec![state]))
+    }
+
+    /// The run this process comes back into, as far as liveliness tells it
+    /// (SPEC §9.3): the agents in `present` (those whose liveliness token it
+    /// holds at its return) are live, the other robots are out, and those of
+    /// `back` (whose `back` token it holds) came back before it, as the others
+    /// count them: passed over as adopters while another can adopt. It heard none
+    /// of the deaths and leaves before it started, nor the joins: left as
+    /// they were at the start, a dead agent would count as live here and, when
+    /// the last live holder dies, this agent would name it the adopter while
+    /// the others name this one, and the particles would be held by nobody
+    /// (found by the chaos of the in-process mesh). Only the liveness is
+    /// taken here: who holds what it learns from the records the holders
+    /// publish (again, for it, at its return).
+    pub fn take_view(&mut self, present: &[RobotId], back: &BTreeSet<RobotId>) {
+        if self.rejoin.is_none() {
+            return;
+        }
+        let me = self.cfg.robot as usize;
+        for r in (0..self.live.len()).filter(|r| *r != me) {
+            let there = present.contains(&(r as RobotId));
+            self.live[r] = there;
+            self.back[r] = there && back.contains(&(r as RobotId));
+        }
+        // The particles of those that came back are theirs (or on their way).
+        for b in (0..self.live.len()).filter(|b| *b != me && self.back[*b]) {
+            for p in home_of(&self.cfg, b as RobotId) {
+                let from = self.holder[p as usize];
+                self.holder[p as usize] = b as RobotId;
+                if from != b as RobotId {
+                    self.handing.insert(p, (from, b as RobotId));
+                }
+            }
+        }
+        // A joiner is in the run from now on.
+        self.live[me] = true;
     }
 
     /// Another agent leaves the run (a planned leave): its particles are adopted
@@ -490,7 +577,26 @@ impl Learner {
         });
         let again = self.swarm.republish();
         out.extend(self.process(again));
+        // And the newest state of each: a process that came back heard none
+        // of them, and would adopt a particle from an older one (losing the
+        // evaluations since) if its holder died before handing it on.
+        let held: Vec<ParticleId> = self.swarm.particles().map(|p| p.id).collect();
+        out.extend(self.publish_states(&held));
         out
+    }
+
+    /// The newest state this agent knows of each of `particles` (that it
+    /// holds), published again as its own: what a process that came back
+    /// adopts them from if their holder dies. (It heard none of the states
+    /// published before its return, and an adopter publishes its own only
+    /// at the end of its redo.)
+    fn publish_states(&mut self, particles: &[ParticleId]) -> Vec<Outgoing> {
+        let states: Vec<Output> = particles
+            .iter()
+            .filter_map(|p| self.states.get(p))
+            .map(|s| Output::PublishState(s.clone()))
+            .collect();
+        self.process(states)
     }
 
     /// Another agent died: its particles go to the next live agent in ring order;
@@ -524,11 +630,10 @@ impl Learner {
         let n = self.live.len();
         // The next live agent in ring order that holds particles: its block is the
         // ring neighbour of the dead one's, so it is at most one iteration apart.
-        // (An agent holding none has raced through its empty iterations.) One
-        // that came back is passed over while another can adopt: it knows the
-        // run only from its return (not who died or adopted before, nor whether
-        // its block is all handed back yet), so its choice and the others'
-        // could differ, and a block would be adopted twice or by nobody.
+        // (An agent holding none has raced through its empty iterations.) A
+        // process that came back chooses by the same rule: it took who is in
+        // the run from liveliness at its return ([`Learner::take_view`]) and
+        // who holds what from the holders' records.
         let holds = |a: usize| self.holder.iter().any(|h| *h as usize == a);
         let ring = (1..n).map(|i| (r + i) % n).filter(|a| self.live[*a]);
         let settled = ring.clone().filter(|a| !self.back[*a]);
@@ -589,7 +694,13 @@ impl Learner {
             .map(|p| (*p, self.states.get(p).cloned()))
             .collect();
         let mut out = match self.swarm.handle(Input::Adopt(states)) {
-            Ok(outputs) => self.process(outputs),
+            Ok(outputs) => {
+                let mut out = self.process(outputs);
+                if self.cfg.pso.schedule == Schedule::Asynchronous && self.back.iter().any(|b| *b) {
+                    out.extend(self.publish_states(&adopt));
+                }
+                out
+            }
             Err(e) => {
                 self.rejected += 1;
                 return vec![Outgoing::Alarm(format!(

@@ -231,6 +231,14 @@ pub struct AgentNode {
     /// A rejoiner's notice, and whether a world it may have gone to has gone
     /// since (before taking the robot back): the next world gets it again.
     notice: Option<(Joining, bool)>,
+    /// A rejoiner on a real body (no world to say when it is back): when it
+    /// takes the run's liveliness as its view of who is in it
+    /// ([`Learner::take_view`]), [`JOIN_CONFIRM`] after it started, once the
+    /// tokens of the others have come in.
+    view_due: Option<Duration>,
+    /// The other agents whose process came into the run in progress, by
+    /// their `back` token ([`protocol::keys::back`]).
+    backs: BTreeSet<RobotId>,
 }
 
 impl AgentNode {
@@ -312,7 +320,12 @@ impl AgentNode {
             tokens: BTreeMap::new(),
             doubtful: BTreeMap::new(),
             notice: None,
+            view_due: None,
+            backs: BTreeSet::new(),
         };
+        if matches!(node.body, Body::Realtime(_)) && node.body.learner().is_rejoining() {
+            node.view_due = Some(now + JOIN_CONFIRM);
+        }
         let out = node.emit(first, now);
         (node, out)
     }
@@ -339,7 +352,15 @@ impl AgentNode {
             // Tells a restarted world that this run is in progress.
             self.started = true;
             events.push(AgentEvent::DeclareStarted);
+            // Back in a run in progress: who is in it now, by liveliness.
+            let (present, backs) = (self.present(), self.backs.clone());
+            if let Body::Lockstep(agent) = &mut self.body {
+                agent.learner_mut().take_view(&present, &backs);
+            }
         }
+        let Body::Lockstep(agent) = &mut self.body else {
+            return events;
+        };
         for r in &obs.joined {
             self.leaving.remove(r);
             if *r != me && self.tokens.get(r) != Some(&true) {
@@ -393,10 +414,18 @@ impl AgentNode {
         skipped: u64,
         now: Duration,
     ) -> ((f64, f64), Vec<AgentEvent>) {
+        if !matches!(self.body, Body::Realtime(_)) {
+            return ((0.0, 0.0), Vec::new());
+        }
+        self.last_observation = now;
+        if self.view_due.is_some_and(|due| due <= now) {
+            self.view_due = None;
+            let (present, backs) = (self.present(), self.backs.clone());
+            self.body.learner_mut().take_view(&present, &backs);
+        }
         let Body::Realtime(agent) = &mut self.body else {
             return ((0.0, 0.0), Vec::new());
         };
-        self.last_observation = now;
         match agent.tick(reading, late, skipped) {
             Ok(t) => (t.drive, self.emit(t.out, now)),
             Err(e) => ((0.0, 0.0), vec![AgentEvent::Leave(Err(e.into()))]),
@@ -502,6 +531,15 @@ impl AgentNode {
         }
         events.extend(self.settle_doubts(now));
         events
+    }
+
+    /// The other agents whose liveliness token is up.
+    fn present(&self) -> Vec<RobotId> {
+        self.tokens
+            .iter()
+            .filter(|(_, up)| **up)
+            .map(|(r, _)| *r)
+            .collect()
     }
 
     /// A robot back in the run whose process this agent has not heard alive
@@ -669,6 +707,17 @@ impl AgentNode {
         let mut events = vec![AgentEvent::AgentLost(robot)];
         events.extend(self.emit(out, now));
         events
+    }
+
+    /// Another agent's `back` token changed: its process came into the run
+    /// in progress (up), or went (down). What a process that comes back later
+    /// takes as who came back before it ([`Learner::take_view`]).
+    pub fn on_back(&mut self, robot: RobotId, up: bool) {
+        if up {
+            self.backs.insert(robot);
+        } else {
+            self.backs.remove(&robot);
+        }
     }
 
     /// The world's liveliness changed. A real body has no world: a stray world
@@ -1118,6 +1167,52 @@ mod tests {
             "nothing handed to the dead"
         );
         assert_eq!(n.poll_timeout().filter(|t| *t <= s(4)), None, "no spin");
+    }
+
+    /// A process back in a run in progress heard none of its past: at its
+    /// return it takes who is in the run from the liveliness tokens it holds
+    /// (and who came back before it from their `back` tokens), so that it
+    /// names the adopter the others name. Robot 2 comes back; then one agent
+    /// dies, and it adopts exactly when the rule names it.
+    #[test]
+    fn a_rejoiner_takes_who_is_in_the_run_from_liveliness_at_its_return() {
+        for (tokens, back, dies, adopts) in [
+            // 0 and 1 died before it started: the next live agent after 3.
+            (vec![3], vec![], 3, vec![6, 7]),
+            (vec![0, 3], vec![], 3, vec![]),
+            // 0 and 3 came back before it: passed over, as it is, while an
+            // agent of the start can adopt; none can, and it comes first.
+            (vec![0, 1, 3], vec![0, 3], 1, vec![2, 3]),
+            (vec![0, 1, 3], vec![0], 1, vec![]),
+        ] {
+            let what = format!("tokens {tokens:?}, back {back:?}, {dies} dies");
+            let mut cfg = config(2, 4);
+            cfg.pso.schedule = crate::Schedule::Asynchronous;
+            let (mut n, _) =
+                AgentNode::rejoining(cfg, None, 7, NodeConfig::default(), s(0)).unwrap();
+            n.on_world(true, s(0));
+            for r in &tokens {
+                n.on_agent(*r, true, s(0));
+            }
+            for r in &back {
+                n.on_back(*r, true);
+            }
+            let mut me_back = obs(10, None);
+            me_back.robot = 2;
+            me_back.joined = vec![2];
+            n.on_observation(&me_back, s(1));
+            for r in 0..4 {
+                assert_eq!(
+                    n.learner().is_live(r),
+                    r == 2 || tokens.contains(&r),
+                    "{what}: robot {r}"
+                );
+            }
+            n.on_agent(dies, false, s(2));
+            let mut held: Vec<u32> = n.learner().swarm().particles().map(|p| p.id).collect();
+            held.sort_unstable();
+            assert_eq!(held, adopts, "{what}");
+        }
     }
 
     /// A robot the world says is back whose process this agent never hears:

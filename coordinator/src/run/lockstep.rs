@@ -490,6 +490,7 @@ impl Mesh {
         // others before its notice goes out: a world sees the new process
         // before its notice.
         self.launch_agent(robot, node, Vec::new())?;
+        self.declare(keys::back(RUN, robot));
         self.agent_events(robot, first);
         Ok(())
     }
@@ -567,6 +568,7 @@ impl Mesh {
             Some(Key::Alive(Role::Agent, _)) => (true, agents, true),
             Some(Key::Alive(Role::World, _)) => (false, agents, true),
             Some(Key::Alive(Role::Coordinator, _)) => (false, 0..0, true),
+            Some(Key::Back(_)) => (false, agents, false),
             _ => (false, 0..0, false),
         };
         if world {
@@ -696,6 +698,10 @@ impl Mesh {
                 Some(Key::Alive(Role::Agent, r)) => {
                     self.agent_mut(robot).on_agent(r as RobotId, *up, now)
                 }
+                Some(Key::Back(r)) => {
+                    self.agent_mut(robot).on_back(r, *up);
+                    Vec::new()
+                }
                 _ => Vec::new(),
             },
         };
@@ -820,6 +826,7 @@ impl Mesh {
         self.left.insert(robot, why);
         self.undeclare(keys::alive(RUN, Role::Agent, robot as u32));
         self.undeclare(keys::started(RUN, robot));
+        self.undeclare(keys::back(RUN, robot));
     }
 
     fn hand_coordinator(&mut self, msg: &Msg) -> anyhow::Result<()> {
@@ -1043,6 +1050,7 @@ impl Mesh {
                         a.started_token
                     };
                     self.undeclare(keys::alive(RUN, Role::Agent, robot as u32));
+                    self.undeclare(keys::back(RUN, robot));
                     if started {
                         self.undeclare(keys::started(RUN, robot));
                     }

@@ -387,6 +387,18 @@ async fn learn_on(
         .declare_token(keys::alive(&run, Role::Agent, id as u32))
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
+    // A process coming into the run in progress says so to those that come
+    // later (`keys::back`).
+    let _back_token = match rejoin {
+        true => Some(
+            session
+                .liveliness()
+                .declare_token(keys::back(&run, id))
+                .await
+                .map_err(|e| anyhow::anyhow!("{e}"))?,
+        ),
+        false => None,
+    };
     let mut started_token = None;
     if rejoin {
         linked_to_the_others(session, &run, id, experiment.robots).await?;
@@ -510,6 +522,10 @@ async fn learn_on(
             },
             Some((key, up)) = alive.recv() => {
                 let mut n = node.lock().expect("not poisoned");
+                if let Some(r) = inbox.back(&key) {
+                    n.on_back(r, up);
+                    continue;
+                }
                 match inbox.alive(&key) {
                     Some((Role::World, _)) => n.on_world(up, clock.elapsed()),
                     Some((Role::Agent, r)) => n.on_agent(r as RobotId, up, clock.elapsed()),
