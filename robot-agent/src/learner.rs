@@ -320,7 +320,9 @@ impl Learner {
                 Output::PublishBest(mut b) => {
                     b.from = self.cfg.robot;
                     b.seq = self.next_seq();
-                    self.bests.insert(b.particle, b.clone());
+                    // Not over a newer one heard (an adopter's redo of a step
+                    // the particle's new holder has long gone past).
+                    self.keep_best(&b);
                     out.push(Outgoing::Best(b));
                 }
                 Output::PublishState(mut s) => {
