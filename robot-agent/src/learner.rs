@@ -632,10 +632,13 @@ impl Learner {
         let n = self.live.len();
         // The next live agent in ring order that holds particles: its block is the
         // ring neighbour of the dead one's, so it is at most one iteration apart.
-        // (An agent holding none has raced through its empty iterations.) A
-        // process that came back chooses by the same rule: it took who is in
-        // the run from liveliness at its return ([`Learner::take_view`]) and
-        // who holds what from the holders' records.
+        // (An agent holding none has raced through its empty iterations.) One
+        // that came back is passed over while another can adopt: its view of
+        // the run is taken at its return (who is in it and who came back,
+        // from liveliness: [`Learner::take_view`]; who holds what, from the
+        // holders' records), and where it is still behind the others' (a
+        // hand-back or a death it has not heard yet), its choice could
+        // differ from theirs.
         let holds = |a: usize| self.holder.iter().any(|h| *h as usize == a);
         let ring = (1..n).map(|i| (r + i) % n).filter(|a| self.live[*a]);
         let settled = ring.clone().filter(|a| !self.back[*a]);
