@@ -353,10 +353,7 @@ impl AgentNode {
             self.started = true;
             events.push(AgentEvent::DeclareStarted);
             // Back in a run in progress: who is in it now, by liveliness.
-            let (present, backs) = (self.present(), self.backs.clone());
-            if let Body::Lockstep(agent) = &mut self.body {
-                agent.learner_mut().take_view(&present, &backs);
-            }
+            self.take_view();
         }
         let Body::Lockstep(agent) = &mut self.body else {
             return events;
@@ -420,8 +417,7 @@ impl AgentNode {
         self.last_observation = now;
         if self.view_due.is_some_and(|due| due <= now) {
             self.view_due = None;
-            let (present, backs) = (self.present(), self.backs.clone());
-            self.body.learner_mut().take_view(&present, &backs);
+            self.take_view();
         }
         let Body::Realtime(agent) = &mut self.body else {
             return ((0.0, 0.0), Vec::new());
@@ -533,13 +529,17 @@ impl AgentNode {
         events
     }
 
-    /// The other agents whose liveliness token is up.
-    fn present(&self) -> Vec<RobotId> {
-        self.tokens
+    /// Hands the learner of a process that came back who is in the run (the
+    /// other agents whose liveliness token is up) and who came back before it
+    /// ([`Learner::take_view`]).
+    fn take_view(&mut self) {
+        let present: Vec<RobotId> = self
+            .tokens
             .iter()
             .filter(|(_, up)| **up)
             .map(|(r, _)| *r)
-            .collect()
+            .collect();
+        self.body.learner_mut().take_view(&present, &self.backs);
     }
 
     /// A robot back in the run whose process this agent has not heard alive
