@@ -533,3 +533,297 @@ fn a_process_back_in_the_run_knows_who_died_left_and_came_back_before_it_started
         }
     }
 }
+
+#[test]
+fn the_books_hold_each_particle_once_when_robots_come_back_late_in_the_run_and_the_last_agent_takes_all(
+) {
+    // Found by `many_seeds` (each script minimised on the code before the
+    // fix):
+    // - 183 (with joins): agent 2 handed particles back to joiner 8 after
+    //   its final report, which still listed them: held twice;
+    // - 323: an agent that had handed robot 4's particles back and reported
+    //   adopted them when robot 4 left again at once; its report lacked
+    //   them: held by nobody;
+    // - 205 (with joins): robot 8's process died after its final report
+    //   and a new one came back; the world took it back and the coordinator
+    //   ended the run without it, so the world failed (every agent gone);
+    // - 370 (with joins): the coordinator refused robot 7's new process once
+    //   any final report was in, while the world took it back and the
+    //   holders handed its particles back: the world failed the same way;
+    // - 572: a rejoiner was the last agent and never heard who held most
+    //   particles (adopted before it started): it took only some; and its
+    //   world ticked for it alone, so the mesh's clock never reached the
+    //   timer of the process that would end the wait.
+    use Scripted::{Hang, Kill, Leave, Rejoin, WorldRestart};
+    let ms = Duration::from_millis;
+    let join = |seed| joining_chaos(seed).0;
+    let runs: [(RunConfig, Vec<Scripted>); 5] = [
+        (
+            join(183),
+            vec![
+                Rejoin {
+                    robot: 8,
+                    tick: 140,
+                },
+                Rejoin {
+                    robot: 9,
+                    tick: 357,
+                },
+                Kill {
+                    robot: 1,
+                    tick: 620,
+                },
+                Rejoin {
+                    robot: 1,
+                    tick: 725,
+                },
+                Leave {
+                    robot: 0,
+                    tick: 780,
+                },
+                WorldRestart {
+                    tick: 887,
+                    down: ms(400),
+                },
+                Leave {
+                    robot: 8,
+                    tick: 1161,
+                },
+                Hang {
+                    robot: 9,
+                    tick: 1216,
+                    duration: ms(3000),
+                },
+                WorldRestart {
+                    tick: 1745,
+                    down: ms(500),
+                },
+                Kill {
+                    robot: 3,
+                    tick: 2002,
+                },
+                Rejoin {
+                    robot: 3,
+                    tick: 2145,
+                },
+                Rejoin {
+                    robot: 8,
+                    tick: 2244,
+                },
+            ],
+        ),
+        (
+            config(323),
+            vec![
+                Kill { robot: 2, tick: 20 },
+                Rejoin { robot: 2, tick: 79 },
+                WorldRestart {
+                    tick: 109,
+                    down: ms(200),
+                },
+                Kill {
+                    robot: 5,
+                    tick: 261,
+                },
+                Rejoin {
+                    robot: 5,
+                    tick: 389,
+                },
+                WorldRestart {
+                    tick: 480,
+                    down: ms(100),
+                },
+                Leave {
+                    robot: 3,
+                    tick: 569,
+                },
+                Kill {
+                    robot: 1,
+                    tick: 960,
+                },
+                Rejoin {
+                    robot: 1,
+                    tick: 1029,
+                },
+                WorldRestart {
+                    tick: 1137,
+                    down: ms(200),
+                },
+                Rejoin {
+                    robot: 3,
+                    tick: 1315,
+                },
+                Hang {
+                    robot: 5,
+                    tick: 1435,
+                    duration: ms(1500),
+                },
+                Leave {
+                    robot: 4,
+                    tick: 1848,
+                },
+                WorldRestart {
+                    tick: 1852,
+                    down: ms(500),
+                },
+                Rejoin {
+                    robot: 4,
+                    tick: 2232,
+                },
+                Leave {
+                    robot: 4,
+                    tick: 2243,
+                },
+            ],
+        ),
+        (
+            join(205),
+            vec![
+                Rejoin { robot: 8, tick: 87 },
+                Rejoin {
+                    robot: 9,
+                    tick: 386,
+                },
+                Kill {
+                    robot: 7,
+                    tick: 403,
+                },
+                Kill {
+                    robot: 8,
+                    tick: 757,
+                },
+                Rejoin {
+                    robot: 8,
+                    tick: 879,
+                },
+                Rejoin {
+                    robot: 7,
+                    tick: 1160,
+                },
+                WorldRestart {
+                    tick: 1745,
+                    down: ms(400),
+                },
+                Kill {
+                    robot: 1,
+                    tick: 2100,
+                },
+                Rejoin {
+                    robot: 1,
+                    tick: 2241,
+                },
+                Kill {
+                    robot: 8,
+                    tick: 2358,
+                },
+                Rejoin {
+                    robot: 8,
+                    tick: 2479,
+                },
+            ],
+        ),
+        (
+            join(370),
+            vec![
+                Rejoin {
+                    robot: 8,
+                    tick: 217,
+                },
+                Rejoin {
+                    robot: 9,
+                    tick: 329,
+                },
+                WorldRestart {
+                    tick: 426,
+                    down: ms(200),
+                },
+                Leave {
+                    robot: 9,
+                    tick: 763,
+                },
+                Kill {
+                    robot: 7,
+                    tick: 1027,
+                },
+                Rejoin {
+                    robot: 7,
+                    tick: 1100,
+                },
+                WorldRestart {
+                    tick: 1287,
+                    down: ms(300),
+                },
+                Kill {
+                    robot: 0,
+                    tick: 2219,
+                },
+                Rejoin {
+                    robot: 0,
+                    tick: 2273,
+                },
+                Kill {
+                    robot: 7,
+                    tick: 2287,
+                },
+                Rejoin {
+                    robot: 7,
+                    tick: 2385,
+                },
+                Kill {
+                    robot: 7,
+                    tick: 2468,
+                },
+                Rejoin {
+                    robot: 7,
+                    tick: 2532,
+                },
+            ],
+        ),
+        (
+            config(572),
+            vec![
+                Leave { robot: 5, tick: 20 },
+                Leave {
+                    robot: 3,
+                    tick: 549,
+                },
+                Hang {
+                    robot: 0,
+                    tick: 572,
+                    duration: ms(3000),
+                },
+                Hang {
+                    robot: 4,
+                    tick: 1015,
+                    duration: ms(1500),
+                },
+                Hang {
+                    robot: 1,
+                    tick: 1153,
+                    duration: ms(2000),
+                },
+                Leave {
+                    robot: 6,
+                    tick: 1416,
+                },
+                Kill {
+                    robot: 7,
+                    tick: 1494,
+                },
+                Rejoin {
+                    robot: 7,
+                    tick: 1513,
+                },
+                Kill {
+                    robot: 2,
+                    tick: 1514,
+                },
+            ],
+        ),
+    ];
+    for (c, script) in runs {
+        if let Some(why) = broken(&c, &script) {
+            panic!("seed {}: {why}\n{script:?}", c.seed);
+        }
+    }
+}

@@ -108,6 +108,10 @@ pub struct Learner {
     best: Option<ParticleBest>,
     final_values: Vec<f64>,
     reported: bool,
+    /// The particles the last final report listed: after it, this agent can
+    /// still hand particles back to a robot that came back, or adopt those of
+    /// one that leaves again, and then sends the report again.
+    reported_particles: Vec<ParticleId>,
     rejected: u64,
     /// Records published in the asynchronous schedule, to number them.
     published: u32,
@@ -196,6 +200,7 @@ impl Learner {
             best: None,
             final_values: Vec::new(),
             reported: false,
+            reported_particles: Vec::new(),
             rejected: 0,
             published: 0,
             rejoin,
@@ -651,6 +656,24 @@ impl Learner {
         else {
             return Vec::new();
         };
+        let me = self.cfg.robot;
+        if (0..n).all(|a| a == me as usize || !self.live[a]) {
+            // The last agent of the run: every particle it does not hold is
+            // its own now. A process that came back may not have heard who
+            // holds some (they were adopted before it started, by agents
+            // dead since), and one of its own block may still be on its way
+            // from a holder that died (seed 572 of the chaos).
+            let held: Vec<ParticleId> = self.swarm.particles().map(|p| p.id).collect();
+            let orphans: Vec<ParticleId> = (0..self.holder.len() as u32)
+                .filter(|p| !held.contains(p))
+                .collect();
+            self.holder.iter_mut().for_each(|h| *h = me);
+            self.handing.clear();
+            if let Some(rejoin) = self.rejoin.as_mut() {
+                rejoin.awaiting.clear();
+            }
+            return self.adopt(robot, orphans, Vec::new());
+        }
         let orphans: Vec<ParticleId> = (0..self.holder.len() as u32)
             .filter(|p| self.holder[*p as usize] == robot)
             .collect();
@@ -671,7 +694,6 @@ impl Learner {
             .map(|(p, (_, to))| (*p, *to))
             .collect();
         let adopter = adopter as RobotId;
-        let me = self.cfg.robot;
         let mut release: Vec<(ParticleId, RobotId)> = Vec::new();
         let mut adopt = orphans.clone();
         for (p, to) in in_transit {
@@ -691,7 +713,22 @@ impl Learner {
                 adopt.push(p);
             }
         }
-        if adopter != me || adopt.is_empty() {
+        if adopter != me {
+            return Vec::new();
+        }
+        self.adopt(robot, adopt, release)
+    }
+
+    /// Takes `adopt`, the particles of dead agent `robot` (and those it was to
+    /// hand on), from their newest states heard; then hands on `release`
+    /// (particle, robot it goes to) at the end of their step.
+    fn adopt(
+        &mut self,
+        robot: RobotId,
+        adopt: Vec<ParticleId>,
+        release: Vec<(ParticleId, RobotId)>,
+    ) -> Vec<Outgoing> {
+        if adopt.is_empty() {
             return Vec::new();
         }
         let states = adopt
@@ -702,6 +739,17 @@ impl Learner {
             Ok(outputs) => {
                 let mut out = self.process(outputs);
                 if self.cfg.pso.schedule == Schedule::Asynchronous && self.back.iter().any(|b| *b) {
+                    // A process that came back heard neither the states nor
+                    // the bests published before it started: an adopted
+                    // particle already at its last step has no best to come
+                    // (seed 572 of the chaos: the rejoiner's final test
+                    // waited for ever for two of them).
+                    let bests: Vec<Output> = adopt
+                        .iter()
+                        .filter_map(|p| self.bests.get(p))
+                        .map(|b| Output::PublishBest(b.clone()))
+                        .collect();
+                    out.extend(self.process(bests));
                     out.extend(self.publish_states(&adopt));
                 }
                 out
@@ -834,12 +882,18 @@ impl Learner {
     }
 
     /// The final report, once, when [`Learner::what_next`] says [`Next::Done`],
-    /// with how the schedule went as the body adapter counted it.
+    /// with how the schedule went as the body adapter counted it; again when
+    /// the particles it holds have changed since (handed back to a robot that
+    /// came back after the report, or adopted from one that left again): the
+    /// last report taken replaces the one before.
     pub fn report(&mut self, schedule: ScheduleStats) -> Option<Outgoing> {
-        if self.reported || self.what_next() != Next::Done {
+        let particles: Vec<ParticleId> = self.swarm.particles().map(|p| p.id).collect();
+        if (self.reported && particles == self.reported_particles) || self.what_next() != Next::Done
+        {
             return None;
         }
         self.reported = true;
+        self.reported_particles = particles.clone();
         let best = self.best.clone().expect("the final test ran with a best");
         Some(Outgoing::Final(FinalReport {
             robot: self.cfg.robot,
@@ -848,7 +902,7 @@ impl Learner {
             best_evaluations: best.evaluations,
             best_weights: best.position,
             final_fitness: self.final_values.clone(),
-            particles: self.swarm.particles().map(|p| p.id).collect(),
+            particles,
             evaluations: self.swarm.evaluations(),
             bests_used: self.swarm.bests_used(),
             dropped: self.rejected,

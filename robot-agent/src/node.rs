@@ -103,6 +103,9 @@ pub enum Leaving {
     /// A planned leave (SIGTERM, or the script's): its notice is out, and a
     /// new process started with `--rejoin` brings the robot back.
     Planned,
+    /// It came back (`--rejoin`) for a robot whose results a coordinator had
+    /// already collected from the process before it: nothing to rejoin.
+    TooLate,
 }
 
 /// How long an agent that leaves stays on the bus after its notice, so that
@@ -777,7 +780,16 @@ impl AgentNode {
             }
             return Vec::new();
         }
-        if self.left_at.is_none() && !self.waits_to_rejoin() {
+        if self.waits_to_rejoin() {
+            // Back for a robot whose results were collected (its process
+            // before this one finished the run): the world takes nobody back
+            // for it, and there is nothing left to do.
+            if c.robots.contains(&self.robot()) {
+                return vec![AgentEvent::Leave(Ok(Leaving::TooLate))];
+            }
+            return Vec::new();
+        }
+        if self.left_at.is_none() {
             return vec![AgentEvent::Leave(Err(AgentFailure::RunOverWithout))];
         }
         Vec::new()
@@ -1177,8 +1189,10 @@ mod tests {
     #[test]
     fn a_rejoiner_takes_who_is_in_the_run_from_liveliness_at_its_return() {
         for (tokens, back, dies, adopts) in [
-            // 0 and 1 died before it started: the next live agent after 3.
-            (vec![3], vec![], 3, vec![6, 7]),
+            // 0 and 1 died before it started: when 3 dies too, it is the last
+            // agent and takes every particle (those it never heard adopted,
+            // and its own, still on their way from 3).
+            (vec![3], vec![], 3, (0..8).collect()),
             (vec![0, 3], vec![], 3, vec![]),
             // 0 and 3 came back before it: passed over, as it is, while an
             // agent of the start can adopt; none can, and it comes first.

@@ -169,6 +169,9 @@ pub struct WorldNode {
     started: Vec<bool>,
     /// The intent of each robot's last accepted command.
     last_intents: Vec<Option<Intent>>,
+    /// Robots whose agent finished the run (said `Done`), alive or not since:
+    /// a process that comes back for one of them has nothing to come back to.
+    finished: Vec<bool>,
     last_publish: Duration,
     started_at: Duration,
     /// Since when the world waits for a robot due back, and which.
@@ -196,6 +199,7 @@ impl WorldNode {
             alive: vec![false; n],
             started: vec![false; n],
             last_intents: vec![None; n],
+            finished: vec![false; n],
             last_publish: now,
             started_at: now,
             awaiting: None,
@@ -358,6 +362,7 @@ impl WorldNode {
         let (r, intent) = (cmd.robot as usize, cmd.intent);
         if self.lockstep.on_command(cmd) {
             self.last_intents[r] = Some(intent);
+            self.finished[r] |= intent == Intent::Done;
         }
         self.advance_while_ready(now)
     }
@@ -568,6 +573,12 @@ impl WorldNode {
     fn join(&mut self, j: &protocol::Joining) -> Result<bool, String> {
         let robot = j.robot as usize;
         if robot >= self.robots() || self.lockstep.is_live(robot) {
+            return Ok(false);
+        }
+        if self.finished[robot] {
+            // Its agent sent its final report before it went: the run's
+            // books hold that robot's results, and its particles are done.
+            // The coordinator tells the new process so, and it leaves.
             return Ok(false);
         }
         let refuse = Err;

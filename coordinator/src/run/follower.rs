@@ -136,6 +136,10 @@ pub struct Follower {
     dead: Vec<bool>,
     /// Agents that left (a planned leave): their token going is no death.
     left: Vec<bool>,
+    /// Agents whose process went (died or left) after its final report: the
+    /// others adopt its particles, and a later report that lists them holds
+    /// them, not this one.
+    gone_after_final: Vec<bool>,
     /// Every leave and rejoin so far (a rejoin's tick and particles are filled
     /// in from its process's final report, or from its first iteration report
     /// if it died before its end).
@@ -193,6 +197,7 @@ impl Follower {
             // A robot that may join is out of the run until it does, as one
             // that left: its process appearing, or going, is no fault.
             left: (0..max_robots).map(|r| r >= robots).collect(),
+            gone_after_final: vec![false; max_robots],
             membership: Vec::new(),
             rejoin_since: Vec::new(),
             control_period: config.world.control_period,
@@ -341,6 +346,17 @@ impl Follower {
         if let Some((tick, _)) = &f.rejoined {
             self.came_in_at(f.robot, *tick);
         }
+        // Particles adopted from an agent gone after its own final report:
+        // the report that lists them now holds them (an agent sends its
+        // report again when what it holds changes after it).
+        for (r, g) in self.finals.iter_mut() {
+            if *r != f.robot && self.gone_after_final[*r as usize] {
+                g.particles.retain(|p| !f.particles.contains(p));
+            }
+        }
+        if let Some(gone) = self.gone_after_final.get_mut(f.robot as usize) {
+            *gone = false;
+        }
         self.finals.insert(f.robot, f);
     }
 
@@ -430,6 +446,9 @@ impl Follower {
                 if r >= self.max_robots {
                     return notes;
                 }
+                if !up && self.finals.contains_key(&(r as RobotId)) {
+                    self.gone_after_final[r] = true;
+                }
                 if !up && self.left[r] {
                     self.agents[r] = false;
                     return notes;
@@ -505,20 +524,24 @@ impl Follower {
                 ),
             )];
         }
-        if self.agents[r] && !self.left[r] && !self.dead[r] {
-            return Vec::new();
-        }
-        if !self.finals.is_empty() {
-            // The final test has run: there is nothing to come back to (the
-            // world takes nobody back now), and waiting for this process's
-            // final report would hold the run's end until it gave up.
+        if self.finals.contains_key(&(r as RobotId)) {
+            // Its process before this one finished the run: the world takes
+            // nobody back for it, and its results are in (the new process
+            // leaves when they are collected). Waiting for this one's final
+            // report would hold the run's end until it gave up. A robot whose
+            // agent died before its final report is taken back even while the
+            // others run their final test, and waited for: the holders hand
+            // its particles back, and send their own reports again.
             return vec![Note::RejoinRefused(
                 r,
                 format!(
-                    "agent {r} came back after the learning ended (final reports are in): \
-                     nothing to rejoin; ignored"
+                    "agent {r} came back after its results were in (its process before this one \
+                     finished the run): nothing to rejoin; ignored"
                 ),
             )];
+        }
+        if self.agents[r] && !self.left[r] && !self.dead[r] {
+            return Vec::new();
         }
         let (event, note) = self.coming_in(r);
         self.dead[r] = false;
@@ -974,6 +997,48 @@ mod tests {
     }
 
     #[test]
+    fn a_notice_after_the_first_final_report_is_refused_only_for_a_robot_whose_results_are_in() {
+        let late = |robot| protocol::Joining {
+            robot,
+            epoch: 2,
+            at_tick: 0,
+            body: "sim".into(),
+            dim: 24,
+        };
+        // Agent 1 died before its final report; agent 2 after its own.
+        let mut f = Follower::new(&config(), s(10.0));
+        everyone(&mut f);
+        f.on_alive(Role::Agent, 1, false, s(12.5));
+        f.on_final(fin(0, vec![0, 1, 2, 3]));
+        f.on_final(fin(2, vec![4, 5]));
+        f.on_alive(Role::Agent, 2, false, s(13.0));
+        assert!(f.is_over());
+        // A process for robot 2 comes too late: its results are in.
+        f.on_alive(Role::Agent, 2, true, s(13.5));
+        let notes = f.on_joining(&late(2), s(14.0));
+        assert!(
+            matches!(&notes[..], [Note::RejoinRefused(2, why)] if why.contains("results were in")),
+            "{notes:?}"
+        );
+        assert!(f.is_over(), "nobody to wait for");
+        assert!(f.membership_now().is_empty());
+        // One for robot 1 is taken back while the final test runs: waited for.
+        f.on_alive(Role::Agent, 1, true, s(14.5));
+        let notes = f.on_joining(&late(1), s(15.0));
+        assert!(
+            !notes.iter().any(|n| matches!(n, Note::RejoinRefused(..))),
+            "{notes:?}"
+        );
+        assert!(!f.is_over(), "agent 1 is back and waited for");
+        assert_eq!(f.membership_now().len(), 1);
+        f.on_final(FinalReport {
+            rejoined: Some((300, vec![2, 3])),
+            ..fin(1, vec![2, 3])
+        });
+        assert!(f.is_over());
+    }
+
+    #[test]
     fn a_rejoin_whose_notice_never_came_is_heard_from_its_reports() {
         // The soak saw it: zenoh had no link from the new process to the
         // coordinator when it sent its notice; the world took it back.
@@ -987,20 +1052,6 @@ mod tests {
         f.on_final(fin(0, vec![0, 1]));
         f.on_final(fin(2, vec![4, 5]));
         assert!(f.is_over(), "agent 1 is dead, its robot not back");
-        // A notice that comes now comes too late: the final test has run.
-        let late = protocol::Joining {
-            robot: 1,
-            epoch: 2,
-            at_tick: 0,
-            body: "sim".into(),
-            dim: 24,
-        };
-        let notes = f.on_joining(&late, s(14.0));
-        assert!(
-            matches!(notes[..], [Note::RejoinRefused(1, _)]),
-            "{notes:?}"
-        );
-        assert!(f.is_over(), "nobody to wait for");
         assert!(f.membership_now().is_empty());
         // Its reports say it came back before the end: it did.
         let mut back = IterationReport {

@@ -37,6 +37,11 @@ use crate::run::follower::{Follower, Outcome};
 /// The run name every mesh uses on its bus.
 const RUN: &str = "mesh";
 
+/// Messages in a row (the bus never quiet) after which the virtual clock
+/// moves on to the next timer: about ten seconds of a world's idle ticks
+/// between real processes.
+const SPIN: u64 = 200_000;
+
 /// How often a coordinator tells the agents that their results are collected,
 /// and for how long at most (as `coordinator run` does).
 const RELEASE_EVERY: Duration = Duration::from_millis(300);
@@ -260,8 +265,8 @@ pub struct Mesh {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Timed {
-    /// A stopped agent's lease runs out.
-    Lapse(RobotId),
+    /// A stopped agent's lease runs out, for its stop that began then.
+    Lapse(RobotId, Duration),
     /// A stopped agent is woken.
     Wake(RobotId),
     /// A new world starts.
@@ -332,10 +337,23 @@ impl Mesh {
             * c.robots as u64;
         let mut steps = 0u64;
         loop {
+            let mut spinning = 0u64;
             while let Some((msg, route)) = self.queue.pop_front() {
                 self.deliver(msg, route)?;
                 self.apply_script()?;
                 steps += 1;
+                spinning += 1;
+                if spinning >= SPIN {
+                    // The bus never fell quiet: a world ticking for robots that
+                    // all wait (for a process whose timer would end the wait).
+                    // Real processes spend wall time on those ticks; the
+                    // timers due first fire.
+                    spinning = 0;
+                    if let Some(next) = self.next_deadline() {
+                        self.now = self.now.max(next);
+                        self.fire_timers()?;
+                    }
+                }
                 if steps > limit {
                     bail!(
                         "no end after {limit} messages: the protocol is stuck\n{}",
@@ -947,7 +965,7 @@ impl Mesh {
                         let _ = a.pause.tick(self.now);
                         a.hung = Some((self.now, self.now + duration));
                         self.timed
-                            .push((self.now + DEFAULT_LEASE, Timed::Lapse(robot)));
+                            .push((self.now + DEFAULT_LEASE, Timed::Lapse(robot, self.now)));
                         self.timed.push((self.now + duration, Timed::Wake(robot)));
                     }
                 }
@@ -1038,10 +1056,12 @@ impl Mesh {
 
     fn timed_event(&mut self, t: Timed) -> anyhow::Result<()> {
         match t {
-            Timed::Lapse(robot) => {
+            Timed::Lapse(robot, since) => {
+                // Still in the stop that armed it (not in a later one, shorter
+                // than the lease so far).
                 let still_hung = self.agents[robot as usize]
                     .as_ref()
-                    .is_some_and(|a| a.hung.is_some());
+                    .is_some_and(|a| a.hung.is_some_and(|(from, _)| from == since));
                 if still_hung {
                     // Its session is gone for the others: its tokens with it.
                     let started = {

@@ -608,6 +608,14 @@ async fn learn_on(
                             tracing::info!(robot = id, "the coordinator has our results; leaving");
                             "collected"
                         }
+                        Leaving::TooLate => {
+                            tracing::warn!(
+                                robot = id,
+                                "came back too late: robot {id}'s process before this one finished \
+                                 the run and the coordinator has its results; nothing to rejoin, leaving"
+                            );
+                            "too-late"
+                        }
                         Leaving::LingerOver => {
                             tracing::warn!(
                                 robot = id,
