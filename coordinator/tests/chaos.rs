@@ -553,11 +553,14 @@ fn the_books_hold_each_particle_once_when_robots_come_back_late_in_the_run_and_t
     // - 572: a rejoiner was the last agent and never heard who held most
     //   particles (adopted before it started): it took only some; and its
     //   world ticked for it alone, so the mesh's clock never reached the
-    //   timer of the process that would end the wait.
+    //   timer of the process that would end the wait;
+    // - 686: two processes came back while agents that had left were still
+    //   in their grace: they counted those in from their tokens, and took
+    //   their going for deaths, naming adopters the others never named.
     use Scripted::{Hang, Kill, Leave, Rejoin, WorldRestart};
     let ms = Duration::from_millis;
     let join = |seed| joining_chaos(seed).0;
-    let runs: [(RunConfig, Vec<Scripted>); 5] = [
+    let runs: [(RunConfig, Vec<Scripted>); 6] = [
         (
             join(183),
             vec![
@@ -817,6 +820,51 @@ fn the_books_hold_each_particle_once_when_robots_come_back_late_in_the_run_and_t
                 Kill {
                     robot: 2,
                     tick: 1514,
+                },
+            ],
+        ),
+        (
+            config(686),
+            vec![
+                Leave {
+                    robot: 7,
+                    tick: 1089,
+                },
+                Leave {
+                    robot: 1,
+                    tick: 1204,
+                },
+                Leave {
+                    robot: 6,
+                    tick: 1458,
+                },
+                Kill {
+                    robot: 2,
+                    tick: 1467,
+                },
+                Leave {
+                    robot: 5,
+                    tick: 1739,
+                },
+                Leave {
+                    robot: 3,
+                    tick: 1767,
+                },
+                Kill {
+                    robot: 4,
+                    tick: 2030,
+                },
+                Rejoin {
+                    robot: 4,
+                    tick: 2159,
+                },
+                Kill {
+                    robot: 0,
+                    tick: 2235,
+                },
+                Rejoin {
+                    robot: 0,
+                    tick: 2318,
                 },
             ],
         ),

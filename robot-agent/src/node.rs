@@ -216,6 +216,9 @@ pub struct AgentNode {
     /// This agent left (a planned leave) at this time: it goes after
     /// [`LEAVE_GRACE`].
     left_at: Option<Duration>,
+    /// Its notice, sent again to a process that comes up meanwhile: one that
+    /// came back into the run would otherwise count it in from its token.
+    left_notice: Option<protocol::Leaving>,
     /// Asked to leave at this time, waiting for the world's next observation.
     leave_asked_at: Option<Duration>,
     /// This agent's own records of the asynchronous schedule (bests and
@@ -316,6 +319,7 @@ impl AgentNode {
             iterations,
             leaving: BTreeSet::new(),
             left_at: None,
+            left_notice: None,
             leave_asked_at: None,
             own_records: BTreeMap::new(),
             next_fetch: None,
@@ -485,6 +489,7 @@ impl AgentNode {
             let o = match o {
                 Outgoing::Leaving(l) => {
                     self.left_at.get_or_insert(now);
+                    self.left_notice = Some(l.clone());
                     Outgoing::Leaving(l)
                 }
                 Outgoing::Joining(j) => {
@@ -533,13 +538,16 @@ impl AgentNode {
     }
 
     /// Hands the learner of a process that came back who is in the run (the
-    /// other agents whose liveliness token is up) and who came back before it
+    /// other agents whose liveliness token is up, but for those whose leaving
+    /// notice it heard) and who came back before it
     /// ([`Learner::take_view`]).
     fn take_view(&mut self) {
+        // Not one whose leaving notice it heard: its token stays up for a
+        // grace after the notice.
         let present: Vec<RobotId> = self
             .tokens
             .iter()
-            .filter(|(_, up)| **up)
+            .filter(|(r, up)| **up && !self.leaving.contains(r))
             .map(|(r, _)| *r)
             .collect();
         self.body.learner_mut().take_view(&present, &self.backs);
@@ -694,6 +702,13 @@ impl AgentNode {
         self.tokens.insert(robot, up);
         if up {
             self.doubtful.remove(&robot);
+            // A process that comes up while this one leaves (one back in the
+            // run, most likely) heard none of its notice: it would take this
+            // agent for one of the run from its token until that goes, and
+            // then for a death (the others took the leave at its tick).
+            if let Some(l) = self.left_notice.clone() {
+                return vec![AgentEvent::Send(Outgoing::Leaving(l))];
+            }
             return Vec::new();
         }
         if self.leaving.contains(&robot) {
@@ -1353,6 +1368,49 @@ mod tests {
         assert!(n.on_agent(1, false, s(2)).is_empty(), "not a death");
         // It adopts them when the world says the notice counts, not before.
         assert_eq!(n.learner().swarm().particles().count(), 2);
+    }
+
+    #[test]
+    fn a_leaver_tells_a_process_that_comes_up_in_its_grace_and_a_rejoiner_that_heard_counts_it_out()
+    {
+        // Found by the chaos (seed 686): a process that came back while agents
+        // that had left were still in their grace counted them in from their
+        // tokens, and took their going for deaths the others never saw.
+        let mut cfg = config(0, 2);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        let (mut n, _) = AgentNode::new(cfg, NodeConfig::default(), s(0));
+        n.on_world(true, s(0));
+        n.on_observation(&obs(0, None), s(1));
+        n.leave(s(1));
+        let events = n.on_observation(&obs(1, None), s(1));
+        let notice = events.iter().find_map(|e| match e {
+            AgentEvent::Send(Outgoing::Leaving(l)) => Some(l.clone()),
+            _ => None,
+        });
+        let notice = notice.expect("its notice");
+        assert_eq!(
+            n.on_agent(1, true, s(1)),
+            vec![AgentEvent::Send(Outgoing::Leaving(notice.clone()))],
+            "a process that comes up hears it again"
+        );
+        // The rejoiner of robot 1 hears it before the world takes it back:
+        // agent 0 is not in the run for it, though its token is still up.
+        let mut cfg = config(1, 2);
+        cfg.pso.schedule = crate::Schedule::Asynchronous;
+        for heard in [false, true] {
+            let (mut r, _) =
+                AgentNode::rejoining(cfg.clone(), None, 7, NodeConfig::default(), s(0)).unwrap();
+            r.on_world(true, s(0));
+            r.on_agent(0, true, s(0));
+            if heard {
+                r.on_leaving(notice.clone(), s(0));
+            }
+            let mut back = obs(10, None);
+            back.robot = 1;
+            back.joined = vec![1];
+            r.on_observation(&back, s(1));
+            assert_eq!(r.learner().is_live(0), !heard, "heard {heard}");
+        }
     }
 
     #[test]
