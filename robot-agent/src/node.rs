@@ -702,12 +702,15 @@ impl AgentNode {
         self.tokens.insert(robot, up);
         if up {
             self.doubtful.remove(&robot);
-            // A process that comes up while this one leaves (one back in the
-            // run, most likely) heard none of its notice: it would take this
-            // agent for one of the run from its token until that goes, and
-            // then for a death (the others took the leave at its tick).
+            // A process of a robot out of the run that comes up while this
+            // one leaves (one coming back) heard none of its notice: it would
+            // take this agent for one of the run from its token until that
+            // goes, and then for a death (the others took the leave at its
+            // tick).
             if let Some(l) = self.left_notice.clone() {
-                return vec![AgentEvent::Send(Outgoing::Leaving(l))];
+                if !self.body.learner().is_live(robot) {
+                    return vec![AgentEvent::Send(Outgoing::Leaving(l))];
+                }
             }
             return Vec::new();
         }
@@ -1376,10 +1379,14 @@ mod tests {
         // Found by the chaos (seed 686): a process that came back while agents
         // that had left were still in their grace counted them in from their
         // tokens, and took their going for deaths the others never saw.
-        let mut cfg = config(0, 2);
+        let mut cfg = config(0, 3);
         cfg.pso.schedule = crate::Schedule::Asynchronous;
         let (mut n, _) = AgentNode::new(cfg, NodeConfig::default(), s(0));
         n.on_world(true, s(0));
+        for r in [1, 2] {
+            n.on_agent(r, true, s(0));
+        }
+        n.on_agent(1, false, s(0));
         n.on_observation(&obs(0, None), s(1));
         n.leave(s(1));
         let events = n.on_observation(&obs(1, None), s(1));
@@ -1391,11 +1398,15 @@ mod tests {
         assert_eq!(
             n.on_agent(1, true, s(1)),
             vec![AgentEvent::Send(Outgoing::Leaving(notice.clone()))],
-            "a process that comes up hears it again"
+            "a process of a robot out of the run that comes up hears it again"
+        );
+        assert!(
+            n.on_agent(2, true, s(1)).is_empty(),
+            "one of the run heard it"
         );
         // The rejoiner of robot 1 hears it before the world takes it back:
         // agent 0 is not in the run for it, though its token is still up.
-        let mut cfg = config(1, 2);
+        let mut cfg = config(1, 3);
         cfg.pso.schedule = crate::Schedule::Asynchronous;
         for heard in [false, true] {
             let (mut r, _) =
