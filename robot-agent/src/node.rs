@@ -216,8 +216,9 @@ pub struct AgentNode {
     /// This agent left (a planned leave) at this time: it goes after
     /// [`LEAVE_GRACE`].
     left_at: Option<Duration>,
-    /// Its notice, sent again to a process that comes up meanwhile: one that
-    /// came back into the run would otherwise count it in from its token.
+    /// Its notice, sent again to a process of a robot out of the run that
+    /// comes up meanwhile: one coming back would otherwise count it in from
+    /// its token.
     left_notice: Option<protocol::Leaving>,
     /// Asked to leave at this time, waiting for the world's next observation.
     leave_asked_at: Option<Duration>,
