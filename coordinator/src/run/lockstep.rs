@@ -37,9 +37,9 @@ use crate::run::follower::{Follower, Outcome};
 /// The run name every mesh uses on its bus.
 const RUN: &str = "mesh";
 
-/// Messages in a row (the bus never quiet) after which the virtual clock
-/// moves on to the next timer: about ten seconds of a world's idle ticks
-/// between real processes.
+/// Messages in a row (the bus never quiet) with no robot moving, after which
+/// the virtual clock moves on to the next timer: about ten seconds of a
+/// world's idle ticks between real processes.
 const SPIN: u64 = 200_000;
 
 /// How often a coordinator tells the agents that their results are collected,
@@ -337,19 +337,21 @@ impl Mesh {
             * c.robots as u64;
         let mut steps = 0u64;
         loop {
-            let mut spinning = 0u64;
+            let mut spinning = (0u64, self.world_counts());
             while let Some((msg, route)) = self.queue.pop_front() {
                 self.deliver(msg, route)?;
                 self.apply_script()?;
                 steps += 1;
-                spinning += 1;
-                if spinning >= SPIN {
-                    // The bus never fell quiet: a world ticking for robots that
-                    // all wait (for a process whose timer would end the wait).
-                    // Real processes spend wall time on those ticks; the
-                    // timers due first fire.
-                    spinning = 0;
-                    if let Some(next) = self.next_deadline() {
+                spinning.0 += 1;
+                if spinning.0 >= SPIN {
+                    // The bus never fell quiet, and no robot moved: a world
+                    // ticking for robots that all wait (for a process whose
+                    // timer would end the wait). Real processes spend wall
+                    // time on those ticks; the timers due first fire. (A
+                    // run whose robots move goes on under a still clock.)
+                    let idle = self.world_counts() == spinning.1;
+                    spinning = (0, self.world_counts());
+                    if let Some(next) = self.next_deadline().filter(|_| idle) {
                         self.now = self.now.max(next);
                         self.fire_timers()?;
                     }
@@ -992,6 +994,11 @@ impl Mesh {
             }
         }
         Ok(())
+    }
+
+    /// The physics steps and slots of the world up (none: no world).
+    fn world_counts(&self) -> Option<(u64, u64)> {
+        self.world.as_ref().map(|w| w.node.lockstep().counts())
     }
 
     fn next_deadline(&self) -> Option<Duration> {
