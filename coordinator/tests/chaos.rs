@@ -13,6 +13,20 @@ use coordinator::RunConfig;
 use robot_agent::Schedule;
 
 fn config(seed: u64) -> RunConfig {
+    config_of(seed, Schedule::Asynchronous)
+}
+
+/// The schedule of the sweeps ([`many_seeds`], [`minimize`]): `SYNC=1` for the
+/// synchronous one.
+fn swept() -> Schedule {
+    if std::env::var("SYNC").is_ok() {
+        Schedule::Synchronous
+    } else {
+        Schedule::Asynchronous
+    }
+}
+
+fn config_of(seed: u64, schedule: Schedule) -> RunConfig {
     let mut c = RunConfig {
         seed,
         robots: 8,
@@ -23,7 +37,7 @@ fn config(seed: u64) -> RunConfig {
     };
     c.pso.population = 24;
     c.pso.iterations = 8;
-    c.pso.schedule = Schedule::Asynchronous;
+    c.pso.schedule = schedule;
     c.validate().unwrap();
     c
 }
@@ -161,9 +175,9 @@ fn many_seeds() {
 /// a run robots join.
 fn run_of(seed: u64, join: bool) -> (RunConfig, Vec<Scripted>) {
     if join {
-        joining_chaos(seed)
+        joining_chaos(seed, swept())
     } else {
-        (config(seed), chaos(seed, 8, 150, 2500))
+        (config_of(seed, swept()), chaos(seed, 8, 150, 2500))
     }
 }
 
@@ -328,8 +342,8 @@ fn chaos_of_kills_rejoins_leaves_stops_and_world_restarts_holds_each_particle_an
 /// The chaos of `seed` in a run of 8 robots that may grow to 10: robots 8 and
 /// 9 join at random ticks before 600, and from then on take their part of the
 /// faults with the others (killed and brought back, leaving, stopped).
-fn joining_chaos(seed: u64) -> (RunConfig, Vec<Scripted>) {
-    let mut c = config(seed);
+fn joining_chaos(seed: u64, schedule: Schedule) -> (RunConfig, Vec<Scripted>) {
+    let mut c = config_of(seed, schedule);
     c.max_robots = Some(10);
     c.validate().unwrap();
     let mut d = Draw(seed ^ 0x5eed);
@@ -355,7 +369,7 @@ fn chaos_with_two_robots_joining_holds_each_particle_and_counts_each_evaluation_
     // agent already stopped (a faster run than the script meant) restarting
     // its pause clock, so that it never noticed: a bug of the test bed, fixed.
     for seed in 0..8u64 {
-        let (c, script) = joining_chaos(seed);
+        let (c, script) = joining_chaos(seed, Schedule::Asynchronous);
         if let Some(why) = broken(&c, &script) {
             panic!("seed {seed}: {why}\n{script:?}");
         }
@@ -559,7 +573,7 @@ fn the_books_hold_each_particle_once_when_robots_come_back_late_in_the_run_and_t
     //   their going for deaths, naming adopters the others never named.
     use Scripted::{Hang, Kill, Leave, Rejoin, WorldRestart};
     let ms = Duration::from_millis;
-    let join = |seed| joining_chaos(seed).0;
+    let join = |seed| joining_chaos(seed, Schedule::Asynchronous).0;
     let runs: [(RunConfig, Vec<Scripted>); 6] = [
         (
             join(183),

@@ -17,6 +17,13 @@ use robot_agent::swarm::{block, home};
 use robot_agent::Schedule;
 
 fn small(robots: usize, population: u32) -> RunConfig {
+    small_in(robots, population, Schedule::Asynchronous)
+}
+
+/// Both schedules: leaves, rejoins and joins work in each (SPEC §9.3).
+const SCHEDULES: [Schedule; 2] = [Schedule::Asynchronous, Schedule::Synchronous];
+
+fn small_in(robots: usize, population: u32, schedule: Schedule) -> RunConfig {
     let mut c = RunConfig {
         seed: 23,
         robots,
@@ -27,7 +34,7 @@ fn small(robots: usize, population: u32) -> RunConfig {
     };
     c.pso.population = population;
     c.pso.iterations = 5;
-    c.pso.schedule = Schedule::Asynchronous;
+    c.pso.schedule = schedule;
     c.validate().unwrap();
     c
 }
@@ -79,13 +86,18 @@ fn assert_invariants(c: &RunConfig, mesh: &MeshResult, robot: u16, what: &str) {
 
 #[test]
 fn a_scripted_leave_and_rejoin_is_the_same_run_in_the_local_driver_and_the_mesh() {
-    for (robots, population, robot, at_s, for_s) in [
+    let cases = [
         (4, 8, 1, 10.0, 8.0),
         (3, 7, 2, 4.0, 20.0),
         (8, 16, 5, 6.0, 3.0),
-    ] {
-        let c = with_leave(small(robots, population), robot, at_s, for_s);
-        let what = format!("{robots} robots, robot {robot} away from {at_s} s for {for_s} s");
+    ];
+    for (schedule, (robots, population, robot, at_s, for_s)) in
+        SCHEDULES.into_iter().flat_map(|s| cases.map(|c| (s, c)))
+    {
+        let c = with_leave(small_in(robots, population, schedule), robot, at_s, for_s);
+        let what = format!(
+            "{schedule:?}: {robots} robots, robot {robot} away from {at_s} s for {for_s} s"
+        );
         let local = run_learning(&c, &LocalOptions::default(), &Silent);
         let mesh = run_mesh(&c, &[]).unwrap();
         assert_same(&mesh.outcome.result, &local, &what);
@@ -116,24 +128,32 @@ fn a_scripted_leave_and_rejoin_is_the_same_run_in_the_local_driver_and_the_mesh(
 
 #[test]
 fn the_same_run_with_a_leave_differs_from_the_undisturbed_one_and_takes_longer() {
-    let plain = small(4, 8);
-    let away = with_leave(plain.clone(), 1, 10.0, 8.0);
-    let a = run_learning(&plain, &LocalOptions::default(), &Silent);
-    let b = run_learning(&away, &LocalOptions::default(), &Silent);
-    assert_ne!(a.iterations, b.iterations, "the leave changed the run");
-    let learning = |r: &RunResult| r.schedule.values().map(|s| s.learning_ticks).max();
-    assert!(
-        learning(&b) > learning(&a),
-        "{:?} vs {:?}",
-        learning(&b),
-        learning(&a)
-    );
+    for schedule in SCHEDULES {
+        let plain = small_in(4, 8, schedule);
+        let away = with_leave(plain.clone(), 1, 10.0, 8.0);
+        let a = run_learning(&plain, &LocalOptions::default(), &Silent);
+        let b = run_learning(&away, &LocalOptions::default(), &Silent);
+        assert_ne!(
+            a.iterations, b.iterations,
+            "{schedule:?}: the leave changed the run"
+        );
+        let learning = |r: &RunResult| r.schedule.values().map(|s| s.learning_ticks).max();
+        assert!(
+            learning(&b) > learning(&a),
+            "{schedule:?}: {:?} vs {:?}",
+            learning(&b),
+            learning(&a)
+        );
+    }
 }
 
 #[test]
 fn a_planned_leave_by_sigterm_and_a_kill_then_a_restart_with_the_same_id_keep_the_invariants() {
-    let c = small(4, 8);
-    for tick in [40, 300, 700] {
+    for (schedule, tick) in SCHEDULES
+        .into_iter()
+        .flat_map(|s| [40, 300, 700].map(|t| (s, t)))
+    {
+        let c = small_in(4, 8, schedule);
         // SIGTERM: a planned leave; a new process 100 ticks later.
         let script = [
             Scripted::Leave { robot: 2, tick },
@@ -150,7 +170,12 @@ fn a_planned_leave_by_sigterm_and_a_kill_then_a_restart_with_the_same_id_keep_th
             mesh.left,
             mesh.finals.keys()
         );
-        assert_invariants(&c, &mesh, 2, &format!("SIGTERM at tick {tick}"));
+        assert_invariants(
+            &c,
+            &mesh,
+            2,
+            &format!("{schedule:?}: SIGTERM at tick {tick}"),
+        );
         // SIGKILL, and the same id started again with --rejoin 100 ticks later.
         let script = [
             Scripted::Kill { robot: 2, tick },
@@ -160,23 +185,19 @@ fn a_planned_leave_by_sigterm_and_a_kill_then_a_restart_with_the_same_id_keep_th
             },
         ];
         let mesh = run_mesh(&c, &script).unwrap();
-        assert_invariants(&c, &mesh, 2, &format!("SIGKILL at tick {tick}"));
+        assert_invariants(
+            &c,
+            &mesh,
+            2,
+            &format!("{schedule:?}: SIGKILL at tick {tick}"),
+        );
         let lost = &mesh.outcome.faults;
         assert_eq!(lost.len(), 1, "the kill is a fault: {lost:?}");
     }
 }
 
 #[test]
-fn leaves_need_the_asynchronous_schedule_and_a_robot_of_the_run() {
-    let mut c = small(4, 8);
-    c.pso.schedule = Schedule::Synchronous;
-    c.leave = vec![ScriptedLeave {
-        robot: 1,
-        at_s: 10.0,
-        for_s: 5.0,
-    }];
-    let e = c.validate().unwrap_err().to_string();
-    assert!(e.contains("`leave`") && e.contains("asynchronous"), "{e}");
+fn a_leave_needs_a_robot_of_the_run_that_is_not_away() {
     let mut c = small(4, 8);
     c.leave = vec![ScriptedLeave {
         robot: 4,
@@ -200,22 +221,6 @@ fn leaves_need_the_asynchronous_schedule_and_a_robot_of_the_run() {
     ];
     let e = c.validate().unwrap_err().to_string();
     assert!(e.contains("still away"), "{e}");
-}
-
-#[test]
-fn a_rejoin_into_a_synchronous_run_is_refused_with_a_clear_error() {
-    let mut c = small(4, 8);
-    c.pso.schedule = Schedule::Synchronous;
-    c.validate().unwrap();
-    let script = [
-        Scripted::Kill { robot: 1, tick: 40 },
-        Scripted::Rejoin { robot: 1, tick: 50 },
-    ];
-    let e = run_mesh(&c, &script).expect_err("refused").to_string();
-    assert!(
-        e.contains("`synchronous`") && e.contains("pso.schedule = \"asynchronous\""),
-        "{e}"
-    );
 }
 
 #[test]
@@ -429,7 +434,11 @@ fn a_rejoiner_no_link_reaches_gives_up_before_its_wait_stops_the_run() {
 
 /// A run of 4 robots that may grow to 5 (`max_robots`).
 fn joinable() -> RunConfig {
-    let mut c = small(4, 12);
+    joinable_in(Schedule::Asynchronous)
+}
+
+fn joinable_in(schedule: Schedule) -> RunConfig {
+    let mut c = small_in(4, 12, schedule);
     c.max_robots = Some(5);
     c.validate().unwrap();
     c
@@ -437,13 +446,16 @@ fn joinable() -> RunConfig {
 
 #[test]
 fn a_robot_that_was_not_in_the_start_joins_and_takes_its_share_of_the_particles() {
-    let c = joinable();
-    let np = c.pso.population;
-    // The joiner's share: ⌊12 / 5⌋ = 2, the last particle of blocks 0 and 1.
-    let share = home(np, 4, 5, 4);
-    assert_eq!(share, [2, 5]);
-    for tick in [0, 300, 900] {
-        let what = format!("a join at tick {tick}");
+    for (schedule, tick) in SCHEDULES
+        .into_iter()
+        .flat_map(|s| [0, 300, 900].map(|t| (s, t)))
+    {
+        let c = joinable_in(schedule);
+        let np = c.pso.population;
+        // The joiner's share: ⌊12 / 5⌋ = 2, the last particle of blocks 0 and 1.
+        let share = home(np, 4, 5, 4);
+        assert_eq!(share, [2, 5]);
+        let what = format!("{schedule:?}: a join at tick {tick}");
         let mesh = run_mesh(&c, &[Scripted::Rejoin { robot: 4, tick }]).unwrap();
         assert_eq!(mesh.held(), (0..np).collect::<Vec<_>>(), "{what}");
         let joiner = &mesh.finals[&4];
@@ -483,14 +495,16 @@ fn a_robot_that_was_not_in_the_start_joins_and_takes_its_share_of_the_particles(
 fn a_run_that_may_grow_and_nobody_joins_is_the_run_of_its_start() {
     // Nobody joins: the robot that might is parked out of the arena, and the
     // run is the 4-robot run bit for bit (the same placements, the same blocks).
-    let alone = run_mesh(&small(4, 12), &[]).unwrap();
-    let joinable = run_mesh(&joinable(), &[]).unwrap();
-    assert_same(
-        &alone.outcome.result,
-        &joinable.outcome.result,
-        "nobody joined",
-    );
-    assert!(!joinable.finals.contains_key(&4));
+    for schedule in SCHEDULES {
+        let alone = run_mesh(&small_in(4, 12, schedule), &[]).unwrap();
+        let joinable = run_mesh(&joinable_in(schedule), &[]).unwrap();
+        let what = format!("{schedule:?}: nobody joined");
+        assert_same(&alone.outcome.result, &joinable.outcome.result, &what);
+        assert!(!joinable.finals.contains_key(&4));
+        // And the local driver runs it as the mesh does.
+        let local = run_learning(&joinable_in(schedule), &LocalOptions::default(), &Silent);
+        assert_same(&local, &joinable.outcome.result, &what);
+    }
 }
 
 #[test]
@@ -529,15 +543,7 @@ fn a_joiner_that_dies_is_adopted_and_one_that_comes_back_takes_its_share_again()
 }
 
 #[test]
-fn only_the_asynchronous_schedule_may_grow_and_only_up_to_max_robots() {
-    let mut c = small(4, 12);
-    c.pso.schedule = Schedule::Synchronous;
-    c.max_robots = Some(5);
-    let e = c.validate().unwrap_err().to_string();
-    assert!(
-        e.contains("`max_robots`") && e.contains("asynchronous"),
-        "{e}"
-    );
+fn a_run_grows_only_up_to_max_robots() {
     let mut c = small(4, 12);
     c.max_robots = Some(3);
     let e = c.validate().unwrap_err().to_string();
@@ -555,11 +561,12 @@ fn only_the_asynchronous_schedule_may_grow_and_only_up_to_max_robots() {
 
 #[test]
 fn a_scripted_join_is_the_same_run_in_the_local_driver_and_the_mesh() {
-    for (at_s, robot) in [(6.0, 4u16), (20.0, 4)] {
-        let mut c = joinable();
+    let cases = [(6.0, 4u16), (20.0, 4)];
+    for (schedule, (at_s, robot)) in SCHEDULES.into_iter().flat_map(|s| cases.map(|c| (s, c))) {
+        let mut c = joinable_in(schedule);
         c.join = vec![protocol::ScriptedJoin { robot, at_s }];
         c.validate().unwrap();
-        let what = format!("robot {robot} joins at {at_s} s");
+        let what = format!("{schedule:?}: robot {robot} joins at {at_s} s");
         let local = run_learning(&c, &LocalOptions::default(), &Silent);
         let mesh = run_mesh(&c, &[]).unwrap();
         assert_same(&mesh.outcome.result, &local, &what);

@@ -158,14 +158,6 @@ impl LearningConfig {
                 ),
             );
         }
-        if !self.leaves.is_empty() && self.pso.schedule != crate::swarm::Schedule::Asynchronous {
-            return bad(
-                "leaves",
-                "need `pso.schedule = \"asynchronous\"`: the synchronous schedule lays out every \
-                 robot's evaluations per iteration and cannot take a robot back"
-                    .into(),
-            );
-        }
         if !(self.body.recovery_s.is_finite() && self.body.recovery_s >= 0.0) {
             return bad(
                 "body.recovery_s",
@@ -255,16 +247,6 @@ impl AgentConfig {
                     "is {}{may_join}, so there is no robot {robot} (ids 0..{})",
                     e.robots,
                     max_robots.saturating_sub(1)
-                ),
-            );
-        }
-        if max_robots > e.robots && v.pso.schedule != crate::swarm::Schedule::Asynchronous {
-            return bad(
-                "max_robots",
-                format!(
-                    "is {max_robots}, more than the {} robots of the start, but the schedule is \
-                     `synchronous`, which cannot take a robot in during a run",
-                    e.robots
                 ),
             );
         }

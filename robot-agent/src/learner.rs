@@ -144,19 +144,11 @@ impl Learner {
 
     /// The learner of `cfg.robot` coming back into a run in progress (SPEC
     /// §9.3): it holds nothing until the agents holding the particles of its
-    /// block hand them back, once the world has put its robot back. Only the
-    /// asynchronous schedule can take a robot back: the synchronous one lays
-    /// out every robot's slots per iteration.
+    /// block hand them back, once the world has put its robot back. In the
+    /// synchronous schedule its swarm is in no iteration until the first of
+    /// them comes ([`Swarm::come_back`]). (Infallible today; a `Result` for
+    /// the checks a return may need.)
     pub fn rejoining(cfg: AgentConfig) -> Result<Learner, crate::config::ExperimentError> {
-        if cfg.pso.schedule != Schedule::Asynchronous {
-            return Err(crate::config::ExperimentError {
-                field: "agent.pso.schedule".into(),
-                problem: "is `synchronous`, which cannot take a robot back into a run in \
-                          progress (it lays out every robot's evaluation slots per iteration): \
-                          run with `pso.schedule = \"asynchronous\"` for robots that come and go"
-                    .into(),
-            });
-        }
         let rejoin = Rejoin {
             awaiting: home_of(&cfg, cfg.robot),
             ..Rejoin::default()
@@ -183,11 +175,17 @@ impl Learner {
     fn holding(cfg: AgentConfig, held: std::ops::Range<u32>, rejoin: Option<Rejoin>) -> Learner {
         let np = cfg.pso.population;
         let k = slots_per_phase(np, cfg.robots as u32);
+        let swarm =
+            Swarm::new(cfg.pso.clone(), cfg.seed, held, k).with_record_ttl(cfg.record_ttl_s());
+        let swarm = if rejoin.is_some() {
+            swarm.come_back()
+        } else {
+            swarm
+        };
         Learner {
             // Robots that may join are out of the run until they do.
             live: (0..cfg.max_robots()).map(|r| r < cfg.robots).collect(),
-            swarm: Swarm::new(cfg.pso.clone(), cfg.seed, held, k)
-                .with_record_ttl(cfg.record_ttl_s()),
+            swarm,
             holder: (0..np).map(|p| (p / k) as RobotId).collect(),
             back: (0..cfg.max_robots())
                 .map(|r| rejoin.is_some() && r == cfg.robot)
@@ -558,7 +556,7 @@ impl Learner {
             }
             return Vec::new();
         }
-        if (r as usize) >= self.live.len() || self.cfg.pso.schedule != Schedule::Asynchronous {
+        if (r as usize) >= self.live.len() {
             return Vec::new();
         }
         self.live[r as usize] = true;
@@ -738,7 +736,7 @@ impl Learner {
         let mut out = match self.swarm.handle(Input::Adopt(states)) {
             Ok(outputs) => {
                 let mut out = self.process(outputs);
-                if self.cfg.pso.schedule == Schedule::Asynchronous && self.back.iter().any(|b| *b) {
+                if self.back.iter().any(|b| *b) {
                     // A process that came back heard neither the states nor
                     // the bests published before it started: an adopted
                     // particle already at its last step has no best to come
@@ -806,6 +804,13 @@ impl Learner {
             });
         }
         let last = self.cfg.pso.iterations;
+        if self.swarm.is_awaiting() {
+            // Back in the run, holding nothing yet (the synchronous
+            // schedule): it holds none of the others' slots back.
+            return Next::Wait {
+                next: SlotId::final_test(last, u32::MAX),
+            };
+        }
         if !self.learning_done() {
             return Next::Wait {
                 next: SlotId {

@@ -112,7 +112,7 @@ impl LockstepAgent {
     }
 
     /// A new agent of `cfg.robot` bringing its robot back into a run in
-    /// progress (SPEC §9.3; the asynchronous schedule only), with its notice
+    /// progress (SPEC §9.3, in either schedule), with its notice
     /// (`process` tells this process from the one before it). The world puts
     /// the robot back; the agents holding its particles hand them back.
     pub fn rejoining(

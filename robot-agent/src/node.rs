@@ -275,7 +275,6 @@ impl AgentNode {
     /// A new agent of `cfg.robot` bringing its robot back into a run in
     /// progress (SPEC §9.3), on the body of `realtime` (`None`: a robot of the
     /// simulated world); `process` tells this process from the one before.
-    /// The asynchronous schedule only: the error says so.
     pub fn rejoining(
         cfg: AgentConfig,
         realtime: Option<RealtimeConfig>,

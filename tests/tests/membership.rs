@@ -68,12 +68,27 @@ fn robot_1_left(asked: &std::process::Output) -> Value {
 
 #[test]
 fn a_scripted_leave_carried_out_by_real_processes_is_the_local_drivers_run_bit_for_bit() {
-    let dir = temp("leave");
-    let extra = strings(&["--schedule", "asynchronous", "--leave", "1,10,8"]);
-    let (mut procs, endpoint) = swarm("leave", 4, &dir);
+    // The bus loses one of robot 2's records on its way to the rejoiner (the
+    // hidden fault injection `--lose-record`): it asks robot 2 for it again,
+    // and the run is still the local driver's.
+    scripted_leave("asynchronous", &["--lose-record", "2:3"]);
+}
+
+#[test]
+fn a_scripted_leave_in_the_synchronous_schedule_by_real_processes_keeps_the_invariants() {
+    scripted_leave("synchronous", &[]);
+}
+
+/// Robot 1 of 4 leaves at 10 simulated seconds and is back 8 s later, over
+/// zenoh in `schedule`, its new process started with `rejoiner_args`.
+fn scripted_leave(schedule: &str, rejoiner_args: &[&str]) {
+    let run = format!("leave-{schedule}");
+    let dir = temp(&run);
+    let extra = strings(&["--schedule", schedule, "--leave", "1,10,8"]);
+    let (mut procs, endpoint) = swarm(&run, 4, &dir);
     let mut args = run_args(4, 8, 5, 2.0, &dir.join("out"));
     args.extend(extra.iter().cloned());
-    args.extend(zenoh_args("leave", &endpoint));
+    args.extend(zenoh_args(&run, &endpoint));
     procs
         .0
         .push(spawn("coordinator", "coordinator", &args, &dir));
@@ -84,27 +99,29 @@ fn a_scripted_leave_carried_out_by_real_processes_is_the_local_drivers_run_bit_f
     let left = procs.get("agent-1").events();
     assert_eq!(left.last().unwrap()["reason"], "planned-leave", "{left:?}");
     procs.get("agent-1").expect = Expect::Anything;
-    // The bus loses one of robot 2's records on its way to the rejoiner (the
-    // hidden fault injection `--lose-record`): it asks robot 2 for it again,
-    // and the run is still the local driver's.
-    procs.0.push(rejoiner(
-        "leave",
-        1,
-        &endpoint,
-        &dir,
-        &["--lose-record", "2:3"],
-    ));
+    procs
+        .0
+        .push(rejoiner(&run, 1, &endpoint, &dir, rejoiner_args));
     procs.finish(Duration::from_secs(240));
-    let log = std::fs::read_to_string(dir.join("agent-1-again.log")).unwrap();
-    assert!(log.contains("--lose-record: dropped"), "{log}");
-    assert!(log.contains("asking their publishers again"), "{log}");
+    if rejoiner_args.contains(&"--lose-record") {
+        let log = std::fs::read_to_string(dir.join("agent-1-again.log")).unwrap();
+        assert!(log.contains("--lose-record: dropped"), "{log}");
+        assert!(log.contains("asking their publishers again"), "{log}");
+    }
     let z = summary(&dir.join("out"));
     let l = local_with(4, 8, 5, 2.0, &dir.join("local"), &extra);
-    assert_same_learning(&z, &l);
-    assert_eq!(membership(&z), membership(&l));
-    let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
-    let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
-    assert_eq!(zi, li);
+    if schedule == "asynchronous" {
+        assert_same_learning(&z, &l);
+        assert_eq!(membership(&z), membership(&l));
+        let zi = std::fs::read_to_string(dir.join("out/iterations.csv")).unwrap();
+        let li = std::fs::read_to_string(dir.join("local/iterations.csv")).unwrap();
+        assert_eq!(zi, li);
+    }
+    // (The synchronous schedule takes records as they arrive: only the
+    // asynchronous one has the world count them, so over a real bus the tick
+    // a robot takes its particles back at can differ from the local
+    // driver's, and with it the arena its evaluations share. Its invariants
+    // hold all the same.)
     // The invariants: the whole population held once, robot 1 holding its own
     // block again, each evaluation counted once plus its 2 re-evaluations.
     assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);
@@ -181,11 +198,21 @@ fn coordinator_leave_asks_a_robot_to_leave_and_the_others_adopt_its_particles() 
 /// but the killed one.
 #[test]
 fn a_sigkilled_agent_restarted_and_one_asked_to_leave_take_their_particles_back() {
-    let dir = temp("rejoin");
-    let (mut procs, endpoint) = swarm("rejoin", 4, &dir);
+    kill_and_leave("asynchronous");
+}
+
+#[test]
+fn in_the_synchronous_schedule_a_sigkilled_agent_restarted_and_one_that_left_take_theirs_back() {
+    kill_and_leave("synchronous");
+}
+
+fn kill_and_leave(schedule: &str) {
+    let run = format!("rejoin-{schedule}");
+    let dir = temp(&run);
+    let (mut procs, endpoint) = swarm(&run, 4, &dir);
     let mut args = run_args(4, 8, 30, 4.0, &dir.join("out"));
-    args.extend(strings(&["--schedule", "asynchronous"]));
-    args.extend(zenoh_args("rejoin", &endpoint));
+    args.extend(strings(&["--schedule", schedule]));
+    args.extend(zenoh_args(&run, &endpoint));
     procs
         .0
         .push(spawn("coordinator", "coordinator", &args, &dir));
@@ -201,15 +228,15 @@ fn a_sigkilled_agent_restarted_and_one_asked_to_leave_take_their_particles_back(
     std::thread::sleep(Duration::from_millis(500));
     // Robot 1 asked over the bus: the command returns its leaving notice, the
     // agent ends with the status of a planned leave, a new one comes back.
-    let notice = robot_1_left(&ask_to_leave("rejoin", "1", &endpoint, "30"));
+    let notice = robot_1_left(&ask_to_leave(&run, "1", &endpoint, "30"));
     let status = procs.get("agent-1").wait(Duration::from_secs(60));
     assert_eq!(status.code(), Some(3), "{status}");
     procs.get("agent-1").expect = Expect::Anything;
-    procs.0.push(rejoiner("rejoin", 1, &endpoint, &dir, &[]));
+    procs.0.push(rejoiner(&run, 1, &endpoint, &dir, &[]));
     // Robot 2 killed and restarted with the same id.
     procs.get("agent-2").kill();
     std::thread::sleep(Duration::from_millis(500));
-    procs.0.push(rejoiner("rejoin", 2, &endpoint, &dir, &[]));
+    procs.0.push(rejoiner(&run, 2, &endpoint, &dir, &[]));
     procs.finish(Duration::from_secs(300));
     let z = summary(&dir.join("out"));
     assert_eq!(held(&z), (0..8).collect::<Vec<u64>>(), "{}", z["holders"]);

@@ -19,7 +19,6 @@ pub struct RunConfig {
     /// Robots the run may hold (SPEC §9.3): agents with ids from `robots` up
     /// to `max_robots - 1` may join it after its start, and the particles are
     /// rebalanced (each takes ⌊Np / max_robots⌋). Unset: `robots`, nobody joins.
-    /// The asynchronous schedule only.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_robots: Option<usize>,
     /// Evaluation span te, s.
@@ -42,7 +41,7 @@ pub struct RunConfig {
     /// Scripted leaves (`[[leave]] robot = 3, at_s = 1800, for_s = 600`,
     /// simulated seconds; SPEC §9.3): the robot's agent leaves the run at
     /// `at_s` (a planned leave) and a new process brings it back `for_s` later.
-    /// The asynchronous schedule and simulated bodies only.
+    /// Simulated bodies only.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub leave: Vec<protocol::ScriptedLeave>,
     /// Scripted joins (`[[join]] robot = 8, at_s = 1200`, simulated seconds;
@@ -88,7 +87,7 @@ pub struct Overrides {
     #[arg(long, value_name = "N")]
     pub robots: Option<usize>,
     /// Robots the run may hold: agents with ids from N_START (`--robots`) up
-    /// to N - 1 may join it while it runs (the asynchronous schedule).
+    /// to N - 1 may join it while it runs.
     #[arg(long = "max-robots", value_name = "N")]
     pub max_robots: Option<usize>,
     /// Population size Np.
@@ -153,7 +152,7 @@ pub struct Overrides {
     pub pause_s: Option<[f64; 2]>,
     /// A scripted leave: robot ROBOT's agent leaves at AT_S simulated seconds
     /// and comes back FOR_S later (again for more; replaces the file's
-    /// `[[leave]]`; the asynchronous schedule only).
+    /// `[[leave]]`).
     #[arg(long = "leave", value_name = "ROBOT,AT_S,FOR_S", value_parser = parse_leave)]
     pub leave: Option<Vec<protocol::ScriptedLeave>>,
     /// A scripted join: robot ROBOT (one of `--max-robots`) comes into the run
@@ -367,17 +366,6 @@ impl RunConfig {
                     "must be between `robots` ({}) and {}, got {max_robots}",
                     self.robots,
                     u16::MAX
-                ),
-            );
-        }
-        if max_robots > self.robots && self.pso.schedule != Schedule::Asynchronous {
-            return invalid(
-                "max_robots",
-                format!(
-                    "is {max_robots}, more than the {} robots of the start, but robots join a run \
-                     in progress only in the asynchronous schedule: set `pso.schedule = \
-                     \"asynchronous\"`",
-                    self.robots
                 ),
             );
         }

@@ -309,7 +309,12 @@ pub fn run_learning(
     options: &LocalOptions,
     progress: &dyn Progress,
 ) -> RunResult {
-    if config.pso.schedule == robot_agent::Schedule::Asynchronous {
+    // The asynchronous schedule, and robots that leave and come back or may
+    // join in either schedule, run the real nodes stepped in one thread.
+    let scripted = !config.leave.is_empty()
+        || !config.join.is_empty()
+        || config.max_robots.is_some_and(|m| m > config.robots);
+    if config.pso.schedule == robot_agent::Schedule::Asynchronous || scripted {
         return crate::run::stepped::run_stepped(
             config,
             options.record_final_trajectories,

@@ -80,7 +80,7 @@ pub fn run_stepped(config: &RunConfig, record: bool, progress: &dyn Progress) ->
             let cfg = AgentConfig::from_experiment(r as RobotId, &experiment)
                 .expect("the experiment was validated");
             let (agent, out) =
-                LockstepAgent::rejoining(cfg, 1).expect("leaves need the asynchronous schedule");
+                LockstepAgent::rejoining(cfg, 1).expect("a rejoining learner is infallible");
             if let Some(old) = &s.agents[r] {
                 retired += old.learner().swarm().evaluations();
             }

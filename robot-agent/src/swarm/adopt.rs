@@ -2,11 +2,12 @@
 //! order, each from its last published state, redoing the iteration its old
 //! holder had in flight once the bests it needs are known.
 
-use protocol::{ParticleId, ParticleState};
+use protocol::{ParticleBest, ParticleId, ParticleState};
 
+use super::back::REEVALUATION_SLOT;
 use super::held::Particle;
 use super::pso::{best_of, initial, neighbours};
-use super::schedule::{BySlot, Pending};
+use super::schedule::{BySlot, JobKind, Pending};
 use super::{Output, Phase, Rejected, Swarm};
 
 impl Swarm {
@@ -32,6 +33,15 @@ impl Swarm {
             });
         }
         let n = self.params.population;
+        // A swarm that came back and holds nothing yet takes its place in
+        // the run from the newest of the states.
+        if self.awaiting {
+            let newest = states
+                .iter()
+                .filter_map(|(_, s)| s.as_ref())
+                .map(|s| s.iteration);
+            self.settle(newest.max().unwrap_or(0));
+        }
         // This swarm is evaluating iteration k, or done with k and waiting.
         let k = self.iteration.max(1);
         // All or nothing: every id is checked before any particle is taken, so a
@@ -73,6 +83,7 @@ impl Swarm {
                         iteration: done_iteration,
                         now: k,
                     });
+                    out.extend(self.fill_in(&particle, done_iteration, k));
                 }
                 // It has done iteration k (or is carried on as if it had).
                 self.particles.insert(particle);
@@ -81,6 +92,42 @@ impl Swarm {
         self.orphans.extend(redo);
         out.extend(self.retry_orphans());
         Ok(out)
+    }
+
+    /// The bests of the iterations a particle carried on from an older state
+    /// skips (after `done`, up to `k`: the iteration this swarm is in, if it
+    /// is done with it): its personal best did not change in them, and its
+    /// neighbours wait for them (its last holder died in the middle of a
+    /// redo, so nobody else will publish them).
+    fn fill_in(&mut self, p: &Particle, done: u32, k: u32) -> Vec<Output> {
+        if p.best_evaluations == 0 || done >= k {
+            return Vec::new();
+        }
+        let upto = match self.phase {
+            Phase::Evaluating { .. } => k - 1,
+            _ => k,
+        };
+        let mut out = Vec::new();
+        for iteration in done + 1..=upto {
+            let best = ParticleBest {
+                iteration,
+                from: 0,
+                seq: 0,
+                epoch: self.epoch_of(p.id),
+                particle: p.id,
+                position: p.best_position.clone(),
+                fitness: p.best_fitness,
+                evaluations: p.best_evaluations,
+            };
+            self.own_bests.insert((iteration, p.id), best.clone());
+            out.push(Output::PublishBest(best));
+            out.push(Output::IterationDone(super::IterationSummary {
+                iteration,
+                evaluations: self.evaluations,
+                particles: vec![p.summary()],
+            }));
+        }
+        out
     }
 
     /// Redoes iteration k for the adopted particles whose neighbours' bests after
@@ -94,17 +141,27 @@ impl Swarm {
         let k = self.iteration.max(1);
         let mut ready = Vec::new();
         let mut waiting = Vec::new();
-        for (p, done) in std::mem::take(&mut self.orphans) {
+        let orphans = std::mem::take(&mut self.orphans);
+        for (p, done) in orphans.iter().cloned() {
             if done == 0 {
                 ready.push(p);
                 continue;
             }
             let best = best_of(neighbours(&self.params, p.id), |j| {
                 if j == p.id {
-                    Some((p.best_position.as_slice(), p.best_fitness))
-                } else {
-                    self.best_at(done, j)
+                    return Some((p.best_position.as_slice(), p.best_fitness));
                 }
+                // A neighbour adopted here too, from a state older than this
+                // one's (its holder died in the middle of a redo): nobody
+                // will publish its best of `done` any more, so its personal
+                // best as held here stands in (else this particle would wait
+                // for ever).
+                let here = || {
+                    let held = (self.particles.get(&j))
+                        .or_else(|| orphans.iter().map(|(q, _)| q).find(|q| q.id == j));
+                    held.map(|q| (q.best_position.as_slice(), q.best_fitness))
+                };
+                self.best_at(done, j).or_else(here)
             });
             match best {
                 Some((nbest, _)) => {
@@ -124,14 +181,25 @@ impl Swarm {
             Phase::Evaluating { pending, done } => (pending, done),
             _ => (BySlot::default(), 0),
         };
-        let first_extra = pending.last_slot().map_or(base, |s| (s + 1).max(base));
+        let mut slot =
+            (pending.last_slot_below(REEVALUATION_SLOT)).map_or(base, |s| (s + 1).max(base));
         let mut out = Vec::new();
-        for (m, p) in ready.into_iter().enumerate() {
+        for p in ready {
+            if self.reevaluate_first.remove(&p.id) {
+                // Taken back (SPEC §9.3): its personal best once more first.
+                let mut job = self.job(&p, k, 0, slot);
+                job.kind = JobKind::PersonalBest;
+                job.weights.clone_from(&p.best_position);
+                pending.push(Pending::of(&job));
+                out.push(Output::StartEvaluation(job));
+                self.taken_back.insert(p.id);
+                slot += 1;
+            }
             for phase in 0..=self.params.reevals {
-                let slot = first_extra + (m as u32) * (self.params.reevals + 1) + phase;
                 let job = self.job(&p, k, phase, slot);
                 pending.push(Pending::of(&job));
                 out.push(Output::StartEvaluation(job));
+                slot += 1;
             }
             self.particles.insert(p);
         }

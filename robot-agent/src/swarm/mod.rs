@@ -18,14 +18,17 @@
 //!   s = 0 with an iteration barrier per agent).
 //! - `held`: the particles held ([`Particle`]).
 //! - `adopt`: carrying on a dead agent's particles.
+//! - `back`: handing particles back to a robot that came back, and taking
+//!   them, in the synchronous schedule (SPEC §9.3).
 //! - this file: the state machine that ties them together.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::ops::Range;
 
 use protocol::{ParticleBest, ParticleId, ParticleState, ParticleSummary};
 
 mod adopt;
+mod back;
 mod held;
 pub mod params;
 pub mod pso;
@@ -60,11 +63,12 @@ pub enum Input {
     /// state (`None`: it never published one, so it starts from its initial
     /// position). Evaluations the dead agent had in flight are redone here.
     Adopt(Vec<(ParticleId, Option<ParticleState>)>),
-    /// Particles handed back to this agent, whose robot came back (SPEC §9.3;
-    /// the asynchronous schedule): each is re-evaluated once, then carried on.
+    /// Particles handed back to this agent, whose robot came back (SPEC §9.3):
+    /// each is re-evaluated once, then carried on.
     TakeBack(Vec<ParticleState>),
     /// Hand these held particles back to robot `to`, which came back, each at
-    /// the end of the step it is in (the asynchronous schedule).
+    /// the end of the step it is in (the asynchronous schedule) or of the
+    /// iteration under way (the synchronous one).
     Release {
         /// The particles.
         particles: Vec<ParticleId>,
@@ -144,9 +148,6 @@ pub enum Rejected {
         /// Its epoch.
         epoch: u32,
     },
-    /// An input of the asynchronous schedule given to a synchronous swarm.
-    #[error("handing particles back needs the asynchronous schedule")]
-    NotAsynchronous,
     /// A best from an iteration already past.
     #[error("best of particle {particle} from past iteration {iteration}")]
     Stale {
@@ -191,6 +192,21 @@ pub struct Swarm {
     /// Whether an agent may die and its particles be adopted: only then are
     /// particle states published and our own bests kept for the adopter.
     adoption: bool,
+    /// The synchronous schedule's hand-backs ([`back`]): held particles to
+    /// hand back at the end of the iteration under way, and to whom.
+    releasing: BTreeMap<ParticleId, protocol::RobotId>,
+    /// The synchronous schedule: each particle's ownership epoch as last
+    /// seen (0 until a particle is handed back).
+    epochs: BTreeMap<ParticleId, u32>,
+    /// A swarm of a robot that came back, holding nothing and in no
+    /// iteration yet (the synchronous schedule: [`Swarm::come_back`]).
+    awaiting: bool,
+    /// Particles taken back whose re-evaluation is in the iteration under
+    /// way: its report says so.
+    taken_back: BTreeSet<ParticleId>,
+    /// Particles taken back one iteration behind, to redo with their
+    /// re-evaluation first.
+    reevaluate_first: BTreeSet<ParticleId>,
     /// The asynchronous schedule's state; `None` in the synchronous one.
     steps: Option<steps::Steps>,
     /// The simulated time, s, as the driver last told it ([`Swarm::set_clock`]):
@@ -226,6 +242,11 @@ impl Swarm {
             evaluations: 0,
             bests_used: 0,
             adoption: true,
+            releasing: BTreeMap::new(),
+            epochs: BTreeMap::new(),
+            awaiting: false,
+            taken_back: BTreeSet::new(),
+            reevaluate_first: BTreeSet::new(),
             steps: (params_schedule == Schedule::Asynchronous).then(steps::Steps::default),
             now: 0.0,
             record_ttl_s: f64::INFINITY,
@@ -370,7 +391,7 @@ impl Swarm {
 
     /// Starts iteration 1: the jobs that evaluate the initial positions.
     pub fn start(&mut self) -> Vec<Output> {
-        if self.iteration != 0 {
+        if self.iteration != 0 || self.awaiting {
             return Vec::new();
         }
         self.iteration = 1;
@@ -403,29 +424,34 @@ impl Swarm {
             } => self.evaluation_done(iteration, slot, fitness),
             Input::PeerBest(best) => self.peer_best(best),
             Input::Adopt(states) => self.adopt(states),
-            Input::TakeBack(_) | Input::Release { .. } => Err(Rejected::NotAsynchronous),
+            Input::TakeBack(states) => self.sync_take_back(states),
+            Input::Release { particles, to } => Ok(self.sync_release(&particles, to)),
         }
     }
 
     /// Robot `to` died: the particles this swarm was to hand back to it at the
-    /// end of their step stay here (it never had them). Returns them; none in
-    /// the synchronous schedule, which hands nothing back.
+    /// end of their step or iteration stay here (it never had them). Returns
+    /// them.
     pub fn cancel_releases(&mut self, to: protocol::RobotId) -> Vec<ParticleId> {
         if self.steps.is_some() {
             self.steps_cancel_releases(to)
         } else {
-            Vec::new()
+            self.sync_cancel_releases(to)
         }
     }
 
-    /// The newest record of every held particle, to publish again for a robot
-    /// that came back and knows none of them (the asynchronous schedule; none
-    /// in the synchronous one).
+    /// The newest records of the held particles, to publish again for a
+    /// robot that came back and knows none of them: in the synchronous
+    /// schedule, the bests of the iteration last done and the one before (an
+    /// adopter's redo may need those).
     pub fn republish(&mut self) -> Vec<Output> {
         if self.steps.is_some() {
             self.steps_republish()
         } else {
-            Vec::new()
+            (self.own_bests.values())
+                .filter(|b| self.particles.contains_key(&b.particle))
+                .map(|b| Output::PublishBest(b.clone()))
+                .collect()
         }
     }
 
@@ -465,7 +491,10 @@ impl Swarm {
         // A correct peer is never more than one iteration ahead (it needs our bests
         // to move on). Bests of the iteration before ours are kept too: an adopter
         // needs them to redo that iteration's move for a dead agent's particles.
-        if best.iteration + 1 < self.iteration.max(1) || best.iteration > self.iteration + 1 {
+        // A swarm that came back keeps every best until it knows where it is.
+        let stale =
+            best.iteration + 1 < self.iteration.max(1) || best.iteration > self.iteration + 1;
+        if stale && !self.awaiting {
             return Err(Rejected::Stale {
                 particle: best.particle,
                 iteration: best.iteration,
@@ -475,15 +504,33 @@ impl Swarm {
             // One of ours: our own copy is the truth.
             return Ok(Vec::new());
         }
-        // The first best of a (iteration, particle) is kept; a repeat changes nothing.
+        // A record of an older owner than one seen (SPEC §9.3) is refused.
+        let seen = self.epoch_of(best.particle);
+        if best.epoch < seen {
+            return Err(Rejected::OldEpoch {
+                particle: best.particle,
+                epoch: best.epoch,
+            });
+        }
+        if best.epoch > seen {
+            self.epochs.insert(best.particle, best.epoch);
+        }
+        // The first best of a (iteration, particle) is kept, but for one of a
+        // newer owner (a robot that came back re-evaluated it); a repeat
+        // changes nothing.
         let needed = self.needs(best.particle);
-        if let std::collections::btree_map::Entry::Vacant(slot) =
-            self.peer_bests.entry((best.iteration, best.particle))
-        {
-            if needed {
-                self.bests_used += 1;
+        match self.peer_bests.entry((best.iteration, best.particle)) {
+            std::collections::btree_map::Entry::Vacant(slot) => {
+                if needed {
+                    self.bests_used += 1;
+                }
+                slot.insert(best);
             }
-            slot.insert(best);
+            std::collections::btree_map::Entry::Occupied(mut slot) => {
+                if slot.get().epoch < best.epoch {
+                    slot.insert(best);
+                }
+            }
         }
         Ok(self.retry_orphans())
     }
@@ -519,7 +566,7 @@ impl Swarm {
                 iteration: self.iteration,
                 from: 0,
                 seq: 0,
-                epoch: 0,
+                epoch: self.epoch_of(p.id),
                 particle: p.id,
                 position: p.best_position.clone(),
                 fitness: p.best_fitness,
@@ -531,13 +578,22 @@ impl Swarm {
             out.push(Output::PublishBest(best));
         }
         for p in self.particles.values().filter(|_| self.adoption) {
-            out.push(Output::PublishState(p.state(self.iteration)));
+            let mut state = p.state(self.iteration);
+            state.epoch = self.epoch_of(p.id);
+            out.push(Output::PublishState(state));
         }
+        let taken_back = std::mem::take(&mut self.taken_back);
         out.push(Output::IterationDone(IterationSummary {
             iteration: self.iteration,
             evaluations: self.evaluations,
-            particles: self.particles.values().map(Particle::summary).collect(),
+            particles: (self.particles.values())
+                .map(|p| ParticleSummary {
+                    handed_back: taken_back.contains(&p.id),
+                    ..p.summary()
+                })
+                .collect(),
         }));
+        out.extend(self.hand_back_released());
         if self.iteration >= self.params.iterations {
             self.phase = Phase::Finished;
             out.push(Output::Finished);

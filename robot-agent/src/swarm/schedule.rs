@@ -122,18 +122,24 @@ impl Pending {
     }
 }
 
-/// The jobs of the iteration under way, in slot order. Slots are only ever
-/// added above the highest one (a phase's slots in order, then an adopter's
-/// extra ones after them), so a vector searched by slot serves where a map
-/// would cost an allocation per job.
+/// The jobs of the iteration under way, in slot order. Slots are almost
+/// always added above the highest one (a phase's slots in order, then an
+/// adopter's extra ones after them; a particle taken back has its own, far
+/// above: [`super::back::REEVALUATION_SLOT`]), so a vector searched by slot
+/// serves where a map would cost an allocation per job.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub(super) struct BySlot(Vec<Pending>);
 
 impl BySlot {
-    /// Adds `job`, whose slot must be above every slot held.
+    /// Adds `job`, whose slot must not be held yet.
     pub(super) fn push(&mut self, job: Pending) {
-        debug_assert!(self.last_slot().is_none_or(|last| job.slot > last));
-        self.0.push(job);
+        if self.last_slot().is_none_or(|last| job.slot > last) {
+            self.0.push(job);
+            return;
+        }
+        let i = self.0.partition_point(|p| p.slot < job.slot);
+        debug_assert!(self.0.get(i).is_none_or(|p| p.slot != job.slot));
+        self.0.insert(i, job);
     }
 
     pub(super) fn get_mut(&mut self, slot: &u32) -> Option<&mut Pending> {
@@ -143,6 +149,11 @@ impl BySlot {
 
     pub(super) fn last_slot(&self) -> Option<u32> {
         self.0.last().map(|p| p.slot)
+    }
+
+    /// The highest slot held below `limit`.
+    pub(super) fn last_slot_below(&self, limit: u32) -> Option<u32> {
+        self.0.iter().rev().map(|p| p.slot).find(|s| *s < limit)
     }
 
     pub(super) fn values(&self) -> impl Iterator<Item = &Pending> {

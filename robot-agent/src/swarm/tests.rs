@@ -856,13 +856,179 @@ fn a_particle_goes_back_at_the_end_of_its_step_is_re_evaluated_once_and_old_epoc
             epoch: 0
         })
     ));
-    // The synchronous schedule has no handovers.
-    let mut sync = Swarm::new(small(4, 3, 1), 9, 0..4, 2);
-    sync.start();
+}
+
+fn handed_back(out: &[Output]) -> Vec<ParticleState> {
+    out.iter()
+        .filter_map(|o| match o {
+            Output::HandBack(s) => Some(s.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+fn bests(out: &[Output]) -> Vec<ParticleBest> {
+    out.iter()
+        .filter_map(|o| match o {
+            Output::PublishBest(b) => Some(b.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn in_the_synchronous_schedule_a_particle_goes_back_at_the_end_of_the_iteration_and_is_re_evaluated_before_it_moves(
+) {
+    // Np 4 on 2 robots, Nre 1; robot 0 holds robot 1's particles 2 and 3 (it
+    // adopted them) and robot 1 comes back in the middle of iteration 1.
+    let params = small(4, 3, 1);
+    let mut holder = Swarm::new(params.clone(), 9, 0..4, 2);
+    let first = jobs(&holder.start());
+    assert_eq!(first.len(), 8);
+    let done = |job: &Job, fitness| Input::EvaluationDone {
+        iteration: job.iteration,
+        slot: job.slot,
+        fitness,
+    };
+    let f = |j: &Job| 0.1 + 0.01 * (j.particle * 10 + j.slot) as f64;
+    holder.handle(done(&first[0], f(&first[0]))).unwrap();
+    let out = holder
+        .handle(Input::Release {
+            particles: vec![2, 3],
+            to: 1,
+        })
+        .unwrap();
+    assert!(
+        handed_back(&out).is_empty(),
+        "not before the iteration ends: {out:?}"
+    );
+    let mut out = Vec::new();
+    for j in &first[1..] {
+        out.extend(holder.handle(done(j, f(j))).unwrap());
+    }
+    // The end of iteration 1 publishes every best of it, then hands 2 and 3
+    // back as their states after iteration 1, with one more epoch.
+    let published: Vec<(u32, u32, u32)> = bests(&out)
+        .iter()
+        .map(|b| (b.particle, b.iteration, b.epoch))
+        .collect();
+    assert!(published.starts_with(&[(0, 1, 0), (1, 1, 0), (2, 1, 0), (3, 1, 0)]));
+    let states = handed_back(&out);
+    let ids: Vec<(u32, u16, u32, u32)> = (states.iter())
+        .map(|s| (s.particle, s.holder, s.epoch, s.iteration))
+        .collect();
+    assert_eq!(ids, vec![(2, 1, 1, 1), (3, 1, 1, 1)]);
+    let held: Vec<u32> = holder.particles().map(|p| p.id).collect();
+    assert_eq!(held, vec![0, 1]);
+    // Its own two move on into iteration 2 (the bests of 2 and 3 it handed
+    // back are known to it): four jobs.
+    let next = jobs(&out);
+    assert_eq!(next.len(), 4, "{out:?}");
+    assert!(next.iter().all(|j| j.iteration == 2 && j.particle < 2));
+    assert_eq!(holder.evaluations(), 8);
+    // A late record of particle 2 from before the hand-back is refused.
+    let mut late = bests(&out)[2].clone();
+    late.iteration = 2;
+    assert_eq!(late.particle, 2);
     assert!(matches!(
-        sync.handle(Input::TakeBack(vec![state])),
-        Err(Rejected::NotAsynchronous)
+        holder.handle(Input::PeerBest(late)),
+        Err(Rejected::OldEpoch {
+            particle: 2,
+            epoch: 0
+        })
     ));
+
+    // The robot that came back: in no iteration, asking for nothing, until
+    // its particles come; it keeps the bests published again for it.
+    let mut back = Swarm::new(params.clone(), 9, 0..0, 2).come_back();
+    assert!(back.start().is_empty());
+    assert!(back.is_awaiting());
+    for b in bests(&holder.republish()) {
+        back.handle(Input::PeerBest(b)).unwrap();
+    }
+    let out = back.handle(Input::TakeBack(states.clone())).unwrap();
+    assert!(!back.is_awaiting());
+    // One re-evaluation of each personal best, as jobs of iteration 1 in
+    // slots of their own.
+    let again = jobs(&out);
+    let slots: Vec<(u32, u32, JobKind)> = again
+        .iter()
+        .map(|j| (j.iteration, j.slot, j.kind))
+        .collect();
+    assert_eq!(
+        slots,
+        vec![
+            (1, (1 << 30) + 2, JobKind::PersonalBest),
+            (1, (1 << 30) + 3, JobKind::PersonalBest)
+        ]
+    );
+    assert_eq!(again[0].weights, states[0].best_position);
+    let mut out = back.handle(done(&again[0], 0.9)).unwrap();
+    assert!(out.is_empty());
+    out.extend(back.handle(done(&again[1], 0.8)).unwrap());
+    // Its bests of iteration 1 are the re-evaluated ones, of the new epoch;
+    // its report flags them as handed back.
+    let re: Vec<(u32, u32, u32, u32)> = bests(&out)
+        .iter()
+        .map(|b| (b.particle, b.iteration, b.epoch, b.evaluations))
+        .collect();
+    assert_eq!(
+        re,
+        vec![
+            (2, 1, 1, states[0].best_evaluations + 1),
+            (3, 1, 1, states[1].best_evaluations + 1)
+        ]
+    );
+    let report = out.iter().find_map(|o| match o {
+        Output::IterationDone(s) => Some(s.clone()),
+        _ => None,
+    });
+    let report = report.expect("the iteration's report");
+    assert!(report.particles.iter().all(|p| p.handed_back));
+    // Then it moves them into iteration 2 with the bests of iteration 1 and
+    // evaluates them as any agent does.
+    let moved = jobs(&out);
+    let slots: Vec<(u32, u32, u32)> = moved
+        .iter()
+        .map(|j| (j.iteration, j.slot, j.particle))
+        .collect();
+    assert_eq!(slots, vec![(2, 0, 2), (2, 1, 3), (2, 2, 2), (2, 3, 3)]);
+    assert_eq!(back.evaluations(), 2);
+    // A robot that dies before its particles go keeps them at the holder.
+    let mut h = Swarm::new(params, 9, 0..4, 2);
+    let first = jobs(&h.start());
+    h.handle(Input::Release {
+        particles: vec![3],
+        to: 1,
+    })
+    .unwrap();
+    assert_eq!(h.cancel_releases(1), vec![3]);
+    let mut out = Vec::new();
+    for j in &first {
+        out.extend(h.handle(done(j, f(j))).unwrap());
+    }
+    assert!(handed_back(&out).is_empty());
+    assert_eq!(h.particles().count(), 4);
+    // A swarm done with its iteration (waiting for its neighbours' bests)
+    // hands a particle back at once, as its state after that iteration.
+    let mut w = Swarm::new(small(4, 3, 1), 9, 0..2, 2);
+    for j in jobs(&w.start()) {
+        let out = w.handle(done(&j, f(&j))).unwrap();
+        assert!(jobs(&out).is_empty(), "it waits for the bests of 2 and 3");
+    }
+    let out = w
+        .handle(Input::Release {
+            particles: vec![1],
+            to: 1,
+        })
+        .unwrap();
+    let states = handed_back(&out);
+    assert_eq!(states.len(), 1, "{out:?}");
+    assert_eq!(
+        (states[0].particle, states[0].iteration, states[0].epoch),
+        (1, 1, 1)
+    );
+    assert_eq!(w.particles().map(|p| p.id).collect::<Vec<_>>(), vec![0]);
 }
 
 fn topology(params: PsoParams, t: Topology) -> PsoParams {
