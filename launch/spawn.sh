@@ -20,14 +20,14 @@
 # telemetry. --port fixes the world's port (default: a free one). --secure makes
 # the run's certificates in DIR (default OUT/certs; `coordinator certs`) and runs
 # every process with --secure DIR: QUIC links only (TLS 1.3), mutual authentication, and the
-# run's deny-by-default access control. A battery swap (SPEC §9.3, the
-# asynchronous schedule: --schedule asynchronous): `kill -TERM PID` of an agent,
+# run's deny-by-default access control. A battery swap (SPEC §9.3, in either
+# schedule): `kill -TERM PID` of an agent,
 # or `coordinator leave --run NAME --robot K` from any host of the bus, is
 # a planned leave (its particles adopted, its robot out of the arena), and after
 # --away S seconds (default 5) a new process started with --rejoin brings the
 # robot back; an agent that leaves by the experiment's [[leave]] (or --leave
-# ROBOT,AT_S,FOR_S) comes back the same way. With `--max-robots M` (the
-# asynchronous schedule), robots N..M-1 may join the run while it learns: --join S
+# ROBOT,AT_S,FOR_S) comes back the same way. With `--max-robots M`, robots
+# N..M-1 may join the run while it learns: --join S
 # starts their agents S seconds after the others (without it, start one by hand
 # with the printed command); each is handed its share of the particles. The
 # script exits with the coordinator's status.
@@ -158,7 +158,7 @@ if [[ -n "$view" ]]; then
 fi
 echo "restart a killed world:        $bin/sim-world --run $run --listen $endpoint ${world_flags[*]} ${secure_flags[*]} >>$out/logs/world.log 2>&1 &"
 echo "rehearse a battery swap:       kill -TERM <agent pid>, or $bin/coordinator leave --run $run --robot K --connect $endpoint ${secure_flags[*]}"
-echo "                               (asynchronous schedule: it leaves, and is back in $away s)"
+echo "                               (it leaves, and is back in $away s)"
 echo "bring a killed agent K back:   $bin/robot-agent --run $run --id K --connect $endpoint ${secure_flags[*]} --rejoin >>$out/logs/agent-K.log 2>&1 &"
 if [[ "$max" -gt "$n" ]]; then
   echo "add robot K (ids $n to $((max - 1))):  $bin/robot-agent --run $run --id K --connect $endpoint ${secure_flags[*]} >>$out/logs/agent-K.log 2>&1 &"

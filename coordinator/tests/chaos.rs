@@ -889,3 +889,66 @@ fn the_books_hold_each_particle_once_when_robots_come_back_late_in_the_run_and_t
         }
     }
 }
+
+#[test]
+fn the_synchronous_schedule_takes_the_same_chaos_and_counts_each_evaluation_once() {
+    // Rejoins and joins in the synchronous schedule: a holder hands a
+    // particle back at the end of its iteration, and the process that came
+    // back re-evaluates it as a job of that iteration.
+    for seed in 0..8u64 {
+        let c = config_of(seed, Schedule::Synchronous);
+        let script = chaos(seed, 8, 150, 2500);
+        if let Some(why) = broken(&c, &script) {
+            panic!("seed {seed}: {why}\n{script:?}");
+        }
+    }
+    for seed in [1u64, 4] {
+        let (c, script) = joining_chaos(seed, Schedule::Synchronous);
+        if let Some(why) = broken(&c, &script) {
+            panic!("seed {seed} with joins: {why}\n{script:?}");
+        }
+    }
+}
+
+#[test]
+fn a_synchronous_adopter_that_takes_a_particle_two_iterations_behind_says_so_and_the_run_ends() {
+    // Found by the synchronous chaos (seed 10, minimised): robot 4 leaves and
+    // robot 5 adopts its particles; robot 5 killed, robot 6 adopts all six
+    // and is stopped past its lease in the middle of redoing their iteration
+    // 5; robot 7, already in iteration 6, takes them from their states after
+    // iteration 4. It carries them on from there (an alarm says the run is no
+    // longer the undisturbed one), and publishes their bests of the
+    // iterations they skip: before, nobody ever published those, their
+    // neighbours waited for them for ever, and particle 18, whose neighbour
+    // 17 was one of them, was held by nobody.
+    let c = config_of(10, Schedule::Synchronous);
+    let script = [
+        Scripted::Leave {
+            robot: 4,
+            tick: 759,
+        },
+        Scripted::WorldRestart {
+            tick: 1318,
+            down: Duration::from_millis(200),
+        },
+        Scripted::Kill {
+            robot: 5,
+            tick: 2082,
+        },
+        Scripted::Hang {
+            robot: 6,
+            tick: 2291,
+            duration: Duration::from_secs(2),
+        },
+    ];
+    let mesh = run_mesh(&c, &script).unwrap();
+    assert_eq!(mesh.held(), (0..24).collect::<Vec<_>>());
+    assert_eq!(mesh.outcome.result.iterations.len(), 8);
+    let stale: Vec<&String> = (mesh.alarms.iter())
+        .filter(|a| {
+            a.contains("from its state after iteration 4 while this agent is in iteration 6")
+        })
+        .collect();
+    assert_eq!(stale.len(), 6, "{:?}", mesh.alarms);
+    assert_eq!(mesh.alarms.len(), 6, "{:?}", mesh.alarms);
+}
