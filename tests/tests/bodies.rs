@@ -287,22 +287,35 @@ fn sigterm_mid_evaluation_is_a_planned_leave_that_stops_both_wheels() {
 /// taken back or taken on).
 #[test]
 fn a_khepera3_away_for_a_battery_swap_comes_back_with_its_particles_and_a_fourth_joins() {
-    let dir = temp("k3-swap");
+    battery_swap("asynchronous");
+}
+
+#[test]
+fn in_the_synchronous_schedule_a_khepera3_back_from_a_battery_swap_takes_its_particles_back_and_a_fourth_joins(
+) {
+    battery_swap("synchronous");
+}
+
+fn battery_swap(schedule: &str) {
+    let run = format!("swap-{schedule}");
+    let dir = temp(&format!("k3-{run}"));
     let arena = Arena::new(4, 1.0, Duration::from_millis(16), 5);
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let cfg = config(
         &dir,
-        "name = \"swap\"\nseed = 5\nrobots = 3\nmax_robots = 4\neval_span_s = 1.0\n\
-         final_evaluations = 2\nfinal_span_s = 1.0\n[pso]\npopulation = 8\niterations = 6\n\
-         reevals = 0\nschedule = \"asynchronous\"\n[world]\ncontrol_period = 0.016\n\
-         [body]\nkind = \"khepera3\"\nrecovery_s = 0.25\n",
+        &format!(
+            "name = \"swap\"\nseed = 5\nrobots = 3\nmax_robots = 4\neval_span_s = 1.0\n\
+             final_evaluations = 2\nfinal_span_s = 1.0\n[pso]\npopulation = 8\niterations = 6\n\
+             reevals = 0\nschedule = \"{schedule}\"\n[world]\ncontrol_period = 0.016\n\
+             [body]\nkind = \"khepera3\"\nrecovery_s = 0.25\n"
+        ),
     );
     let out = dir.join("out");
-    let mut procs = Procs(vec![coordinator("swap", &cfg, &endpoint, &out, &dir)]);
+    let mut procs = Procs(vec![coordinator(&run, &cfg, &endpoint, &out, &dir)]);
     for r in 0..3 {
         procs
             .0
-            .push(agent("swap", r, "khepera3", &arena.i2c(r), &endpoint, &dir));
+            .push(agent(&run, r, "khepera3", &arena.i2c(r), &endpoint, &dir));
     }
     wait_for_event(&dir.join("agent-1.out"), "ready", Duration::from_secs(60));
     // A few evaluations in, robot 1 is taken out: its wheels stop.
@@ -321,14 +334,14 @@ fn a_khepera3_away_for_a_battery_swap_comes_back_with_its_particles_and_a_fourth
     // The swap, then the same robot back with a new process; and robot 3
     // joins.
     std::thread::sleep(Duration::from_secs(1));
-    let mut back = agent_args("swap", 1, "khepera3", &arena.i2c(1), &endpoint);
+    let mut back = agent_args(&run, 1, "khepera3", &arena.i2c(1), &endpoint);
     back.push("--rejoin".into());
     procs
         .0
         .push(spawn("robot-agent", "agent-1-back", &back, &dir));
     procs
         .0
-        .push(agent("swap", 3, "khepera3", &arena.i2c(3), &endpoint, &dir));
+        .push(agent(&run, 3, "khepera3", &arena.i2c(3), &endpoint, &dir));
     procs.finish(Duration::from_secs(240));
     let s = summary(&out);
     assert_eq!(held(&s), (0..8).collect::<Vec<u64>>(), "{}", s["holders"]);
