@@ -192,6 +192,13 @@ fn handed_back(mesh: &coordinator::run::lockstep::MeshResult) -> usize {
         .sum()
 }
 
+/// Whether `alarm` says a particle adopted two iterations behind catches up
+/// (the synchronous schedule, after deaths one after the other): the run
+/// differs from an undisturbed one, but no invariant breaks.
+fn catches_up(alarm: &str) -> bool {
+    alarm.contains("it catches up here")
+}
+
 /// What breaks an invariant in this run, if anything.
 fn broken(c: &RunConfig, script: &[Scripted]) -> Option<String> {
     match run_mesh(c, script) {
@@ -202,8 +209,8 @@ fn broken(c: &RunConfig, script: &[Scripted]) -> Option<String> {
                 Some(format!("held {:?}", mesh.held()))
             } else if r.iterations.len() != c.pso.iterations as usize {
                 Some(format!("iterations {}", r.iterations.len()))
-            } else if !mesh.alarms.is_empty() {
-                Some(format!("alarms {:?}", mesh.alarms))
+            } else if let Some(a) = mesh.alarms.iter().find(|a| !catches_up(a)) {
+                Some(format!("alarm {a:?} (of {})", mesh.alarms.len()))
             } else if r.evaluations != expected {
                 Some(format!("evaluations {} expected {expected}", r.evaluations))
             } else {
@@ -911,18 +918,21 @@ fn the_synchronous_schedule_takes_the_same_chaos_and_counts_each_evaluation_once
 }
 
 #[test]
-fn a_synchronous_adopter_that_takes_a_particle_two_iterations_behind_says_so_and_the_run_ends() {
-    // Found by the synchronous chaos (seed 10, minimised): robot 4 leaves and
-    // robot 5 adopts its particles; robot 5 killed, robot 6 adopts all six
-    // and is stopped past its lease in the middle of redoing their iteration
-    // 5; robot 7, already in iteration 6, takes them from their states after
-    // iteration 4. It carries them on from there (an alarm says the run is no
-    // longer the undisturbed one), and publishes their bests of the
-    // iterations they skip: before, nobody ever published those, their
-    // neighbours waited for them for ever, and particle 18, whose neighbour
-    // 17 was one of them, was held by nobody.
-    let c = config_of(10, Schedule::Synchronous);
-    let script = [
+fn a_synchronous_adopter_that_takes_a_particle_two_iterations_behind_catches_it_up() {
+    // Found by the synchronous chaos (seeds 10 and 52, minimised). Seed 10:
+    // robot 4 leaves and robot 5 adopts its particles; robot 5 killed, robot
+    // 6 adopts all six and is stopped past its lease in the middle of redoing
+    // their iteration 5; robot 7, already in iteration 6, takes them from
+    // their states after iteration 4. Seed 52: robots 4, 5 and 6 killed one
+    // after the other, each before it had redone iteration 1 of the
+    // particles it adopted; robot 7, in iteration 2, takes them never
+    // evaluated. Before, robot 7 carried them on as if they had done its
+    // iteration: nobody published their bests of the iterations they
+    // skipped, their neighbours waited for them for ever, and a particle
+    // whose neighbour was one of them was held by nobody. Now each catches
+    // up, one iteration after the other in slots of its own, and every
+    // evaluation is counted once.
+    let seed_10 = [
         Scripted::Leave {
             robot: 4,
             tick: 759,
@@ -941,14 +951,42 @@ fn a_synchronous_adopter_that_takes_a_particle_two_iterations_behind_says_so_and
             duration: Duration::from_secs(2),
         },
     ];
-    let mesh = run_mesh(&c, &script).unwrap();
-    assert_eq!(mesh.held(), (0..24).collect::<Vec<_>>());
-    assert_eq!(mesh.outcome.result.iterations.len(), 8);
-    let stale: Vec<&String> = (mesh.alarms.iter())
-        .filter(|a| {
-            a.contains("from its state after iteration 4 while this agent is in iteration 6")
-        })
-        .collect();
-    assert_eq!(stale.len(), 6, "{:?}", mesh.alarms);
-    assert_eq!(mesh.alarms.len(), 6, "{:?}", mesh.alarms);
+    let seed_52 = [
+        Scripted::Kill { robot: 4, tick: 56 },
+        Scripted::WorldRestart {
+            tick: 226,
+            down: Duration::from_millis(500),
+        },
+        Scripted::Kill {
+            robot: 5,
+            tick: 335,
+        },
+        Scripted::Kill {
+            robot: 6,
+            tick: 559,
+        },
+    ];
+    for (seed, script, behind) in [
+        (
+            10,
+            &seed_10[..],
+            "after iteration 4 while this agent is in iteration 6",
+        ),
+        (
+            52,
+            &seed_52[..],
+            "after iteration 0 while this agent is in iteration 2",
+        ),
+    ] {
+        let c = config_of(seed, Schedule::Synchronous);
+        let mesh = run_mesh(&c, script).unwrap_or_else(|e| panic!("seed {seed}: {e:#}"));
+        assert_eq!(mesh.held(), (0..24).collect::<Vec<_>>(), "seed {seed}");
+        let r = &mesh.outcome.result;
+        assert_eq!(r.iterations.len(), 8, "seed {seed}");
+        assert_eq!(r.evaluations, c.pso.evaluations(), "seed {seed}: each once");
+        assert!(!mesh.alarms.is_empty(), "seed {seed}");
+        for a in &mesh.alarms {
+            assert!(catches_up(a) && a.contains(behind), "seed {seed}: {a}");
+        }
+    }
 }

@@ -356,6 +356,16 @@ impl Learner {
                     particle,
                     iteration,
                     now,
+                } if iteration + 1 < now => out.push(Outgoing::Alarm(format!(
+                    "adopted particle {particle} from its state after iteration {iteration} \
+                     while this agent is in iteration {now}: it catches up here, its iterations \
+                     since moved on the bests still known, so this run differs from an \
+                     undisturbed one"
+                ))),
+                Output::AdoptedStale {
+                    particle,
+                    iteration,
+                    now,
                 } => out.push(Outgoing::Alarm(format!(
                     "adopted particle {particle} from its state after iteration {iteration} \
                      while this agent is in iteration {now}: carried on from there, so this run \

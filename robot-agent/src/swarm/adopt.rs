@@ -1,14 +1,31 @@
 //! Adoption: a dead agent's particles carried on by the next live agent in ring
 //! order, each from its last published state, redoing the iteration its old
-//! holder had in flight once the bests it needs are known.
+//! holder had in flight once the bests it needs are known. A particle two
+//! iterations or more behind (its holders died one after the other, each in
+//! the middle of a redo) first catches up, one iteration at a time, in slots
+//! of their own ([`CATCH_UP_SLOT`]).
 
 use protocol::{ParticleBest, ParticleId, ParticleState};
 
 use super::back::REEVALUATION_SLOT;
 use super::held::Particle;
-use super::pso::{best_of, initial, neighbours};
-use super::schedule::{BySlot, JobKind, Pending};
+use super::pso::{best_of, initial, neighbours, personal_best};
+use super::schedule::{job_kind, BySlot, JobKind, Pending};
 use super::{Output, Phase, Rejected, Swarm};
+
+/// The first slot of a catch-up's jobs: particle i's of phase p is this plus
+/// i · (Nre + 1) + p, apart from every slot an iteration lays out and below
+/// the re-evaluations of particles taken back.
+pub(super) const CATCH_UP_SLOT: u32 = 1 << 29;
+
+/// A particle catching up: the iteration it is evaluated in, and its results
+/// by phase.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct CatchUp {
+    pub(super) particle: Particle,
+    pub(super) iteration: u32,
+    pub(super) results: Vec<Option<f64>>,
+}
 
 impl Swarm {
     /// The personal best of any particle after `iteration`, own or a peer's, if known.
@@ -54,9 +71,7 @@ impl Swarm {
         }
         let mut take = Vec::new();
         for (id, state) in states {
-            let held =
-                self.particles.contains_key(&id) || self.orphans.iter().any(|(p, _)| p.id == id);
-            if !held {
+            if !self.holds(id) {
                 take.push((id, state));
             }
         }
@@ -66,24 +81,38 @@ impl Swarm {
             let (particle, done_iteration) = match state {
                 Some(s) => {
                     let iteration = s.iteration;
+                    // Its records carry on the ownership epoch of the state.
+                    let epoch = self.epoch_of(id).max(s.epoch);
+                    if epoch > 0 {
+                        self.epochs.insert(id, epoch);
+                    }
                     (Particle::from(s), iteration)
                 }
                 None => (initial(&self.params, self.seed, id), 0),
             };
             if done_iteration + 1 == k {
                 redo.push((particle, done_iteration));
+            } else if done_iteration + 1 < k {
+                // Two iterations or more behind this swarm (its holders died
+                // one after the other, each in the middle of a redo): it
+                // catches up here, iteration by iteration, before its redo of
+                // k. Its neighbours wait for its bests of those iterations.
+                out.push(Output::AdoptedStale {
+                    particle: id,
+                    iteration: done_iteration,
+                    now: k,
+                });
+                out.extend(self.begin_catch_up(particle, done_iteration));
             } else {
                 if done_iteration != k {
-                    // A state that does not fit where this swarm is (its holder was
-                    // further behind or ahead than a ring neighbour can be): carry it
-                    // on from there rather than lose it, and say so. Its neighbours
-                    // would otherwise wait for its best forever.
+                    // A state ahead of this swarm (its holder was further
+                    // ahead than a ring neighbour can be): carried on as if
+                    // it had done k rather than lost, and said so.
                     out.push(Output::AdoptedStale {
                         particle: id,
                         iteration: done_iteration,
                         now: k,
                     });
-                    out.extend(self.fill_in(&particle, done_iteration, k));
                 }
                 // It has done iteration k (or is carried on as if it had).
                 self.particles.insert(particle);
@@ -94,40 +123,147 @@ impl Swarm {
         Ok(out)
     }
 
-    /// The bests of the iterations a particle carried on from an older state
-    /// skips (after `done`, up to `k`: the iteration this swarm is in, if it
-    /// is done with it): its personal best did not change in them, and its
-    /// neighbours wait for them (its last holder died in the middle of a
-    /// redo, so nobody else will publish them).
-    fn fill_in(&mut self, p: &Particle, done: u32, k: u32) -> Vec<Output> {
-        if p.best_evaluations == 0 || done >= k {
-            return Vec::new();
+    /// Whether this swarm holds particle `id` (among its particles, its
+    /// adopted ones waiting to be redone, or those catching up).
+    pub(super) fn holds(&self, id: ParticleId) -> bool {
+        self.particles.contains_key(&id)
+            || self.orphans.iter().any(|(p, _)| p.id == id)
+            || self.catch_up.iter().any(|c| c.particle.id == id)
+    }
+
+    /// The personal best of particle `j` as this swarm knows it after
+    /// `iteration`, or, where that is gone (a catch-up's old iterations),
+    /// the newest it knows: its own copy if it holds it, else the newest
+    /// best heard.
+    fn best_known(&self, iteration: u32, j: ParticleId) -> Option<(&[f64], f64)> {
+        if let Some(b) = self.best_at(iteration, j) {
+            return Some(b);
         }
-        let upto = match self.phase {
-            Phase::Evaluating { .. } => k - 1,
-            _ => k,
-        };
+        let held = (self.particles.get(&j))
+            .or_else(|| self.orphans.iter().map(|(q, _)| q).find(|q| q.id == j))
+            .or_else(|| {
+                self.catch_up
+                    .iter()
+                    .map(|c| &c.particle)
+                    .find(|q| q.id == j)
+            });
+        if let Some(q) = held {
+            return Some((q.best_position.as_slice(), q.best_fitness));
+        }
+        (self.peer_bests.iter())
+            .filter(|((_, q), _)| *q == j)
+            .max_by_key(|((it, _), _)| *it)
+            .map(|(_, b)| (b.position.as_slice(), b.fitness))
+    }
+
+    /// Starts particle `p`, done with iteration `done`, on its next iteration
+    /// as a catch-up: moved on the bests known of its neighbours after
+    /// `done` (not moved if it was never evaluated), then evaluated in slots
+    /// of its own of that iteration, which the world starts before any slot
+    /// of the iterations after it.
+    fn begin_catch_up(&mut self, mut p: Particle, done: u32) -> Vec<Output> {
+        let it = done + 1;
+        if done > 0 {
+            let mut nbest: Option<(Vec<f64>, f64)> = None;
+            for j in neighbours(&self.params, p.id) {
+                let known = if j == p.id {
+                    Some((p.best_position.as_slice(), p.best_fitness))
+                } else {
+                    self.best_known(done, j)
+                };
+                if let Some((pos, f)) = known {
+                    if nbest.as_ref().is_none_or(|(_, b)| f > *b) {
+                        nbest = Some((pos.to_vec(), f));
+                    }
+                }
+            }
+            let nbest = nbest.map_or_else(|| p.best_position.clone(), |(pos, _)| pos);
+            self.move_particle(&mut p, &nbest, it);
+        }
+        let nre = self.params.reevals;
         let mut out = Vec::new();
-        for iteration in done + 1..=upto {
-            let best = ParticleBest {
-                iteration,
-                from: 0,
-                seq: 0,
-                epoch: self.epoch_of(p.id),
-                particle: p.id,
-                position: p.best_position.clone(),
-                fitness: p.best_fitness,
-                evaluations: p.best_evaluations,
-            };
-            self.own_bests.insert((iteration, p.id), best.clone());
-            out.push(Output::PublishBest(best));
-            out.push(Output::IterationDone(super::IterationSummary {
-                iteration,
+        for phase in 0..=nre {
+            let slot = CATCH_UP_SLOT + p.id * (nre + 1) + phase;
+            out.push(Output::StartEvaluation(self.job(&p, it, phase, slot)));
+        }
+        self.catch_up.push(CatchUp {
+            particle: p,
+            iteration: it,
+            results: vec![None; nre as usize + 1],
+        });
+        out
+    }
+
+    /// The result of a catch-up's job, if `(iteration, slot)` is one: once
+    /// all of its iteration's are in, the particle publishes its best and
+    /// state of it and goes on (to its next catch-up, or to its redo of the
+    /// iteration this swarm is in).
+    pub(super) fn catch_up_done(
+        &mut self,
+        iteration: u32,
+        slot: u32,
+        fitness: f64,
+    ) -> Option<Result<Vec<Output>, Rejected>> {
+        let nre = self.params.reevals;
+        let first = |c: &CatchUp| CATCH_UP_SLOT + c.particle.id * (nre + 1);
+        let i = (self.catch_up.iter()).position(|c| {
+            c.iteration == iteration && (first(c)..=first(c) + nre).contains(&slot)
+        })?;
+        if !fitness.is_finite() {
+            return Some(Err(Rejected::NotFinite));
+        }
+        let phase = (slot - first(&self.catch_up[i])) as usize;
+        let c = &mut self.catch_up[i];
+        if c.results[phase].is_some() {
+            return Some(Err(Rejected::UnknownJob { iteration, slot }));
+        }
+        c.results[phase] = Some(fitness);
+        if c.results.iter().any(Option::is_none) {
+            return Some(Ok(Vec::new()));
+        }
+        let CatchUp {
+            particle: mut p,
+            iteration: it,
+            results,
+        } = self.catch_up.remove(i);
+        for (phase, f) in results.into_iter().enumerate() {
+            let f = f.expect("every result is in");
+            personal_best(&mut p, job_kind(it, phase as u32, nre), f);
+            p.evaluations += 1;
+            self.evaluations += 1;
+        }
+        let epoch = self.epoch_of(p.id);
+        let best = ParticleBest {
+            iteration: it,
+            from: 0,
+            seq: 0,
+            epoch,
+            particle: p.id,
+            position: p.best_position.clone(),
+            fitness: p.best_fitness,
+            evaluations: p.best_evaluations,
+        };
+        self.own_bests.insert((it, p.id), best.clone());
+        let mut state = p.state(it);
+        state.epoch = epoch;
+        let mut out = vec![
+            Output::PublishBest(best),
+            Output::PublishState(state),
+            Output::IterationDone(super::IterationSummary {
+                iteration: it,
                 evaluations: self.evaluations,
                 particles: vec![p.summary()],
-            }));
+            }),
+        ];
+        if it + 1 < self.iteration.max(1) {
+            out.extend(self.begin_catch_up(p, it));
+        } else {
+            // One behind: redone in the iteration this swarm is in, as an
+            // adopted particle is.
+            self.orphans.push((p, it));
+            out.extend(self.retry_orphans());
         }
-        out
+        Some(Ok(out))
     }
 
     /// Redoes iteration k for the adopted particles whose neighbours' bests after

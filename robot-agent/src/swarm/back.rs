@@ -157,9 +157,7 @@ impl Swarm {
         let mut redo = Vec::new();
         for s in states {
             let id = s.particle;
-            let held =
-                self.particles.contains_key(&id) || self.orphans.iter().any(|(p, _)| p.id == id);
-            if held {
+            if self.holds(id) {
                 continue;
             }
             let (done, epoch) = (s.iteration, s.epoch);

@@ -104,9 +104,11 @@ pub enum Output {
     /// Publish this state of a particle handed back to its holder-to-be
     /// (`holder`, which came back): this swarm no longer holds it.
     HandBack(ParticleState),
-    /// An adopted particle's last state did not fit this swarm's iteration: it
-    /// was carried on from that state as if it had done iteration `now`, so the
-    /// run is no longer the undisturbed one (a fault to report).
+    /// An adopted particle's last state did not fit this swarm's iteration:
+    /// two iterations or more behind it catches up (its iterations up to
+    /// `now` evaluated here, moved on the bests still known), ahead it is
+    /// carried on as if it had done iteration `now`; either way the run is no
+    /// longer the undisturbed one (a fault to report).
     AdoptedStale {
         /// The particle.
         particle: ParticleId,
@@ -184,6 +186,8 @@ pub struct Swarm {
     /// Adopted particles waiting for their neighbours' bests before they can redo
     /// their iteration, with the iteration their state ends.
     orphans: Vec<(Particle, u32)>,
+    /// Adopted particles two iterations or more behind, catching up.
+    catch_up: Vec<adopt::CatchUp>,
     evaluations: u64,
     /// Peer bests taken that a particle held here needed (each (iteration,
     /// particle) once): the swarm messages of the run, counted the same way by
@@ -239,6 +243,7 @@ impl Swarm {
             peer_bests: BTreeMap::new(),
             own_bests: BTreeMap::new(),
             orphans: Vec::new(),
+            catch_up: Vec::new(),
             evaluations: 0,
             bests_used: 0,
             adoption: true,
@@ -359,7 +364,9 @@ impl Swarm {
     pub fn is_finished(&self) -> bool {
         match &self.steps {
             Some(steps) => self.iteration != 0 && steps.is_finished(),
-            None => self.phase == Phase::Finished && self.orphans.is_empty(),
+            None => {
+                self.phase == Phase::Finished && self.orphans.is_empty() && self.catch_up.is_empty()
+            }
         }
     }
 
@@ -466,6 +473,9 @@ impl Swarm {
         slot: u32,
         fitness: f64,
     ) -> Result<Vec<Output>, Rejected> {
+        if let Some(done) = self.catch_up_done(iteration, slot, fitness) {
+            return done;
+        }
         let unknown = Rejected::UnknownJob { iteration, slot };
         if iteration != self.iteration {
             return Err(unknown);
