@@ -966,6 +966,18 @@ fn a_synchronous_adopter_that_takes_a_particle_two_iterations_behind_catches_it_
             tick: 559,
         },
     ];
+    // And seed 10 with robot 5 back 6 ticks after its kill: the particles of
+    // its block are among those robot 7 takes two iterations behind, and go
+    // back to robot 5 once they have caught up (they stayed with robot 7, and
+    // robot 5 waited for them for ever).
+    let mut seed_10_back = seed_10.to_vec();
+    seed_10_back.insert(
+        3,
+        Scripted::Rejoin {
+            robot: 5,
+            tick: 2088,
+        },
+    );
     for (seed, script, behind) in [
         (
             10,
@@ -977,13 +989,23 @@ fn a_synchronous_adopter_that_takes_a_particle_two_iterations_behind_catches_it_
             &seed_52[..],
             "after iteration 0 while this agent is in iteration 2",
         ),
+        (
+            10,
+            &seed_10_back[..],
+            "after iteration 4 while this agent is in iteration 6",
+        ),
     ] {
         let c = config_of(seed, Schedule::Synchronous);
         let mesh = run_mesh(&c, script).unwrap_or_else(|e| panic!("seed {seed}: {e:#}"));
         assert_eq!(mesh.held(), (0..24).collect::<Vec<_>>(), "seed {seed}");
         let r = &mesh.outcome.result;
         assert_eq!(r.iterations.len(), 8, "seed {seed}");
-        assert_eq!(r.evaluations, c.pso.evaluations(), "seed {seed}: each once");
+        let back = handed_back(&mesh) as u64;
+        assert_eq!(
+            r.evaluations,
+            c.pso.evaluations() + back,
+            "seed {seed}: each once"
+        );
         assert!(!mesh.alarms.is_empty(), "seed {seed}");
         for a in &mesh.alarms {
             assert!(catches_up(a) && a.contains(behind), "seed {seed}: {a}");

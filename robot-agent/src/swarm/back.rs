@@ -68,11 +68,10 @@ impl Swarm {
         let evaluating = matches!(self.phase, Phase::Evaluating { .. });
         let mut out = Vec::new();
         for &id in ids {
-            let orphan = self.orphans.iter().any(|(p, _)| p.id == id);
-            if !self.particles.contains_key(&id) && !orphan {
+            if !self.holds(id) {
                 continue;
             }
-            if evaluating || orphan {
+            if evaluating || !self.particles.contains_key(&id) {
                 self.releasing.insert(id, to);
             } else {
                 out.extend(self.hand_back(id, to));
