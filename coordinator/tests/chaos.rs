@@ -1012,3 +1012,60 @@ fn a_synchronous_adopter_that_takes_a_particle_two_iterations_behind_catches_it_
         }
     }
 }
+
+#[test]
+fn a_synchronous_rejoiner_hears_the_best_a_dead_holder_published_before_it_started() {
+    // Found by the synchronous chaos (seed 275, minimised): robot 5 killed
+    // after it had published the bests of iteration 3 of particles 12 to 14
+    // (adopted from robot 4, which left); robot 7 adopts them, done with
+    // iteration 3, and robot 5 comes back. Robot 7 published its own bests
+    // again for it, but not those of 12 to 14 (it had published none of
+    // theirs), and the process that came back waited for ever for the best
+    // of 14 to move its particle 15. A holder now also publishes again the
+    // newest best heard of each particle it holds.
+    let c = config_of(275, Schedule::Synchronous);
+    let ms = Duration::from_millis;
+    let script = [
+        Scripted::WorldRestart {
+            tick: 237,
+            down: ms(200),
+        },
+        Scripted::Hang {
+            robot: 2,
+            tick: 403,
+            duration: ms(2000),
+        },
+        Scripted::Hang {
+            robot: 1,
+            tick: 530,
+            duration: ms(1500),
+        },
+        Scripted::Hang {
+            robot: 6,
+            tick: 1198,
+            duration: ms(2000),
+        },
+        Scripted::Leave {
+            robot: 4,
+            tick: 1392,
+        },
+        Scripted::Hang {
+            robot: 0,
+            tick: 1581,
+            duration: ms(1500),
+        },
+        Scripted::Kill {
+            robot: 5,
+            tick: 2308,
+        },
+        Scripted::Rejoin {
+            robot: 5,
+            tick: 2357,
+        },
+    ];
+    if let Some(why) = broken(&c, &script) {
+        panic!("{why}");
+    }
+    let mesh = run_mesh(&c, &script).unwrap();
+    assert_eq!(mesh.finals[&5].particles, vec![15, 16, 17]);
+}

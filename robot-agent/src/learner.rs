@@ -590,7 +590,26 @@ impl Learner {
             particles: mine,
             to: r,
         });
-        let again = self.swarm.republish();
+        let mut again = self.swarm.republish();
+        if self.cfg.pso.schedule == Schedule::Synchronous {
+            // And the newest best heard of each particle held whose own this
+            // swarm has not published (one adopted after its holder
+            // published it: the synchronous chaos, seed 275, where the
+            // process that came back waited for ever for the best its
+            // neighbour's last holder had published before it started).
+            let published: BTreeSet<(u32, ParticleId)> = (again.iter())
+                .filter_map(|o| match o {
+                    Output::PublishBest(b) => Some((b.iteration, b.particle)),
+                    _ => None,
+                })
+                .collect();
+            let held: Vec<ParticleId> = self.swarm.particles().map(|p| p.id).collect();
+            again.extend(
+                (held.iter().filter_map(|p| self.bests.get(p)))
+                    .filter(|b| !published.contains(&(b.iteration, b.particle)))
+                    .map(|b| Output::PublishBest(b.clone())),
+            );
+        }
         out.extend(self.process(again));
         // And the newest state of each: a process that came back heard none
         // of them, and would adopt a particle from an older one (losing the
