@@ -5,7 +5,7 @@
 //! the middle of a redo) first catches up, one iteration at a time, in slots
 //! of their own ([`CATCH_UP_SLOT`]).
 
-use protocol::{ParticleBest, ParticleId, ParticleState};
+use protocol::{ParticleId, ParticleState};
 
 use super::back::REEVALUATION_SLOT;
 use super::held::Particle;
@@ -233,16 +233,7 @@ impl Swarm {
             self.evaluations += 1;
         }
         let epoch = self.epoch_of(p.id);
-        let best = ParticleBest {
-            iteration: it,
-            from: 0,
-            seq: 0,
-            epoch,
-            particle: p.id,
-            position: p.best_position.clone(),
-            fitness: p.best_fitness,
-            evaluations: p.best_evaluations,
-        };
+        let best = p.best(it, epoch);
         self.own_bests.insert((it, p.id), best.clone());
         let mut state = p.state(it);
         state.epoch = epoch;

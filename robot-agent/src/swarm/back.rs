@@ -115,19 +115,7 @@ impl Swarm {
         let it = self.iteration;
         let epoch = self.epoch_of(id) + 1;
         self.epochs.insert(id, epoch);
-        self.peer_bests.insert(
-            (it, id),
-            protocol::ParticleBest {
-                iteration: it,
-                from: 0,
-                seq: 0,
-                epoch,
-                particle: id,
-                position: p.best_position.clone(),
-                fitness: p.best_fitness,
-                evaluations: p.best_evaluations,
-            },
-        );
+        self.peer_bests.insert((it, id), p.best(it, epoch));
         self.own_bests.remove(&(it, id));
         let mut state = p.state(it);
         state.holder = to;

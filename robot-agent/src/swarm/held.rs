@@ -33,6 +33,21 @@ impl Particle {
         }
     }
 
+    /// Its personal best as published after `iteration`, of ownership epoch
+    /// `epoch` (the publisher's id and number are the learner's to set).
+    pub fn best(&self, iteration: u32, epoch: u32) -> protocol::ParticleBest {
+        protocol::ParticleBest {
+            iteration,
+            from: 0,
+            seq: 0,
+            epoch,
+            particle: self.id,
+            position: self.best_position.clone(),
+            fitness: self.best_fitness,
+            evaluations: self.best_evaluations,
+        }
+    }
+
     /// The particle as its published state after `iteration` (for an adopter).
     pub fn state(&self, iteration: u32) -> ParticleState {
         ParticleState {

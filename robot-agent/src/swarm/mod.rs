@@ -572,16 +572,7 @@ impl Swarm {
             if !self.adoption && !self.read_elsewhere(p.id) {
                 continue;
             }
-            let best = ParticleBest {
-                iteration: self.iteration,
-                from: 0,
-                seq: 0,
-                epoch: self.epoch_of(p.id),
-                particle: p.id,
-                position: p.best_position.clone(),
-                fitness: p.best_fitness,
-                evaluations: p.best_evaluations,
-            };
+            let best = p.best(self.iteration, self.epoch_of(p.id));
             if self.adoption {
                 self.own_bests.insert((self.iteration, p.id), best.clone());
             }

@@ -231,16 +231,7 @@ impl Swarm {
         let epoch = self.steps().epochs.get(&id).copied().unwrap_or(0);
         let mut out = Vec::new();
         if self.adoption || self.read_elsewhere(id) {
-            out.push(Output::PublishBest(ParticleBest {
-                iteration: k,
-                from: 0,
-                seq: 0,
-                epoch,
-                particle: id,
-                position: p.best_position.clone(),
-                fitness: p.best_fitness,
-                evaluations: p.best_evaluations,
-            }));
+            out.push(Output::PublishBest(p.best(k, epoch)));
         }
         if self.adoption {
             let mut state = p.state(k);
