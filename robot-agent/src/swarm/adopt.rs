@@ -7,10 +7,10 @@
 
 use protocol::{ParticleId, ParticleState};
 
-use super::back::REEVALUATION_SLOT;
+use super::back::{reevaluation, REEVALUATION_SLOT};
 use super::held::Particle;
 use super::pso::{best_of, initial, neighbours, personal_best};
-use super::schedule::{job_kind, BySlot, JobKind, Pending};
+use super::schedule::{job_kind, BySlot, Pending};
 use super::{Output, Phase, Rejected, Swarm};
 
 /// The first slot of a catch-up's jobs: particle i's of phase p is this plus
@@ -314,9 +314,7 @@ impl Swarm {
         for p in ready {
             if self.reevaluate_first.remove(&p.id) {
                 // Taken back (SPEC §9.3): its personal best once more first.
-                let mut job = self.job(&p, k, 0, slot);
-                job.kind = JobKind::PersonalBest;
-                job.weights.clone_from(&p.best_position);
+                let job = reevaluation(&p, k, slot);
                 pending.push(Pending::of(&job));
                 out.push(Output::StartEvaluation(job));
                 self.taken_back.insert(p.id);

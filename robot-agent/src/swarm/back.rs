@@ -167,7 +167,7 @@ impl Swarm {
             }
             // It has done iteration k (or is carried on as if it had): its
             // re-evaluation is one more job of k.
-            let job = reevaluation(&p, k);
+            let job = reevaluation(&p, k, REEVALUATION_SLOT + id);
             self.particles.insert(p);
             self.taken_back.insert(id);
             self.iteration = k;
@@ -187,12 +187,12 @@ impl Swarm {
     }
 }
 
-/// The re-evaluation of taken-back particle `p`'s personal best in iteration
-/// `it`.
-fn reevaluation(p: &Particle, it: u32) -> Job {
+/// The re-evaluation of taken-back particle `p`'s personal best in slot
+/// `slot` of iteration `it`.
+pub(super) fn reevaluation(p: &Particle, it: u32, slot: u32) -> Job {
     Job {
         iteration: it,
-        slot: REEVALUATION_SLOT + p.id,
+        slot,
         particle: p.id,
         kind: JobKind::PersonalBest,
         weights: p.best_position.clone(),
